@@ -1,0 +1,61 @@
+"""Argument checks shared by every module: shapes, finiteness, rigid transforms.
+
+These are cheap (a few microseconds) so the hot paths can afford them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from labarm.errors import InputError
+
+__all__ = ["as_float_array", "check_trailing_shape", "check_finite", "check_rigid", "check_q"]
+
+
+def as_float_array(name: str, x) -> np.ndarray:
+    """``x`` as a float64 array, or an `InputError` naming ``name``."""
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a numeric array, got {type(x).__name__} ({exc})") from None
+    return a
+
+
+def check_trailing_shape(name: str, a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Require ``a.shape`` to end with ``shape``; leading batch axes are allowed."""
+    k = len(shape)
+    if a.ndim < k or tuple(a.shape[a.ndim - k:]) != tuple(shape):
+        want = "(..., " + ", ".join(str(s) for s in shape) + ")"
+        raise InputError(f"{name}: expected shape {want}, got {a.shape}")
+    return a
+
+
+def check_finite(name: str, a: np.ndarray) -> np.ndarray:
+    if not np.isfinite(a).all():
+        bad = int(np.size(a) - np.count_nonzero(np.isfinite(a)))
+        raise InputError(f"{name}: contains {bad} NaN/inf value(s); all entries must be finite")
+    return a
+
+
+def check_rigid(name: str, T, atol: float = 1e-6) -> np.ndarray:
+    """A (..., 4, 4) homogeneous rigid transform: orthonormal rotation, det +1, last row 0 0 0 1."""
+    T = check_finite(name, check_trailing_shape(name, as_float_array(name, T), (4, 4)))
+    R = T[..., :3, :3]
+    err_orth = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(initial=0.0)
+    det = np.linalg.det(R)
+    bottom = np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(initial=0.0)
+    if err_orth > atol or np.any(det <= 0) or bottom > atol:
+        raise InputError(
+            f"{name}: not a rigid transform (|RᵀR − I| = {err_orth:.2e}, det R min = "
+            f"{np.min(det):.3f}, bottom-row error = {bottom:.2e}); expected R ∈ SO(3) and "
+            "last row [0, 0, 0, 1]"
+        )
+    return T
+
+
+def check_q(name: str, q, n: int) -> np.ndarray:
+    """Joint vector(s) of shape (n,) or (..., n), finite."""
+    q = as_float_array(name, q)
+    if q.ndim == 0 or q.shape[-1] != n:
+        raise InputError(f"{name}: expected shape ({n},) or (..., {n}) for a {n}-joint robot, got {q.shape}")
+    return check_finite(name, q)

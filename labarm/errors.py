@@ -1,0 +1,26 @@
+"""One exception family for caller mistakes.
+
+Expected failures (an unreachable target, no detection, a planner timeout) are *results*
+with a status and a reason, never exceptions. What raises is a mistake of the caller:
+wrong shapes, NaN, malformed files. Every message says what was wrong and what is allowed.
+"""
+
+from __future__ import annotations
+
+__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError"]
+
+
+class LabarmError(Exception):
+    """Base class of every exception labarm raises on purpose."""
+
+
+class InputError(LabarmError, ValueError):
+    """An argument has the wrong shape, dtype, or holds NaN/inf or a non-rigid matrix."""
+
+
+class ModelError(LabarmError, ValueError):
+    """A robot description (URDF, model parameters) is malformed or unsupported."""
+
+
+class ScenarioError(LabarmError, ValueError):
+    """A scenario file is malformed: unknown keys, missing files, bad values."""

@@ -1,0 +1,1 @@
+"""Scenarios, runners, reports and the command line. Imports everything; nothing imports it."""

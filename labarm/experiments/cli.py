@@ -1,0 +1,77 @@
+"""The ``labarm`` command.
+
+Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
+``run(args) -> int``; this file only wires them up, importing a module when its command runs
+(so ``labarm workspace`` never pays for OpenCV or MuJoCo).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from labarm.errors import LabarmError
+
+# command → (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("labarm.experiments.cmd_demo", "the whole pipeline in simulation: see, plan, approach, track, grasp; writes a report"),
+    "workspace": ("labarm.experiments.cmd_workspace", "Monte Carlo workspace analysis: reach, volume, manipulability, plots"),
+    "estimate": ("labarm.experiments.cmd_estimate", "6-DoF pose of a textured planar object in one RGB-D frame"),
+}
+BENCHES: dict[str, tuple[str, str]] = {
+    "ik": ("labarm.experiments.bench_ik", "IK success/time on random targets (TRAC-IK protocol), vs TRAC-IK and pinocchio"),
+    "plan": ("labarm.experiments.bench_plan", "approach planning in the lab scene vs OMPL"),
+    "vision": ("labarm.experiments.bench_vision", "planar pose on synthetic RGB-D and the Oxford graf sequence vs plain OpenCV"),
+    "sim": ("labarm.experiments.bench_sim", "physics steps/s and RGB-D frames/s of the MuJoCo world"),
+    "demo": ("labarm.experiments.bench_demo", "the demo's goals over several seeds"),
+}
+
+
+def _add(sub, name: str, module: str, help_: str) -> None:
+    p = sub.add_parser(name, help=help_, description=help_)
+    p.set_defaults(_module=module)
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        p.set_defaults(_missing=True)
+        return
+    mod.add_arguments(p)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="labarm", description="Vision-guided manipulation for self-driving laboratories.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        _add(sub, name, module, help_)
+    bench = sub.add_parser("bench", help="benchmarks against the anchor libraries", description="benchmarks against the anchor libraries")
+    bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
+    for name, (module, help_) in BENCHES.items():
+        _add(bsub, name, module, help_)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    module = getattr(args, "_module", None)
+    if module is None:
+        parser.print_help()
+        return 2
+    if getattr(args, "_missing", False):
+        print(f"labarm: this command is not available in this build ({module} is missing)", file=sys.stderr)
+        return 2
+    try:
+        return int(importlib.import_module(module).run(args) or 0)
+    except LabarmError as exc:
+        print(f"labarm: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("labarm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

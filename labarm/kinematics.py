@@ -1,0 +1,260 @@
+"""Forward kinematics and Jacobians by screw theory, batched over leading axes.
+
+All functions take ``q`` of shape (n,) or (..., n) and return arrays with the same leading
+axes: poses (..., 4, 4), Jacobians (..., 6, n) with rows (v, ω) — linear first (paper eq. 14).
+
+* FK is the product of exponentials T(θ) = e^[S1]θ1 ⋯ e^[Sn]θn M (paper eq. 3–4), with the
+  exponential of Modern Robotics eq. 3.88 (the paper's eq. 2 misprints its bracket).
+* The space Jacobian has columns J_i = Ad(e^[S1]θ1 ⋯ e^[S(i−1)]θ(i−1)) S_i (eq. 17–19).
+* The body Jacobian is Ad(T⁻¹) J_s, in the end-effector frame.
+* The point Jacobian maps q̇ to (ṗ, ω) of the end-effector origin in base-aligned axes
+  (pinocchio's LOCAL_WORLD_ALIGNED); Cartesian IK and visual servoing use it.
+
+Each exponential is evaluated in closed form (the same formula serves revolute and prismatic
+joints, ω = 0 for the latter) inside one numba-compiled pass over the chain per sample: a
+single call costs a few microseconds and 10⁵ configurations take tens of milliseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from labarm._validate import check_q
+from labarm.errors import InputError
+from labarm.robot import RobotModel
+
+__all__ = [
+    "fk",
+    "fk_jacobian",
+    "link_frames",
+    "jacobian_space",
+    "jacobian_body",
+    "jacobian_point",
+    "manipulability",
+    "condition_number",
+]
+
+_FRAMES = ("ee", "flange", "tool")
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _kernel(q, v, w, M_ee, M_links, kind, T_out, J_out, F_out):  # pragma: no cover - compiled
+    """One pass over the chain per sample (numba): T_out (N, 4, 4); J_out (N, 6, n) when
+    kind ≥ 0 (0 space, 1 point, 2 body); F_out (N, n + 1, 4, 4) = P_i · M_links[i] when
+    M_links is non-empty."""
+    N, n = q.shape
+    want_frames = M_links.shape[0] > 0
+    R = np.empty((3, 3))
+    Rn = np.empty((3, 3))
+    p = np.empty(3)
+    for k in range(N):
+        for a in range(3):
+            p[a] = 0.0
+            for b in range(3):
+                R[a, b] = 1.0 if a == b else 0.0
+        for i in range(n):
+            wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
+            vx, vy, vz = v[i, 0], v[i, 1], v[i, 2]
+            if kind >= 0:
+                # column i = Ad(P_{i-1}) S_i: ω' = R ω, v' = R v + p × ω'
+                ox = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
+                oy = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
+                oz = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz
+                J_out[k, 0, i] = R[0, 0] * vx + R[0, 1] * vy + R[0, 2] * vz + p[1] * oz - p[2] * oy
+                J_out[k, 1, i] = R[1, 0] * vx + R[1, 1] * vy + R[1, 2] * vz + p[2] * ox - p[0] * oz
+                J_out[k, 2, i] = R[2, 0] * vx + R[2, 1] * vy + R[2, 2] * vz + p[0] * oy - p[1] * ox
+                J_out[k, 3, i] = ox
+                J_out[k, 4, i] = oy
+                J_out[k, 5, i] = oz
+            th = q[k, i]
+            s = np.sin(th)
+            c1 = 1.0 - np.cos(th)
+            c2 = th - s
+            # E = e^[S]θ: R_e = I + s[ω] + c1[ω]², t_e = θv + c1[ω]v + c2[ω]²v  (MR eq. 3.88)
+            wv0 = wy * vz - wz * vy
+            wv1 = wz * vx - wx * vz
+            wv2 = wx * vy - wy * vx
+            wwv0 = wy * wv2 - wz * wv1
+            wwv1 = wz * wv0 - wx * wv2
+            wwv2 = wx * wv1 - wy * wv0
+            t0 = th * vx + c1 * wv0 + c2 * wwv0
+            t1 = th * vy + c1 * wv1 + c2 * wwv1
+            t2 = th * vz + c1 * wv2 + c2 * wwv2
+            e00 = 1.0 - c1 * (wy * wy + wz * wz)
+            e11 = 1.0 - c1 * (wx * wx + wz * wz)
+            e22 = 1.0 - c1 * (wx * wx + wy * wy)
+            e01 = -s * wz + c1 * wx * wy
+            e10 = s * wz + c1 * wx * wy
+            e02 = s * wy + c1 * wx * wz
+            e20 = -s * wy + c1 * wx * wz
+            e12 = -s * wx + c1 * wy * wz
+            e21 = s * wx + c1 * wy * wz
+            for a in range(3):
+                r0, r1, r2 = R[a, 0], R[a, 1], R[a, 2]
+                p[a] += r0 * t0 + r1 * t1 + r2 * t2
+                Rn[a, 0] = r0 * e00 + r1 * e10 + r2 * e20
+                Rn[a, 1] = r0 * e01 + r1 * e11 + r2 * e21
+                Rn[a, 2] = r0 * e02 + r1 * e12 + r2 * e22
+            for a in range(3):
+                for b in range(3):
+                    R[a, b] = Rn[a, b]
+            if want_frames:
+                for a in range(3):
+                    for b in range(4):
+                        acc = R[a, 0] * M_links[i, 0, b] + R[a, 1] * M_links[i, 1, b] + R[a, 2] * M_links[i, 2, b]
+                        F_out[k, i, a, b] = acc + (p[a] if b == 3 else 0.0)
+                F_out[k, i, 3, 0] = 0.0
+                F_out[k, i, 3, 1] = 0.0
+                F_out[k, i, 3, 2] = 0.0
+                F_out[k, i, 3, 3] = 1.0
+        # end effector
+        for a in range(3):
+            for b in range(4):
+                acc = R[a, 0] * M_ee[0, b] + R[a, 1] * M_ee[1, b] + R[a, 2] * M_ee[2, b]
+                T_out[k, a, b] = acc + (p[a] if b == 3 else 0.0)
+        T_out[k, 3, 0] = 0.0
+        T_out[k, 3, 1] = 0.0
+        T_out[k, 3, 2] = 0.0
+        T_out[k, 3, 3] = 1.0
+        if want_frames:  # flange: P_n · M_links[n]
+            for a in range(3):
+                for b in range(4):
+                    acc = R[a, 0] * M_links[n, 0, b] + R[a, 1] * M_links[n, 1, b] + R[a, 2] * M_links[n, 2, b]
+                    F_out[k, n, a, b] = acc + (p[a] if b == 3 else 0.0)
+            F_out[k, n, 3, 0] = 0.0
+            F_out[k, n, 3, 1] = 0.0
+            F_out[k, n, 3, 2] = 0.0
+            F_out[k, n, 3, 3] = 1.0
+        if kind == 1 or kind == 2:
+            px, py, pz = T_out[k, 0, 3], T_out[k, 1, 3], T_out[k, 2, 3]
+            for i in range(n):
+                ox, oy, oz = J_out[k, 3, i], J_out[k, 4, i], J_out[k, 5, i]
+                # ṗ = v_s + ω × p
+                lx = J_out[k, 0, i] + oy * pz - oz * py
+                ly = J_out[k, 1, i] + oz * px - ox * pz
+                lz = J_out[k, 2, i] + ox * py - oy * px
+                if kind == 1:
+                    J_out[k, 0, i] = lx
+                    J_out[k, 1, i] = ly
+                    J_out[k, 2, i] = lz
+                else:
+                    # body: Rᵀ (ṗ, ω)
+                    for a in range(3):
+                        J_out[k, a, i] = T_out[k, 0, a] * lx + T_out[k, 1, a] * ly + T_out[k, 2, a] * lz
+                        J_out[k, 3 + a, i] = T_out[k, 0, a] * ox + T_out[k, 1, a] * oy + T_out[k, 2, a] * oz
+
+
+_EMPTY_LINKS = np.zeros((0, 4, 4))
+_KINDS = {"space": 0, "point": 1, "body": 2}
+
+
+def _run(model: RobotModel, q, M_ee: np.ndarray, kind: int, frames: bool):
+    q = check_q("q", q, model.dof)
+    batch = q.shape[:-1]
+    qf = np.ascontiguousarray(q.reshape(-1, model.dof))
+    N, n = qf.shape
+    v, w = _consts(model)
+    T = np.empty((N, 4, 4))
+    J = np.empty((N, 6, n)) if kind >= 0 else np.empty((N, 0, 0))
+    if frames:
+        F = np.empty((N, n + 1, 4, 4))
+        M_links = _links_home(model)
+    else:
+        F = np.empty((N, 0, 4, 4))
+        M_links = _EMPTY_LINKS
+    _kernel(qf, v, w, M_ee, M_links, kind, T, J, F)
+    return batch, T, J, F
+
+
+def _consts(model: RobotModel):
+    """Contiguous (v, ω) of the screw axes, cached on the (frozen) model."""
+    c = model.__dict__.get("_kin_consts")
+    if c is None:
+        S = model.screw_axes
+        c = (np.ascontiguousarray(S[:, :3]), np.ascontiguousarray(S[:, 3:]))
+        object.__setattr__(model, "_kin_consts", c)
+    return c
+
+
+def _links_home(model: RobotModel) -> np.ndarray:
+    c = model.__dict__.get("_kin_links")
+    if c is None:
+        c = np.ascontiguousarray(np.concatenate([model.M_joints, model.M_flange[None]], 0))
+        object.__setattr__(model, "_kin_links", c)
+    return c
+
+
+def _ee_home(model: RobotModel, frame: str) -> np.ndarray:
+    if frame == "ee":
+        return model.M
+    if frame == "flange":
+        return model.M_flange
+    if frame == "tool":
+        if model.T_flange_tool is None:
+            raise InputError(f"frame='tool': {model.name} has no tool; attach one or use 'flange'")
+        return model.M
+    raise InputError(f"frame: expected one of {_FRAMES}, got {frame!r}")
+
+
+def fk(model: RobotModel, q, frame: str = "ee") -> np.ndarray:
+    """Pose T_base_frame (..., 4, 4) at q; ``frame`` is "ee" (tool if set, else flange),
+    "flange" or "tool" (paper eq. 3–4)."""
+    batch, T, _, _ = _run(model, q, _ee_home(model, frame), -1, False)
+    return T.reshape(batch + (4, 4))
+
+
+def link_frames(model: RobotModel, q) -> np.ndarray:
+    """Poses of all link frames (..., n + 2, 4, 4): the base (identity), the frame of each
+    joint i (P_i · M_joints[i]) and the flange. Collision checking and drawing use them."""
+    batch, _, _, F = _run(model, q, model.M_flange, -1, True)
+    n = model.dof
+    out = np.empty((F.shape[0], n + 2, 4, 4))
+    out[:, 0] = np.eye(4)
+    out[:, 1:] = F
+    return out.reshape(batch + (n + 2, 4, 4))
+
+
+def fk_jacobian(model: RobotModel, q, kind: str = "space", frame: str = "ee"):
+    """(T, J): the pose (..., 4, 4) and a Jacobian (..., 6, n) from one pass over the chain.
+
+    ``kind``: "space" (eq. 17–19), "body" (end-effector frame) or "point" (end-effector
+    origin, base-aligned axes: ṗ = J_v q̇, ω = J_ω q̇)."""
+    if kind not in _KINDS:
+        raise InputError(f"kind: expected one of {tuple(_KINDS)}, got {kind!r}")
+    batch, T, J, _ = _run(model, q, _ee_home(model, frame), _KINDS[kind], False)
+    return T.reshape(batch + (4, 4)), J.reshape(batch + (6, model.dof))
+
+
+def jacobian_space(model: RobotModel, q) -> np.ndarray:
+    """Space Jacobian J_s (..., 6, n), rows (v, ω) (paper eq. 17–19): V_s = J_s q̇."""
+    return fk_jacobian(model, q, kind="space")[1]
+
+
+def jacobian_body(model: RobotModel, q, frame: str = "ee") -> np.ndarray:
+    """Body Jacobian J_b = Ad(T⁻¹) J_s (..., 6, n), rows (v, ω) in the end-effector frame."""
+    return fk_jacobian(model, q, kind="body", frame=frame)[1]
+
+
+def jacobian_point(model: RobotModel, q, frame: str = "ee") -> np.ndarray:
+    """Jacobian (..., 6, n) of the end-effector origin, base-aligned: (ṗ, ω) = J q̇."""
+    return fk_jacobian(model, q, kind="point", frame=frame)[1]
+
+
+def manipulability(J) -> np.ndarray:
+    """Yoshikawa's measure √det(J Jᵀ) (...,), from singular values for stability."""
+    J = np.asarray(J, dtype=float)
+    if J.ndim < 2:
+        raise InputError(f"J: expected shape (..., m, n), got {J.shape}")
+    s = np.linalg.svd(J, compute_uv=False)
+    return np.prod(s, axis=-1)
+
+
+def condition_number(J) -> np.ndarray:
+    """σ_max / σ_min of J (...,); inf at a singularity."""
+    J = np.asarray(J, dtype=float)
+    if J.ndim < 2:
+        raise InputError(f"J: expected shape (..., m, n), got {J.shape}")
+    s = np.linalg.svd(J, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        return np.where(s[..., -1] > 0, s[..., 0] / np.where(s[..., -1] > 0, s[..., -1], 1.0), np.inf)

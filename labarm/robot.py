@@ -1,0 +1,440 @@
+"""RobotModel: a serial arm as product-of-exponentials data (paper eq. 3–4).
+
+A model holds the space screw axes S_i (n, 6) ordered (v, ω), the home pose of every joint
+frame and of the flange (the paper's N), limits, and an optional tool transform. It is built
+either from a table of joints (:func:`chain_model`, which is how the concrete robots in
+:mod:`labarm.robots` are written) or from any URDF serial chain (:func:`load_urdf`), so the
+same code path serves the KUKA iiwa and a user's Franka, UR or xArm.
+
+Kinematics live in :mod:`labarm.kinematics`; the methods here are thin conveniences.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from labarm import lie
+from labarm._validate import check_q, check_rigid
+from labarm.errors import InputError, ModelError
+
+__all__ = ["JointSpec", "Capsule", "RobotModel", "chain_model", "load_urdf"]
+
+JOINT_TYPES = ("revolute", "prismatic")
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One joint of a serial chain, URDF style.
+
+    ``xyz``/``rpy`` place the joint frame in its parent frame (m, rad, fixed-axis XYZ);
+    ``axis`` is the motion axis in the joint frame. Limits in rad (m), rad/s (m/s), rad/s², rad/s³.
+    """
+
+    name: str
+    type: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    lower: float
+    upper: float
+    velocity: float
+    acceleration: float = 5.0
+    jerk: float = 50.0
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A collision/visual capsule rigidly attached to link frame ``frame``.
+
+    Frame indices follow :meth:`RobotModel.link_frames`: 0 is the base, i = 1..n the frame of
+    joint i (moves with joints 1..i), n + 1 the flange. ``a``, ``b`` are the end points of
+    the segment in that frame (m), ``radius`` in m.
+    """
+
+    frame: int
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    radius: float
+    name: str = ""
+
+
+def _ro(a) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """A serial manipulator in product-of-exponentials form.
+
+    Attributes (SI units; arrays are read-only):
+        name: model name.
+        joint_names: (n,) names.
+        joint_types: (n,) "revolute" or "prismatic".
+        screw_axes: (n, 6) space screw axes S_i at q = 0, ordered (v, ω).
+        M_joints: (n, 4, 4) home pose of each joint frame in the base frame.
+        M_flange: (4, 4) home pose of the flange (tip link) — the paper's N.
+        q_lower, q_upper: (n,) position limits [rad or m].
+        qd_max, qdd_max, qddd_max: (n,) velocity [/s], acceleration [/s²], jerk [/s³] limits.
+        T_flange_tool: (4, 4) tool transform, or None (then fk gives the flange).
+        tool_name: name of the tool, "" without one.
+        capsules: collision/visual capsules of the arm (and tool), see :class:`Capsule`.
+        base_link, tip_link: link names (URDF) of the chain ends.
+    """
+
+    name: str
+    joint_names: tuple[str, ...]
+    joint_types: tuple[str, ...]
+    screw_axes: np.ndarray
+    M_joints: np.ndarray
+    M_flange: np.ndarray
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    qd_max: np.ndarray
+    qdd_max: np.ndarray
+    qddd_max: np.ndarray
+    T_flange_tool: np.ndarray | None = None
+    tool_name: str = ""
+    capsules: tuple[Capsule, ...] = ()
+    base_link: str = "base"
+    tip_link: str = "flange"
+    tool_stroke_m: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        if n == 0:
+            raise ModelError(f"{self.name}: a robot needs at least one moving joint")
+        if len(self.joint_types) != n or any(t not in JOINT_TYPES for t in self.joint_types):
+            raise ModelError(f"{self.name}: joint_types must be {n} of {JOINT_TYPES}, got {self.joint_types}")
+        arrays = {
+            "screw_axes": (n, 6),
+            "M_joints": (n, 4, 4),
+            "M_flange": (4, 4),
+            "q_lower": (n,),
+            "q_upper": (n,),
+            "qd_max": (n,),
+            "qdd_max": (n,),
+            "qddd_max": (n,),
+        }
+        for attr, shape in arrays.items():
+            a = np.asarray(getattr(self, attr), dtype=np.float64)
+            if a.shape != shape:
+                raise ModelError(f"{self.name}: {attr} must have shape {shape}, got {a.shape}")
+            if attr.startswith("q_"):
+                if np.isnan(a).any():
+                    raise ModelError(f"{self.name}: {attr} contains NaN")
+            elif not np.isfinite(a).all():
+                raise ModelError(f"{self.name}: {attr} must be finite")
+            object.__setattr__(self, attr, _ro(a))
+        if np.any(self.q_lower >= self.q_upper):
+            raise ModelError(f"{self.name}: every q_lower must be < q_upper, got {self.q_lower} / {self.q_upper}")
+        if np.any(self.qd_max <= 0) or np.any(self.qdd_max <= 0) or np.any(self.qddd_max <= 0):
+            raise ModelError(f"{self.name}: velocity/acceleration/jerk limits must be > 0")
+        check_rigid(f"{self.name}: M_flange", self.M_flange)
+        check_rigid(f"{self.name}: M_joints", self.M_joints)
+        for i, (S, t) in enumerate(zip(self.screw_axes, self.joint_types)):
+            w = np.linalg.norm(S[3:])
+            if t == "revolute" and abs(w - 1) > 1e-9:
+                raise ModelError(f"{self.name}: joint {self.joint_names[i]} is revolute but |ω| = {w}")
+            if t == "prismatic" and (w > 1e-12 or abs(np.linalg.norm(S[:3]) - 1) > 1e-9):
+                raise ModelError(f"{self.name}: joint {self.joint_names[i]} is prismatic but S = {S}")
+        if self.T_flange_tool is not None:
+            object.__setattr__(self, "T_flange_tool", _ro(check_rigid("T_flange_tool", self.T_flange_tool)))
+        for c in self.capsules:
+            if not 0 <= c.frame <= n + 1:
+                raise ModelError(f"{self.name}: capsule {c.name!r} frame {c.frame} not in 0..{n + 1}")
+
+    # -- derived quantities -------------------------------------------------------------
+    @property
+    def dof(self) -> int:
+        """Number of moving joints n."""
+        return len(self.joint_names)
+
+    @property
+    def M(self) -> np.ndarray:
+        """Home pose of the end effector: the tool when one is set, else the flange."""
+        return self.M_flange if self.T_flange_tool is None else self.M_flange @ self.T_flange_tool
+
+    @property
+    def q_mid(self) -> np.ndarray:
+        """Mid-range configuration (finite limits; ±π used for unlimited joints)."""
+        lo = np.where(np.isfinite(self.q_lower), self.q_lower, -math.pi)
+        hi = np.where(np.isfinite(self.q_upper), self.q_upper, math.pi)
+        return 0.5 * (lo + hi)
+
+    @property
+    def chain_length_m(self) -> float:
+        """Sum of the distances between successive joint origins, flange and tool point (m).
+
+        The paper's "total sum of the segments from base to end effector" (§4, DLS damping)."""
+        pts = [np.zeros(3), *self.M_joints[:, :3, 3], self.M_flange[:3, 3], self.M[:3, 3]]
+        return float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
+
+    def with_tool(self, T_flange_tool, name: str = "tool", capsules: Sequence[Capsule] = (), stroke_m: float = 0.0) -> "RobotModel":
+        """A copy with a tool attached at the flange (its capsules use frame n + 1)."""
+        T = check_rigid("T_flange_tool", T_flange_tool)
+        return dataclasses.replace(
+            self, T_flange_tool=T, tool_name=name, capsules=tuple(self.capsules) + tuple(capsules), tool_stroke_m=stroke_m
+        )
+
+    def without_tool(self) -> "RobotModel":
+        n = self.dof
+        return dataclasses.replace(
+            self, T_flange_tool=None, tool_name="", capsules=tuple(c for c in self.capsules if c.frame <= n and not c.name.startswith("tool")), tool_stroke_m=0.0
+        )
+
+    # -- limits -------------------------------------------------------------------------
+    def within_limits(self, q, tol: float = 0.0) -> np.ndarray:
+        """Boolean (...,): every joint inside [q_lower − tol, q_upper + tol]."""
+        q = check_q("q", q, self.dof)
+        return np.all((q >= self.q_lower - tol) & (q <= self.q_upper + tol), axis=-1)
+
+    def clip(self, q) -> np.ndarray:
+        """q clipped into the position limits."""
+        return np.clip(check_q("q", q, self.dof), self.q_lower, self.q_upper)
+
+    def random_q(self, rng: np.random.Generator, size: int | tuple[int, ...] | None = None) -> np.ndarray:
+        """Configurations uniform within the limits; shape (n,) or (*size, n)."""
+        if not isinstance(rng, np.random.Generator):
+            raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
+        lo = np.where(np.isfinite(self.q_lower), self.q_lower, -math.pi)
+        hi = np.where(np.isfinite(self.q_upper), self.q_upper, math.pi)
+        shape = (self.dof,) if size is None else (tuple(np.atleast_1d(size)) + (self.dof,))
+        return rng.uniform(lo, hi, size=shape)
+
+    # -- kinematics conveniences (implemented in labarm.kinematics) -----------------------
+    def fk(self, q, frame: str = "ee") -> np.ndarray:
+        """Pose (..., 4, 4) of the end effector ("ee": tool if set, else flange), "flange" or "tool"."""
+        from labarm import kinematics
+
+        return kinematics.fk(self, q, frame=frame)
+
+    def link_frames(self, q) -> np.ndarray:
+        """(..., n + 2, 4, 4): base, the n joint frames, the flange."""
+        from labarm import kinematics
+
+        return kinematics.link_frames(self, q)
+
+    def jacobian_space(self, q) -> np.ndarray:
+        """Space Jacobian (..., 6, n), rows (v, ω) (paper eq. 17–19)."""
+        from labarm import kinematics
+
+        return kinematics.jacobian_space(self, q)
+
+    def jacobian_body(self, q) -> np.ndarray:
+        """Body Jacobian (..., 6, n) in the end-effector frame, rows (v, ω)."""
+        from labarm import kinematics
+
+        return kinematics.jacobian_body(self, q)
+
+    def jacobian_point(self, q) -> np.ndarray:
+        """Jacobian (..., 6, n) of the end-effector point, world-aligned (ṗ, ω)."""
+        from labarm import kinematics
+
+        return kinematics.jacobian_point(self, q)
+
+    def __repr__(self) -> str:
+        tool = f", tool={self.tool_name!r}" if self.T_flange_tool is not None else ""
+        return f"RobotModel({self.name!r}, dof={self.dof}{tool})"
+
+
+# ------------------------------------------------------------------------------------------
+# Building models
+# ------------------------------------------------------------------------------------------
+
+
+def _origin(xyz, rpy) -> np.ndarray:
+    return lie.make_transform(lie.matrix_from_rpy(np.asarray(rpy, float)), np.asarray(xyz, float))
+
+
+def chain_model(
+    name: str,
+    joints: Sequence[JointSpec],
+    T_last_flange=None,
+    capsules: Sequence[Capsule] = (),
+    base_link: str = "base",
+    tip_link: str = "flange",
+    fixed_before: Sequence[np.ndarray] | None = None,
+) -> RobotModel:
+    """Compose a URDF-style joint table into PoE form.
+
+    Joint i's frame at home is T_base_i = T_base_{i−1} · origin_i; its space screw axis is
+    ω = R_base_i · axis, v = −ω × p_base_i for revolute joints, and v = R_base_i · axis, ω = 0
+    for prismatic ones. ``fixed_before[i]`` is an extra fixed transform before joint i (from
+    folded URDF fixed joints); ``T_last_flange`` places the flange in the last joint frame.
+    """
+    if not joints:
+        raise ModelError(f"{name}: the chain has no moving joint")
+    T = np.eye(4)
+    S, Mj = [], []
+    for i, j in enumerate(joints):
+        if j.type not in JOINT_TYPES:
+            raise ModelError(f"{name}: joint {j.name!r} has type {j.type!r}; supported: {JOINT_TYPES} (+ fixed)")
+        if fixed_before is not None:
+            T = T @ fixed_before[i]
+        T = T @ _origin(j.xyz, j.rpy)
+        axis = np.asarray(j.axis, float)
+        na = np.linalg.norm(axis)
+        if not np.isfinite(na) or na < 1e-12:
+            raise ModelError(f"{name}: joint {j.name!r} has a zero or invalid axis {j.axis}")
+        a_base = T[:3, :3] @ (axis / na)
+        if j.type == "revolute":
+            S.append(np.concatenate([-np.cross(a_base, T[:3, 3]), a_base]))
+        else:
+            S.append(np.concatenate([a_base, np.zeros(3)]))
+        Mj.append(T.copy())
+    M_flange = T @ (np.eye(4) if T_last_flange is None else np.asarray(T_last_flange, float))
+    return RobotModel(
+        name=name,
+        joint_names=tuple(j.name for j in joints),
+        joint_types=tuple(j.type for j in joints),
+        screw_axes=np.array(S),
+        M_joints=np.array(Mj),
+        M_flange=M_flange,
+        q_lower=np.array([j.lower for j in joints], float),
+        q_upper=np.array([j.upper for j in joints], float),
+        qd_max=np.array([j.velocity for j in joints], float),
+        qdd_max=np.array([j.acceleration for j in joints], float),
+        qddd_max=np.array([j.jerk for j in joints], float),
+        capsules=tuple(capsules),
+        base_link=base_link,
+        tip_link=tip_link,
+    )
+
+
+def _floats(text: str | None, n: int, what: str, default: tuple[float, ...]) -> tuple[float, ...]:
+    if text is None:
+        return default
+    parts = text.split()
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ModelError(f"URDF: {what} = {text!r} is not {n} numbers") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ModelError(f"URDF: {what} = {text!r} must be {n} finite numbers")
+    return vals
+
+
+def load_urdf(
+    source: str | Path,
+    base_link: str | None = None,
+    tip_link: str | None = None,
+    default_acceleration: float = 5.0,
+    default_jerk: float = 50.0,
+) -> RobotModel:
+    """Load the serial chain ``base_link → tip_link`` of a URDF (path or XML text).
+
+    Supported joints: revolute, continuous (unlimited revolute), prismatic, fixed (folded into
+    the next joint's origin or into the flange). Without ``base_link`` the URDF's root link is
+    used; without ``tip_link`` the chain must have a single leaf. URDF has no acceleration or
+    jerk limits: ``default_acceleration``/``default_jerk`` fill them.
+
+    Raises:
+        ModelError: malformed XML, missing links, unsupported joint types on the chain, a
+            branching tree without ``tip_link``, or a chain without a moving joint.
+    """
+    text = str(source)
+    name_hint = "urdf"
+    if not text.lstrip().startswith("<"):
+        path = Path(source)
+        if not path.is_file():
+            raise ModelError(f"URDF: no such file {str(path)!r}")
+        text = path.read_text()
+        name_hint = path.stem
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ModelError(f"URDF: malformed XML ({exc})") from None
+    if root.tag != "robot":
+        raise ModelError(f"URDF: root element is <{root.tag}>, expected <robot>")
+    links = [l.get("name") for l in root.findall("link")]
+    if not links:
+        raise ModelError("URDF: no <link> elements")
+    joints_by_child: dict[str, ET.Element] = {}
+    children: dict[str, list[str]] = {l: [] for l in links}
+    for j in root.findall("joint"):
+        jname = j.get("name", "?")
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None:
+            raise ModelError(f"URDF: joint {jname!r} lacks <parent> or <child>")
+        pl, cl = p.get("link"), c.get("link")
+        for l in (pl, cl):
+            if l not in children:
+                raise ModelError(f"URDF: joint {jname!r} refers to missing link {l!r}")
+        joints_by_child[cl] = j
+        children[pl].append(cl)
+    roots = [l for l in links if l not in joints_by_child]
+    if base_link is None:
+        if len(roots) != 1:
+            raise ModelError(f"URDF: expected one root link, found {roots}; pass base_link")
+        base_link = roots[0]
+    if base_link not in children:
+        raise ModelError(f"URDF: base_link {base_link!r} not found; links: {links}")
+    if tip_link is None:
+        leaves, stack = [], [base_link]
+        while stack:
+            l = stack.pop()
+            if children[l]:
+                stack.extend(children[l])
+            else:
+                leaves.append(l)
+        if len(leaves) != 1:
+            raise ModelError(f"URDF: the tree below {base_link!r} branches into leaves {sorted(leaves)}; pass tip_link")
+        tip_link = leaves[0]
+    if tip_link not in children:
+        raise ModelError(f"URDF: tip_link {tip_link!r} not found; links: {links}")
+    chain: list[ET.Element] = []
+    l = tip_link
+    while l != base_link:
+        if l not in joints_by_child:
+            raise ModelError(f"URDF: tip_link {tip_link!r} is not below base_link {base_link!r}")
+        j = joints_by_child[l]
+        chain.append(j)
+        l = j.find("parent").get("link")
+    chain.reverse()
+
+    specs: list[JointSpec] = []
+    fixed: list[np.ndarray] = []
+    pending = np.eye(4)
+    for j in chain:
+        jname, jtype = j.get("name", "?"), j.get("type")
+        o = j.find("origin")
+        xyz = _floats(None if o is None else o.get("xyz"), 3, f"joint {jname!r} origin xyz", (0.0, 0.0, 0.0))
+        rpy = _floats(None if o is None else o.get("rpy"), 3, f"joint {jname!r} origin rpy", (0.0, 0.0, 0.0))
+        if jtype == "fixed":
+            pending = pending @ _origin(xyz, rpy)
+            continue
+        if jtype not in ("revolute", "continuous", "prismatic"):
+            raise ModelError(
+                f"URDF: joint {jname!r} has unsupported type {jtype!r}; supported on the chain: revolute, continuous, prismatic, fixed"
+            )
+        ax = j.find("axis")
+        axis = _floats(None if ax is None else ax.get("xyz"), 3, f"joint {jname!r} axis", (1.0, 0.0, 0.0))
+        lim = j.find("limit")
+        if jtype == "continuous":
+            lo, hi = -math.inf, math.inf
+        else:
+            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
+                raise ModelError(f"URDF: joint {jname!r} ({jtype}) needs <limit lower=.. upper=..>")
+            lo, hi = float(lim.get("lower")), float(lim.get("upper"))
+        vel = float(lim.get("velocity", "0")) if lim is not None else 0.0
+        if not vel > 0:
+            vel = 2.0 if jtype != "prismatic" else 0.5
+        specs.append(
+            JointSpec(jname, "prismatic" if jtype == "prismatic" else "revolute", xyz, rpy, axis, lo, hi, vel, default_acceleration, default_jerk)
+        )
+        fixed.append(pending)
+        pending = np.eye(4)
+    if not specs:
+        raise ModelError(f"URDF: the chain {base_link!r} → {tip_link!r} has no moving joint")
+    model_name = root.get("name") or name_hint
+    return chain_model(model_name, specs, T_last_flange=pending, base_link=base_link, tip_link=tip_link, fixed_before=fixed)
