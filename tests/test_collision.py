@@ -1,0 +1,248 @@
+"""Collision model vs coal (GJK/EPA) on the same shapes.
+
+MuJoCo's mj_geomDistance was tried first as the oracle: it reports positive distances for
+capsules that pass right through a box, so coal is the reference here. For separated shapes
+both define the same number (the Euclidean gap); for penetrating ones labarm reports the
+depth of the segment's deepest point minus the radius, whose magnitude is at most coal's
+EPA penetration depth, so there the test checks the sign and that bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from labarm import lie
+from labarm.collision import (
+    Box,
+    CollisionChecker,
+    Cylinder,
+    HalfSpace,
+    Scene,
+    Sphere,
+    capsule_primitive_distance,
+    segment_segment_distance,
+)
+from labarm.errors import InputError
+
+coal = pytest.importorskip("coal")
+
+
+def _tf(R, p):
+    return coal.Transform3s(np.asarray(R, float), np.asarray(p, float))
+
+
+def coal_shape(prim):
+    """(geometry, transform) of a labarm primitive in coal."""
+    if isinstance(prim, Sphere):
+        return coal.Sphere(prim.radius), _tf(np.eye(3), prim.center)
+    if isinstance(prim, Box):
+        h = prim.half_extents
+        return coal.Box(*(2 * h)), _tf(prim.T_base_box[:3, :3], prim.T_base_box[:3, 3])
+    if isinstance(prim, Cylinder):
+        return coal.Cylinder(prim.radius, 2 * prim.half_length), _tf(prim.T_base_cyl[:3, :3], prim.T_base_cyl[:3, 3])
+    return coal.Halfspace(prim.normal, prim.offset), _tf(np.eye(3), np.zeros(3))
+
+
+def coal_capsule(a, b, r):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    L = np.linalg.norm(b - a)
+    z = (b - a) / L
+    x = np.cross([0.0, 0.0, 1.0], z)
+    s = np.linalg.norm(x)
+    R = lie.so3_exp(x / s * np.arctan2(s, z[2])) if s > 1e-12 else (np.eye(3) if z[2] > 0 else lie.rot_x(np.pi))
+    return coal.Capsule(r, L), _tf(R, 0.5 * (a + b))
+
+
+def coal_distance(g1, g2) -> float:
+    """coal's signed distance: separation distance, or minus the (EPA) penetration depth."""
+    return coal.distance(g1[0], g1[1], g2[0], g2[1], coal.DistanceRequest(), coal.DistanceResult())
+
+
+class CoalOracle:
+    """The same capsules (posed by labarm's FK) and primitives in coal (GJK/EPA)."""
+
+    def __init__(self, robot, scene):
+        self.robot = robot
+        self.scene = [coal_shape(o) for o in scene.obstacles]
+
+    def distances(self, q, pairs):
+        F = self.robot.link_frames(q)
+        caps = []
+        for c in self.robot.capsules:
+            A = F[c.frame, :3, :3] @ c.a + F[c.frame, :3, 3]
+            B = F[c.frame, :3, :3] @ c.b + F[c.frame, :3, 3]
+            caps.append(coal_capsule(A, B, c.radius))
+        env = [coal_distance(o, caps[i]) for i, c in enumerate(self.robot.capsules) if c.frame != 0 for o in self.scene]
+        slf = [coal_distance(caps[i], caps[j]) for i, j in pairs]
+        return np.array(env), np.array(slf)
+
+
+def lab_scene() -> Scene:
+    T_cyl = lie.make_transform(lie.rot_x(0.4), [0.45, -0.35, 0.55])
+    T_box = lie.make_transform(lie.rot_z(0.3) @ lie.rot_y(0.2), [0.55, 0.3, 0.45])
+    return Scene(
+        (
+            HalfSpace((0, 0, 1), -0.25, "floor"),
+            Box.axis_aligned((0.75, 0.0, 0.05), (0.5, 1.2, 0.1), "bench"),
+            Box(T_box, (0.08, 0.15, 0.04), "book"),
+            Sphere((0.3, 0.45, 0.8), 0.12, "ball"),
+            Cylinder(T_cyl, 0.06, 0.15, "bottle"),
+        ),
+        "lab",
+    )
+
+
+def test_checker_matches_mujoco_on_random_configurations(iiwa_hand_e):
+    rng = np.random.default_rng(7)
+    scene = lab_scene()
+    checker = CollisionChecker(iiwa_hand_e, scene)
+    oracle = CoalOracle(iiwa_hand_e, scene)
+    Q = iiwa_hand_e.random_q(rng, 200)
+    ours = checker.clearance(Q)
+    valid = checker.is_valid(Q)
+    n_pen = 0
+    for k, q in enumerate(Q):
+        env, slf = oracle.distances(q, checker.pairs)
+        ref = min(env.min(), slf.min())
+        if ref > 1e-6:
+            assert ours[k] == pytest.approx(ref, abs=2e-6), k
+            assert valid[k]
+        else:
+            n_pen += 1
+            assert ref - 1e-6 <= ours[k] < 1e-6
+            assert not valid[k]
+    assert 20 < n_pen < 180  # the sample exercises both verdicts
+
+
+@pytest.mark.parametrize("kind", ["sphere", "box", "cylinder", "halfspace"])
+def test_primitive_distance_matches_coal(kind):
+    rng = np.random.default_rng({"sphere": 1, "box": 2, "cylinder": 3, "halfspace": 4}[kind])
+    for _ in range(150):
+        T = lie.make_transform(lie.so3_exp(rng.normal(size=3)), rng.uniform(-0.2, 0.2, 3))
+        if kind == "sphere":
+            prim = Sphere(T[:3, 3], rng.uniform(0.05, 0.3))
+        elif kind == "box":
+            prim = Box(T, rng.uniform(0.03, 0.3, 3))
+        elif kind == "cylinder":
+            prim = Cylinder(T, rng.uniform(0.03, 0.2), rng.uniform(0.03, 0.3))
+        else:
+            prim = HalfSpace(rng.normal(size=3), rng.uniform(-0.2, 0.2))
+        a, b = rng.uniform(-0.6, 0.6, 3), rng.uniform(-0.6, 0.6, 3)
+        r = rng.uniform(0.01, 0.1)
+        ref = coal_distance(coal_shape(prim), coal_capsule(a, b, r))
+        ours = capsule_primitive_distance(a, b, r, prim)
+        if ref > 0 or kind in ("sphere", "halfspace"):
+            assert ours == pytest.approx(ref, abs=2e-6)
+        else:
+            assert ref - 1e-6 <= ours <= 1e-9
+
+
+def test_segment_distance_matches_dense_sampling():
+    rng = np.random.default_rng(3)
+    s = np.linspace(0, 1, 401)
+    for _ in range(100):
+        p1, q1, p2, q2 = rng.normal(size=(4, 3))
+        if rng.random() < 0.2:  # near-parallel segments
+            q2 = p2 + (q1 - p1) * rng.uniform(0.5, 2) + 1e-7 * rng.normal(size=3)
+        P = p1 + s[:, None] * (q1 - p1)
+        Q = p2 + s[:, None] * (q2 - p2)
+        brute = np.linalg.norm(P[:, None] - Q[None], axis=-1).min()
+        d = segment_segment_distance(p1, q1, p2, q2)
+        assert d <= brute + 1e-7  # sub-micron: near-parallel pairs lose digits
+        assert d == pytest.approx(brute, abs=5e-3 * max(np.linalg.norm(q1 - p1), np.linalg.norm(q2 - p2)))
+
+
+@given(
+    st.lists(st.floats(-1, 1), min_size=6, max_size=6),
+    st.lists(st.floats(-0.5, 0.5), min_size=9, max_size=9),
+    st.sampled_from(["sphere", "box", "cylinder", "halfspace"]),
+)
+def test_distance_is_invariant_under_rigid_motion(xi, pts, kind):
+    T = lie.se3_exp(np.array(xi))
+    a, b, c = np.array(pts[:3]), np.array(pts[3:6]), np.array(pts[6:])
+    prim = {
+        "sphere": Sphere(c, 0.1),
+        "box": Box(lie.make_transform(lie.rot_z(0.3), c), (0.1, 0.2, 0.05)),
+        "cylinder": Cylinder(lie.make_transform(lie.rot_x(0.7), c), 0.08, 0.12),
+        "halfspace": HalfSpace(c + np.array([0, 0, 1.0]), 0.05),
+    }[kind]
+    d0 = capsule_primitive_distance(a, b, 0.03, prim)
+    d1 = capsule_primitive_distance(lie.transform_points(T, a), lie.transform_points(T, b), 0.03, prim.transformed(T))
+    assert d1 == pytest.approx(d0, abs=1e-7)
+
+
+def test_validity_combines_limits_margin_and_early_exit(iiwa_hand_e):
+    rng = np.random.default_rng(11)
+    scene = lab_scene()
+    Q = iiwa_hand_e.random_q(rng, 2000)
+    Q[:50, 3] = iiwa_hand_e.q_upper[3] + 0.01  # outside the limits
+    for margin in (0.0, 0.03):
+        ch = CollisionChecker(iiwa_hand_e, scene, margin_m=margin)
+        d = ch.clearance(Q)
+        expected = (d > margin) & iiwa_hand_e.within_limits(Q)
+        assert np.array_equal(ch.is_valid(Q), expected)
+        assert np.array_equal(ch.in_collision(Q), d <= margin)
+        assert not ch.is_valid(Q[:50]).any()
+    assert ch.is_valid(Q[100]) == bool(expected[100])  # scalar form
+    assert isinstance(ch.clearance(Q[0]), float)
+    assert ch.clearance(Q.reshape(40, 50, 7)).shape == (40, 50)
+
+
+def test_self_collision_detects_folded_arm(iiwa_hand_e):
+    ch = CollisionChecker(iiwa_hand_e, Scene(()))
+    home = np.zeros(7)
+    assert ch.is_valid(home)
+    folded = np.array([0.0, 0.0, 0.0, 2.05, 0.0, 2.05, 0.0])  # elbow and wrist fold the hand onto link 2/3
+    assert ch.clearance(folded) < 0
+    assert CollisionChecker(iiwa_hand_e, Scene(()), self_collision=False).clearance(folded) == np.inf
+
+
+def test_bad_input_raises(iiwa_hand_e):
+    with pytest.raises(InputError, match="radius"):
+        Sphere((0, 0, 0), -1)
+    with pytest.raises(InputError, match="half_extents"):
+        Box(np.eye(4), (0.1, 0.0, 0.1))
+    with pytest.raises(InputError, match="rigid"):
+        Box(np.ones((4, 4)), (0.1, 0.1, 0.1))
+    with pytest.raises(InputError, match="normal"):
+        HalfSpace((0, 0, 0), 1.0)
+    with pytest.raises(InputError, match="allowed"):
+        Scene(("not a primitive",))
+    ch = CollisionChecker(iiwa_hand_e, Scene(()))
+    with pytest.raises(InputError, match="7"):
+        ch.is_valid(np.zeros(6))
+    with pytest.raises(InputError, match="NaN"):
+        ch.clearance(np.full(7, np.nan))
+    with pytest.raises(InputError, match="no obstacle"):
+        lab_scene().without("table")
+    with pytest.raises(InputError, match="margin_m"):
+        CollisionChecker(iiwa_hand_e, Scene(()), margin_m=float("nan"))
+
+
+def test_scene_from_default_scenario_is_in_the_base_frame(iiwa_hand_e):
+    from labarm.collision import scene_from_scenario
+    from labarm.scenario import default_scenario
+
+    sc = default_scenario()
+    scene = scene_from_scenario(sc)
+    assert set(scene.names) == {p.name for p in sc.primitives()} | {"floor"}
+    T_world_base = sc.T_world_base
+    bench = next(o for o in scene.obstacles if o.name == "bench")
+    bench_world = next(p for p in sc.primitives() if p.name == "bench")
+    np.testing.assert_allclose(T_world_base @ bench.T_base_box, bench_world.T_world, atol=1e-12)
+    np.testing.assert_allclose(2 * bench.half_extents, bench_world.size)
+    floor = next(o for o in scene.obstacles if o.name == "floor")
+    assert floor.offset == pytest.approx(-T_world_base[2, 3])  # world z = 0 seen from the base
+    # verdicts agree with coal on random configurations of the scenario's scene
+    ch = CollisionChecker(iiwa_hand_e, scene)
+    oracle = CoalOracle(iiwa_hand_e, scene)
+    Q = iiwa_hand_e.random_q(np.random.default_rng(5), 60)
+    for q, d in zip(Q, ch.clearance(Q)):
+        env, slf = oracle.distances(q, ch.pairs)
+        ref = min(env.min(), slf.min())
+        assert (d > 1e-6) == (ref > 1e-6)
+    without = scene_from_scenario(sc, include_objects=False, floor=False, exclude=("bench",))
+    assert "bench" not in without.names and "book" not in without.names and "floor" not in without.names
+    with pytest.raises(InputError, match="no primitive"):
+        scene_from_scenario(sc, exclude=("nope",))
