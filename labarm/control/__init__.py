@@ -1,0 +1,45 @@
+"""Closed-loop control: PBVS with the DLS step, a watchdog, and the loop over Protocols.
+
+``labarm.control`` never imports the simulator: it drives anything that implements
+:class:`Camera`, :class:`Robot` and :class:`PoseSource` (see ``docs/control.md``).
+"""
+
+from labarm.control.kinematic import KinematicRobot
+from labarm.control.loop import LoopConfig, LoopResult, TrajectoryResult, follow_trajectory, run_servo
+from labarm.control.protocols import Camera, CameraFrame, CameraMount, JointState, PoseMeasurement, PoseSource, Recorder, Robot
+from labarm.control.servo import PBVSServo, ServoConfig, ServoStep, limit_joint_velocity, smooth_joint_velocity, pbvs_twist, point_twist, saturate_twist
+from labarm.control.target import TargetFilter, TargetFilterConfig
+from labarm.control.watchdog import HOLDING, SEARCHING, TRACKING, Watchdog, WatchdogConfig, smoothstep
+
+__all__ = [
+    "Camera",
+    "CameraFrame",
+    "CameraMount",
+    "JointState",
+    "PoseMeasurement",
+    "PoseSource",
+    "Recorder",
+    "Robot",
+    "KinematicRobot",
+    "PBVSServo",
+    "ServoConfig",
+    "ServoStep",
+    "limit_joint_velocity",
+    "smooth_joint_velocity",
+    "pbvs_twist",
+    "point_twist",
+    "saturate_twist",
+    "TargetFilter",
+    "TargetFilterConfig",
+    "Watchdog",
+    "WatchdogConfig",
+    "smoothstep",
+    "SEARCHING",
+    "TRACKING",
+    "HOLDING",
+    "LoopConfig",
+    "LoopResult",
+    "TrajectoryResult",
+    "follow_trajectory",
+    "run_servo",
+]

@@ -1,0 +1,336 @@
+"""Position-based visual servoing (PBVS) with the DLS differential step.
+
+The law (the paper's tracking phase, §4: "DLS-based visual servoing that resolves incremental
+pose errors in real time without global re-planning"):
+
+1. desired tool pose from the target estimate and the grasp offset:
+   T_base_tcp* = T_base_obj · T_obj_tcp;
+2. 6-D error in base-aligned axes, e = (p* − p, log(R* Rᵀ)) (:func:`labarm.lie.pose_error`,
+   the paper's eq. 24/47 with the SO(3) log instead of Euler differences);
+3. twist V = V_ff + K e with K = diag(k_v I, k_ω I) and V_ff the target's own velocity
+   carried to the tool point (feed-forward: a target moving at constant speed is followed
+   without steady lag), saturated at v_max / ω_max and rate-limited (Cartesian acceleration);
+4. joint velocity q̇ = ``ik.differential_step(robot, q, V, dt)`` (DLS, eq. 41–46, with
+   null-space posture and limits);
+5. joint-space guard: velocity limits (uniform scaling), braking distance to the position
+   limits (|q̇_i| ≤ √(2 a_i d_i)), acceleration limits (uniform scaling of Δq̇), so the
+   command is always feasible, also when the target runs out of reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from labarm import lie
+from labarm._validate import check_q, check_rigid
+from labarm.errors import InputError
+from labarm.robot import RobotModel
+
+__all__ = [
+    "ServoConfig",
+    "ServoStep",
+    "PBVSServo",
+    "pbvs_twist",
+    "point_twist",
+    "limit_joint_velocity",
+    "smooth_joint_velocity",
+    "saturate_twist",
+]
+
+StepFn = Callable[..., np.ndarray]
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """Gains and limits of the servo (SI units).
+
+    kp_lin_1_s, kp_ang_1_s: proportional gains on position [m → m/s] and rotation [rad → rad/s].
+    v_max_m_s, w_max_rad_s: twist saturation.
+    a_max_m_s2, alpha_max_rad_s2: Cartesian rate limit of the commanded twist.
+    feedforward: add the target's velocity (from the target filter).
+    qd_fraction, qdd_fraction: fraction of the robot's joint velocity/acceleration limits used.
+    joint_margin_rad: keep-out band inside the position limits (braking stops before it).
+    nullspace_gain: posture gain passed to the differential step (toward ``q_rest``).
+    damping: DLS damping passed to the differential step (None: the solver's default).
+    reference_hz: natural frequency of the critically damped second-order filter that turns
+        the target stream into a C¹ reference (0 = use the target directly).
+    smoothing_s: time constant of the jerk-limited first-order filter on q̇ (0 = off).
+    qddd_fraction: fraction of the robot's jerk limits used by that filter.
+    """
+
+    kp_lin_1_s: float = 3.0
+    kp_ang_1_s: float = 3.0
+    v_max_m_s: float = 0.25
+    w_max_rad_s: float = 1.0
+    a_max_m_s2: float = 1.0
+    alpha_max_rad_s2: float = 4.0
+    feedforward: bool = True
+    qd_fraction: float = 0.9
+    qdd_fraction: float = 0.9
+    joint_margin_rad: float = math.radians(2.0)
+    nullspace_gain: float = 0.5
+    damping: float | None = None
+    smoothing_s: float = 0.03
+    reference_hz: float = 2.0
+    qddd_fraction: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp_lin_1_s", "kp_ang_1_s", "v_max_m_s", "w_max_rad_s", "a_max_m_s2", "alpha_max_rad_s2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"ServoConfig.{name}: expected a finite value > 0, got {v}")
+        for name in ("qd_fraction", "qdd_fraction"):
+            v = getattr(self, name)
+            if not 0 < v <= 1:
+                raise InputError(f"ServoConfig.{name}: expected 0 < value <= 1, got {v}")
+        if not 0 <= self.joint_margin_rad < 0.5:
+            raise InputError(f"ServoConfig.joint_margin_rad: expected 0 <= margin < 0.5 rad, got {self.joint_margin_rad}")
+        if not (math.isfinite(self.smoothing_s) and self.smoothing_s >= 0):
+            raise InputError(f"ServoConfig.smoothing_s: expected >= 0, got {self.smoothing_s}")
+        if not (math.isfinite(self.reference_hz) and self.reference_hz >= 0):
+            raise InputError(f"ServoConfig.reference_hz: expected >= 0, got {self.reference_hz}")
+        if not 0 < self.qddd_fraction <= 1:
+            raise InputError(f"ServoConfig.qddd_fraction: expected 0 < value <= 1, got {self.qddd_fraction}")
+        if not self.nullspace_gain >= 0:
+            raise InputError(f"ServoConfig.nullspace_gain: expected >= 0, got {self.nullspace_gain}")
+
+
+@dataclass(frozen=True)
+class ServoStep:
+    """One servo cycle: the joint velocity (n,) [rad/s] and next position set-point (n,) [rad],
+    the commanded twist (6,) (v [m/s], ω [rad/s]) and the pose error (6,) (m, rad) it acted on."""
+
+    qd: np.ndarray
+    q_next: np.ndarray
+    twist: np.ndarray
+    error: np.ndarray
+
+
+def point_twist(twist_obj, p_obj, p_point) -> np.ndarray:
+    """Twist (6,) of a point rigidly attached to a body: v_point = v_obj + ω × (p_point − p_obj).
+
+    ``twist_obj`` = (v of the body origin, ω), base-aligned; positions (3,) in the base frame."""
+    t = np.asarray(twist_obj, float)
+    w = t[3:]
+    return np.concatenate([t[:3] + np.cross(w, np.asarray(p_point, float) - np.asarray(p_obj, float)), w])
+
+
+def pbvs_twist(T_base_tcp, T_base_tcp_des, twist_ff, kp_lin_1_s: float, kp_ang_1_s: float):
+    """(twist (6,), error (6,)): V = V_ff + diag(k_v, k_ω) e with e = pose_error(T, T*)."""
+    e = lie.pose_error(T_base_tcp, T_base_tcp_des)
+    V = np.asarray(twist_ff, float).copy()
+    V[:3] += kp_lin_1_s * e[:3]
+    V[3:] += kp_ang_1_s * e[3:]
+    return V, e
+
+
+def saturate_twist(V, v_max: float, w_max: float) -> np.ndarray:
+    """Scale the linear and angular parts of V (6,) down to norms ≤ v_max, w_max."""
+    V = np.array(V, float)
+    nv, nw = np.linalg.norm(V[:3]), np.linalg.norm(V[3:])
+    if nv > v_max:
+        V[:3] *= v_max / nv
+    if nw > w_max:
+        V[3:] *= w_max / nw
+    return V
+
+
+def limit_joint_velocity(
+    robot: RobotModel,
+    q,
+    qd_des,
+    qd_prev,
+    dt_s: float,
+    qd_fraction: float = 0.9,
+    qdd_fraction: float = 0.9,
+    margin_rad: float = math.radians(2.0),
+) -> np.ndarray:
+    """Make a joint velocity command (n,) feasible for one period ``dt_s``.
+
+    In order: velocity limits by uniform scaling (direction kept); per joint, the speed
+    toward a position limit is capped by the braking distance √(2 a d) (a = the joint's
+    acceleration limit, d = distance to the limit minus ``margin_rad``), so the arm can
+    always stop before the limit; the change from ``qd_prev`` is scaled uniformly to the
+    acceleration limits.
+    """
+    n = robot.dof
+    q = check_q("q", q, n)
+    qd = check_q("qd_des", qd_des, n).copy()
+    qd_prev = check_q("qd_prev", qd_prev, n)
+    if not (math.isfinite(dt_s) and dt_s > 0):
+        raise InputError(f"dt_s: expected a finite value > 0, got {dt_s}")
+    vmax = qd_fraction * robot.qd_max
+    amax = qdd_fraction * robot.qdd_max
+    s = np.max(np.abs(qd) / vmax)
+    if s > 1.0:
+        qd /= s
+    # braking distance: reachable stop before q_upper − margin / after q_lower + margin;
+    # the −a·dt term accounts for one period of travel before braking starts
+    d_up = np.maximum(robot.q_upper - margin_rad - q, 0.0)
+    d_lo = np.maximum(q - (robot.q_lower + margin_rad), 0.0)
+    v_up = np.maximum(np.sqrt(2.0 * amax * d_up + (amax * dt_s) ** 2) - amax * dt_s, 0.0)
+    v_lo = np.maximum(np.sqrt(2.0 * amax * d_lo + (amax * dt_s) ** 2) - amax * dt_s, 0.0)
+    qd = np.clip(qd, -v_lo, v_up)
+    dqd = qd - qd_prev
+    s = np.max(np.abs(dqd) / (amax * dt_s))
+    if s > 1.0:
+        qd = qd_prev + dqd / s
+    return qd
+
+
+def smooth_joint_velocity(qd_des, qd_prev, qdd_prev, dt_s: float, tau_s: float, qdd_max, qddd_max):
+    """(q̇, q̈): a first-order approach of q̇ to ``qd_des`` with time constant ``tau_s`` whose
+    acceleration changes by at most ``qddd_max·dt`` per period (uniform scaling) and stays
+    within ``qdd_max``: q̈* = (q̇* − q̇)/τ, q̈ = q̈_prev + sat(q̈* − q̈_prev), q̇ = q̇_prev + q̈ dt.
+
+    Near the target velocity q̈* → 0, so the jerk limit does not make it overshoot much."""
+    qd_des = np.asarray(qd_des, float)
+    qd_prev = np.asarray(qd_prev, float)
+    qdd_prev = np.asarray(qdd_prev, float)
+    if tau_s <= 0:
+        qd = qd_des
+        return qd, (qd - qd_prev) / dt_s
+    qdd_star = (qd_des - qd_prev) / max(tau_s, dt_s)
+    s = np.max(np.abs(qdd_star) / qdd_max)
+    if s > 1.0:
+        qdd_star = qdd_star / s
+    dqdd = qdd_star - qdd_prev
+    s = np.max(np.abs(dqdd) / (np.asarray(qddd_max, float) * dt_s))
+    if s > 1.0:
+        dqdd = dqdd / s
+    qdd = qdd_prev + dqdd
+    return qd_prev + qdd * dt_s, qdd
+
+
+def _default_step_fn() -> StepFn:
+    from labarm import ik  # lazy: control depends on ik only when servoing
+
+    return ik.differential_step
+
+
+class PBVSServo:
+    """Stateful PBVS controller for one target offset ``T_obj_tcp``.
+
+    State: the previous joint velocity and twist (for the acceleration limits) and the rest
+    posture for the null-space term. ``step`` is called every control period with the
+    target pose predicted for that instant; ``brake`` decelerates to a stop.
+
+    Args:
+        robot: the arm model (end effector = the TCP).
+        T_obj_tcp: desired tool pose in the object frame (4, 4), e.g. 15 cm in front of the
+            face, tool z into it.
+        config: gains and limits.
+        step_fn: the differential IK step, ``step_fn(robot, q, twist, dt_s, **options)`` →
+            q̇ (n,); default ``labarm.ik.differential_step``.
+    """
+
+    def __init__(self, robot: RobotModel, T_obj_tcp, config: ServoConfig | None = None, step_fn: StepFn | None = None) -> None:
+        self.robot = robot
+        self.T_obj_tcp = check_rigid("T_obj_tcp", T_obj_tcp).copy()
+        self.config = config or ServoConfig()
+        self._step_fn = step_fn
+        self.q_rest: np.ndarray | None = None
+        self.reset()
+
+    @property
+    def step_fn(self) -> StepFn:
+        if self._step_fn is None:
+            self._step_fn = _default_step_fn()
+        return self._step_fn
+
+    def reset(self, qd0=None, twist0=None, q_rest=None) -> None:
+        """Start from joint velocity ``qd0`` and twist ``twist0`` (hand-over state; default rest)."""
+        n = self.robot.dof
+        self.qd_prev = np.zeros(n) if qd0 is None else check_q("qd0", qd0, n).copy()
+        self.twist_prev = np.zeros(6) if twist0 is None else np.asarray(twist0, float).copy()
+        self.qdd_prev = np.zeros(n)
+        self._ref = None  # (p (3,), R (3, 3), V (6,)) of the smoothed object reference
+        if q_rest is not None:
+            self.q_rest = check_q("q_rest", q_rest, n).copy()
+
+    def _reference(self, T_base_obj, twist_obj, dt_s: float):
+        """Critically damped 2nd-order tracking of the target: ë = −ω² e − 2ω ė on SE(3)
+        (position and rotation vector), with the target's own twist as velocity reference."""
+        wn = 2.0 * math.pi * self.config.reference_hz
+        T = np.asarray(T_base_obj, float)
+        V_t = np.asarray(twist_obj, float)
+        if wn == 0.0:
+            return T, V_t
+        if self._ref is None:
+            self._ref = (T[:3, 3].copy(), T[:3, :3].copy(), V_t.copy())
+            return T, V_t
+        p, R, V = self._ref
+        e = np.concatenate([T[:3, 3] - p, lie.so3_log(T[:3, :3] @ R.T)])
+        a = wn * wn * e + 2.0 * wn * (V_t - V)
+        V = V + a * dt_s
+        p = p + V[:3] * dt_s
+        R = lie.so3_exp(V[3:] * dt_s) @ R
+        self._ref = (p, R, V)
+        return lie.make_transform(R, p), V
+
+    def desired_tcp(self, T_base_obj) -> np.ndarray:
+        """T_base_tcp* = T_base_obj · T_obj_tcp (4, 4)."""
+        return np.asarray(T_base_obj, float) @ self.T_obj_tcp
+
+    def _finish(self, q, qd_des, dt_s, twist, e) -> ServoStep:
+        c = self.config
+        r = self.robot
+        qd_s, _ = smooth_joint_velocity(qd_des, self.qd_prev, self.qdd_prev, dt_s, c.smoothing_s, c.qdd_fraction * r.qdd_max, c.qddd_fraction * r.qddd_max * 1e3)
+        qd = limit_joint_velocity(r, q, qd_s, self.qd_prev, dt_s, c.qd_fraction, c.qdd_fraction, c.joint_margin_rad)
+        q_next = np.clip(q + qd * dt_s, self.robot.q_lower + 0.5 * c.joint_margin_rad, self.robot.q_upper - 0.5 * c.joint_margin_rad)
+        qd = (q_next - q) / dt_s
+        self.qdd_prev = (qd - self.qd_prev) / dt_s
+        self.qd_prev = qd
+        self.twist_prev = twist
+        return ServoStep(qd=qd, q_next=q_next, twist=twist, error=e)
+
+    def step(self, q, T_base_obj, twist_obj, dt_s: float, weight: float = 1.0) -> ServoStep:
+        """One PBVS cycle at joint set-point ``q`` (n,).
+
+        Args:
+            T_base_obj: target pose (4, 4) predicted for this instant.
+            twist_obj: target twist (6,) (v of its origin, ω), base-aligned.
+            dt_s: control period [s].
+            weight: 0…1 blend of the servo twist (the watchdog's hand-over/re-acquisition
+                ramp; 0 = come to rest).
+        """
+        c = self.config
+        q = check_q("q", q, self.robot.dof)
+        T_base_tcp = self.robot.fk(q)
+        T_base_obj, twist_obj = self._reference(T_base_obj, twist_obj, dt_s)
+        T_des = self.desired_tcp(T_base_obj)
+        ff = point_twist(twist_obj, np.asarray(T_base_obj)[:3, 3], T_des[:3, 3]) if c.feedforward else np.zeros(6)
+        V, e = pbvs_twist(T_base_tcp, T_des, ff, c.kp_lin_1_s, c.kp_ang_1_s)
+        V = saturate_twist(float(np.clip(weight, 0.0, 1.0)) * V, c.v_max_m_s, c.w_max_rad_s)
+        # Cartesian rate limit
+        dV = V - self.twist_prev
+        lim = np.array([c.a_max_m_s2] * 3 + [c.alpha_max_rad_s2] * 3) * dt_s
+        nv, nw = np.linalg.norm(dV[:3]), np.linalg.norm(dV[3:])
+        if nv > lim[0]:
+            dV[:3] *= lim[0] / nv
+        if nw > lim[3]:
+            dV[3:] *= lim[3] / nw
+        V = self.twist_prev + dV
+        opts = {"q_rest": self.q_rest, "nullspace_gain": c.nullspace_gain, "qd_max": c.qd_fraction * self.robot.qd_max}
+        if c.damping is not None:
+            opts["damping"] = c.damping
+        qd_des = np.asarray(self.step_fn(self.robot, q, V, dt_s, **opts), float)
+        if qd_des.shape != (self.robot.dof,) or not np.isfinite(qd_des).all():
+            qd_des = np.zeros(self.robot.dof)
+        return self._finish(q, qd_des, dt_s, V, e)
+
+    def brake(self, q, dt_s: float) -> ServoStep:
+        """Decelerate toward rest within the acceleration limits (the watchdog's hold)."""
+        q = check_q("q", q, self.robot.dof)
+        c = self.config
+        lim_v = c.a_max_m_s2 * dt_s
+        lim_w = c.alpha_max_rad_s2 * dt_s
+        V = self.twist_prev.copy()
+        nv, nw = np.linalg.norm(V[:3]), np.linalg.norm(V[3:])
+        V[:3] *= max(nv - lim_v, 0.0) / nv if nv > 0 else 0.0
+        V[3:] *= max(nw - lim_w, 0.0) / nw if nw > 0 else 0.0
+        return self._finish(q, np.zeros(self.robot.dof), dt_s, V, np.zeros(6))

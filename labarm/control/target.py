@@ -1,0 +1,151 @@
+"""Constant-velocity SE(3) estimate of the target from pose measurements at camera rate.
+
+The servo runs faster than the camera and must not see a step each time a new estimate
+arrives, so the loop keeps an alpha-beta filter on the object pose (position and rotation
+vector about the prediction, i.e. on SE(3), never on Euler angles):
+
+    predict:  p⁻ = p + v Δt,          R⁻ = exp([ω] Δt) R
+    innovate: r_p = p_m − p⁻,         r_R = log(R_m R⁻ᵀ)
+    correct:  p = p⁻ + α r_p,         R = exp([α_R r_R]) R⁻
+              v = v + (β / Δt) r_p,   ω = ω + (β_R / Δt) r_R
+
+A constant-velocity target is tracked without lag (the alpha-beta filter is type 2), and
+measurement noise is attenuated. Innovations above a gate are outliers (a wrong homography)
+unless two successive gated measurements agree with each other, which means the target
+really jumped (e.g. it moved while occluded): then the filter restarts there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from labarm import lie
+from labarm._validate import check_rigid
+from labarm.errors import InputError
+
+__all__ = ["TargetFilterConfig", "TargetFilter"]
+
+
+@dataclass(frozen=True)
+class TargetFilterConfig:
+    """Tunables of :class:`TargetFilter`.
+
+    alpha, beta: position/velocity correction gains (0 < α ≤ 1, 0 ≤ β < 4 − 2α).
+    alpha_rot, beta_rot: the same for the orientation (rotation estimates of a planar target
+        are noisier, and a 15 cm stand-off turns 1° of rotation noise into 2.6 mm at the tool).
+    gate_m, gate_rad: innovation above which a measurement is an outlier.
+    max_speed_m_s, max_rate_rad_s: clamp of the estimated target velocity.
+    """
+
+    alpha: float = 0.7
+    beta: float = 0.45
+    alpha_rot: float = 0.3
+    beta_rot: float = 0.04
+    gate_m: float = 0.04
+    gate_rad: float = 0.25
+    max_speed_m_s: float = 0.3
+    max_rate_rad_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for a, b in (("alpha", "beta"), ("alpha_rot", "beta_rot")):
+            va, vb = getattr(self, a), getattr(self, b)
+            if not 0.0 < va <= 1.0:
+                raise InputError(f"{a}: expected 0 < {a} <= 1, got {va}")
+            if not 0.0 <= vb < 4.0 - 2.0 * va:
+                raise InputError(f"{b}: expected 0 <= {b} < 4 - 2 {a} = {4 - 2 * va}, got {vb}")
+        for name in ("gate_m", "gate_rad", "max_speed_m_s", "max_rate_rad_s"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name}: expected > 0, got {getattr(self, name)}")
+
+
+class TargetFilter:
+    """Alpha-beta filter of a rigid target's pose in the robot base frame."""
+
+    def __init__(self, config: TargetFilterConfig | None = None) -> None:
+        self.config = config or TargetFilterConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the target (the next measurement initialises it)."""
+        self._p = None
+        self._R = None
+        self._v = np.zeros(3)
+        self._w = np.zeros(3)
+        self._t = None
+        self._pending = None  # a gated measurement (T, t) waiting for confirmation
+        self.n_rejected = 0
+
+    @property
+    def initialized(self) -> bool:
+        return self._p is not None
+
+    @property
+    def t_s(self) -> float | None:
+        """Time of the last accepted measurement [s]."""
+        return self._t
+
+    def _predict(self, t_s: float):
+        dt = t_s - self._t
+        return self._p + self._v * dt, lie.so3_exp(self._w * dt) @ self._R
+
+    def update(self, T_base_obj, t_s: float) -> bool:
+        """Fuse one measurement (4, 4) taken at ``t_s``; True when accepted, False if gated out."""
+        T = check_rigid("T_base_obj", T_base_obj, atol=1e-4)
+        p_m, R_m = T[:3, 3].copy(), lie.project_to_so3(T[:3, :3])
+        cfg = self.config
+        if self._p is None:
+            self._p, self._R, self._t = p_m, R_m, float(t_s)
+            self._v[:] = 0.0
+            self._w[:] = 0.0
+            return True
+        dt = float(t_s) - self._t
+        if dt <= 0.0:
+            return False  # stale or duplicate measurement
+        p_pred, R_pred = self._predict(t_s)
+        r_p = p_m - p_pred
+        r_R = lie.so3_log(R_m @ R_pred.T)
+        if np.linalg.norm(r_p) > cfg.gate_m or np.linalg.norm(r_R) > cfg.gate_rad:
+            pend = self._pending
+            self._pending = (p_m, R_m, float(t_s))
+            if pend is not None and float(t_s) - pend[2] < 1.0:
+                dp = np.linalg.norm(p_m - pend[0])
+                dr = lie.rotation_distance(R_m, pend[1])
+                span = float(t_s) - pend[2]
+                if dp <= cfg.gate_m + cfg.max_speed_m_s * span and dr <= cfg.gate_rad + cfg.max_rate_rad_s * span:
+                    # two consistent measurements far from the prediction: the target moved; restart
+                    self._p, self._R, self._t = p_m, R_m, float(t_s)
+                    self._v = np.clip((p_m - pend[0]) / max(span, 1e-3), -cfg.max_speed_m_s, cfg.max_speed_m_s)
+                    self._w[:] = 0.0
+                    self._pending = None
+                    return True
+            self.n_rejected += 1
+            return False
+        self._pending = None
+        self._p = p_pred + cfg.alpha * r_p
+        self._R = lie.so3_exp(cfg.alpha_rot * r_R) @ R_pred
+        self._v = self._v + (cfg.beta / dt) * r_p
+        self._w = self._w + (cfg.beta_rot / dt) * r_R
+        sp = np.linalg.norm(self._v)
+        if sp > cfg.max_speed_m_s:
+            self._v *= cfg.max_speed_m_s / sp
+        rt = np.linalg.norm(self._w)
+        if rt > cfg.max_rate_rad_s:
+            self._w *= cfg.max_rate_rad_s / rt
+        self._t = float(t_s)
+        return True
+
+    def predict(self, t_s: float, horizon_s: float = 0.5):
+        """(T_base_obj (4, 4), twist (6,) = (v, ω) of the object origin) predicted at ``t_s``.
+
+        Extrapolation is capped at ``horizon_s`` past the last measurement (beyond that the
+        pose is frozen there and the velocity reported as zero)."""
+        if self._p is None:
+            raise InputError("TargetFilter.predict: no measurement yet; call update() first")
+        dt = float(t_s) - self._t
+        if dt > horizon_s:
+            p, R = self._p + self._v * horizon_s, lie.so3_exp(self._w * horizon_s) @ self._R
+            return lie.make_transform(R, p), np.zeros(6)
+        p, R = self._predict(t_s)
+        return lie.make_transform(R, p), np.concatenate([self._v, self._w])

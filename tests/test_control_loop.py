@@ -1,0 +1,215 @@
+"""Closed-loop tests of labarm.control on a kinematic arm with a projective camera model.
+
+Plant: :class:`KinematicRobot` (follows set-points exactly). Sensor: a pinhole wrist camera
+(its pose from the arm's own FK and the T_flange_cam calibration) that projects the four
+corners of a moving planar target, adds Gaussian pixel noise, drops frames or is occluded
+on request; the pose source recovers T_cam_obj from those corners with OpenCV's IPPE PnP.
+So every pose the controller sees went through a real projection and a real estimator;
+ground truth is used only for the assertions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from labarm import lie
+from labarm.control import (
+    HOLDING,
+    TRACKING,
+    CameraFrame,
+    CameraMount,
+    KinematicRobot,
+    LoopConfig,
+    PBVSServo,
+    PoseMeasurement,
+    ServoConfig,
+    run_servo,
+)
+
+Q0 = np.array([0.0, 0.25, 0.0, -1.85, 0.0, -0.5292036732051034, 0.0])  # TCP horizontal, facing +x
+K = np.array([[200.0, 0.0, 160.0], [0.0, 200.0, 120.0], [0.0, 0.0, 1.0]])
+W_PX, H_PX = 320, 240
+SIZE_M = (0.15, 0.21)
+T_OBJ_TCP = lie.make_transform(lie.rot_x(math.pi), np.array([0.0, 0.0, 0.15]))  # 15 cm in front, facing
+# wrist camera 5 cm off the tool axis, 6 cm out from the flange, aimed at the point 15 cm beyond the TCP
+T_FLANGE_CAM = lie.make_transform(lie.rot_x(-math.atan2(0.05, 0.146 + 0.15 - 0.06)), np.array([0.0, -0.05, 0.06]))
+
+
+def corners_obj(size_m=SIZE_M) -> np.ndarray:
+    w, h = size_m
+    return np.array([[-w / 2, h / 2, 0.0], [w / 2, h / 2, 0.0], [w / 2, -h / 2, 0.0], [-w / 2, -h / 2, 0.0]])
+
+
+class ProjectiveCamera:
+    """Projects the target's corners through K from the wrist camera pose at capture time."""
+
+    name = "wrist"
+
+    def __init__(self, robot, mount, target, rng, noise_px=0.3, drop=None, occluded=None):
+        self.robot, self.mount, self.target, self.rng = robot, mount, target, rng
+        self.noise_px, self.drop, self.occluded = noise_px, drop, occluded
+
+    def capture(self):
+        st = self.robot.read()
+        t = st.t_s
+        if self.drop is not None and self.drop(t, self.rng):
+            return None
+        T_cam_obj = lie.inverse(self.mount.T_base_cam(self.robot.model, st.q)) @ self.target(t)
+        P = lie.transform_points(T_cam_obj, corners_obj())
+        corners = None
+        if np.all(P[:, 2] > 0.05) and not (self.occluded is not None and self.occluded(t)):
+            uv = (P @ K.T)[:, :2] / P[:, 2:3]
+            uv = uv + self.rng.normal(0.0, self.noise_px, uv.shape)
+            if np.all((uv >= 0) & (uv < [W_PX, H_PX])):
+                corners = uv
+        return CameraFrame(None, None, t, self.name, {"corners_px": corners})
+
+
+class PnPPoseSource:
+    """Planar pose from four corner pixels (OpenCV IPPE), the estimator's last stage."""
+
+    def __init__(self, fail_at=None):
+        self.fail_at = fail_at
+        self.calls = 0
+
+    def update(self, frame):
+        self.calls += 1
+        if self.fail_at is not None and self.calls in self.fail_at:
+            raise RuntimeError("simulated estimator crash")
+        uv = frame.extras.get("corners_px")
+        if uv is None:
+            return PoseMeasurement(False, reason="target not visible")
+        ok, rvec, tvec = cv2.solvePnP(corners_obj(), uv.astype(np.float64), K, None, flags=cv2.SOLVEPNP_IPPE)
+        if not ok:
+            return PoseMeasurement(False, reason="PnP failed")
+        R, _ = cv2.Rodrigues(rvec)
+        return PoseMeasurement(True, lie.make_transform(R, tvec.ravel()), 1.0)
+
+
+def moving_target(T0, velocity_m_s, t_start, t_stop, ramp_s=0.5):
+    """T0 translated with speed profile: smooth ramp up to ``velocity_m_s`` then constant, stop at t_stop."""
+    v = np.asarray(velocity_m_s, float)
+
+    def dist(t):  # integral of a velocity that ramps over ramp_s (smoothstep) and is constant after
+        def s_int(x):  # ∫0^x smoothstep(u/ramp) du
+            if x <= 0:
+                return 0.0
+            if x >= ramp_s:
+                return ramp_s / 2 + (x - ramp_s)
+            u = x / ramp_s
+            return ramp_s * (u ** 3 - u ** 4 / 2)
+
+        return s_int(t - t_start) - s_int(t - t_stop)
+
+    def T(t):
+        out = T0.copy()
+        out[:3, 3] = T0[:3, 3] + v * dist(t)
+        return out
+
+    return T
+
+
+def setup(iiwa_hand_e, target, rng, **cam_kw):
+    robot = KinematicRobot(iiwa_hand_e, Q0)
+    mount = CameraMount("flange", T_FLANGE_CAM)
+    cam = ProjectiveCamera(robot, mount, target, rng, **cam_kw)
+    servo = PBVSServo(iiwa_hand_e, T_OBJ_TCP, ServoConfig())
+    return robot, mount, cam, servo
+
+
+class Log(list):
+    def __call__(self, ev):
+        self.append(dict(ev))
+
+
+def tracking_errors(model, log, target):
+    ctl = [e for e in log if e["kind"] == "control"]
+    t = np.array([e["t"] for e in ctl])
+    q = np.array([e["q"] for e in ctl])
+    p_tcp = model.fk(q)[:, :3, 3]
+    p_des = np.array([(target(ti) @ T_OBJ_TCP)[:3, 3] for ti in t])
+    return t, q, np.array([e["qd_cmd"] for e in ctl]), np.linalg.norm(p_tcp - p_des, axis=1), ctl
+
+
+def check_feasible(model, q, qd, dt):
+    assert np.all(q >= model.q_lower) and np.all(q <= model.q_upper)
+    assert np.all(np.abs(qd) <= model.qd_max * (1 + 1e-9))
+    qdd = np.diff(qd, axis=0) / dt
+    assert np.all(np.abs(qdd) <= model.qdd_max * (1 + 1e-6))
+
+
+def test_tracks_book_moving_at_5cm_s(iiwa_hand_e, rng):
+    T0 = iiwa_hand_e.fk(Q0) @ lie.inverse(T_OBJ_TCP)
+    target = moving_target(T0, [0.0, 0.05, 0.0], t_start=1.0, t_stop=5.0)  # stops at 5.5 s
+    robot, mount, cam, servo = setup(iiwa_hand_e, target, rng)
+    log = Log()
+    res = run_servo(robot, cam, mount, PnPPoseSource(), servo, 7.0, recorder=log)
+    assert res.status == "completed" and res.n_errors == 0
+    assert res.n_accepted == res.n_frames == 105
+    t, q, qd, err, _ = tracking_errors(iiwa_hand_e, log, target)
+    moving = (t > 1.0) & (t < 5.5)
+    rmse = float(np.sqrt(np.mean(err[moving] ** 2)))
+    assert rmse <= 0.005, rmse
+    # after the target stops only the estimation noise remains (0.3 px → ~1° on 4 corners)
+    assert np.sqrt(np.mean(err[t > 6.5] ** 2)) < 0.004
+    check_feasible(iiwa_hand_e, q, qd, 0.01)
+    # the target moved 0.2 m: the arm followed (not a trivially passing test)
+    assert np.ptp(iiwa_hand_e.fk(q)[:, 1, 3]) > 0.18
+
+
+def test_occlusion_one_second_holds_then_reacquires(iiwa_hand_e, rng):
+    T0 = iiwa_hand_e.fk(Q0) @ lie.inverse(T_OBJ_TCP)
+    target = moving_target(T0, [0.0, 0.05, 0.0], t_start=0.5, t_stop=6.0)
+    occl = lambda t: 2.0 <= t < 3.0  # noqa: E731
+    robot, mount, cam, servo = setup(iiwa_hand_e, target, rng, occluded=occl)
+    log = Log()
+    res = run_servo(robot, cam, mount, PnPPoseSource(), servo, 6.0, recorder=log)
+    assert res.status == "completed"
+    states = [(tt, s) for tt, s, _ in res.transitions]
+    assert [s for _, s in states] == [TRACKING, HOLDING, TRACKING]
+    t_hold, t_back = states[1][0], states[2][0]
+    assert 2.0 < t_hold < 2.0 + 0.3 + 0.1  # watchdog timeout 0.3 s
+    assert 3.0 <= t_back < 3.3
+    t, q, qd, err, ctl = tracking_errors(iiwa_hand_e, log, target)
+    check_feasible(iiwa_hand_e, q, qd, 0.01)
+    # held still during the occlusion (after decelerating)
+    hold = (t > t_hold + 0.5) & (t < 3.0)
+    assert np.abs(qd[hold]).max() < 1e-9
+    # caught up again after re-acquisition
+    assert err[t > 5.0].max() < 0.005
+
+
+def test_dropped_frames_and_crashing_estimator(iiwa_hand_e, rng):
+    T0 = iiwa_hand_e.fk(Q0) @ lie.inverse(T_OBJ_TCP)
+    target = moving_target(T0, [0.0, -0.05, 0.02], t_start=0.5, t_stop=4.0)
+    drop = lambda t, g: g.random() < 0.3  # noqa: E731
+    robot, mount, cam, servo = setup(iiwa_hand_e, target, rng, drop=drop)
+    log = Log()
+    res = run_servo(robot, cam, mount, PnPPoseSource(fail_at={5, 17, 18}), servo, 5.0, recorder=log)
+    assert res.status == "completed"
+    assert res.n_dropped > 10 and res.n_errors == 3
+    t, q, qd, err, _ = tracking_errors(iiwa_hand_e, log, target)
+    check_feasible(iiwa_hand_e, q, qd, 0.01)
+    assert np.sqrt(np.mean(err[(t > 1.0) & (t < 4.0)] ** 2)) < 0.008
+    assert np.sqrt(np.mean(err[t > 4.8] ** 2)) < 0.005
+
+
+def test_target_out_of_reach_stops_smoothly(iiwa_hand_e, rng):
+    T0 = iiwa_hand_e.fk(Q0) @ lie.inverse(T_OBJ_TCP)
+    target = moving_target(T0, [0.0, 0.0, 0.15], t_start=0.5, t_stop=10.0)  # rises 1.4 m: far out of reach
+    robot, mount, cam, servo = setup(iiwa_hand_e, target, rng)
+    log = Log()
+    res = run_servo(robot, cam, mount, PnPPoseSource(), servo, 10.0, recorder=log)
+    assert res.status == "completed" and res.n_errors == 0
+    t, q, qd, err, _ = tracking_errors(iiwa_hand_e, log, target)
+    check_feasible(iiwa_hand_e, q, qd, 0.01)
+    assert robot.n_limit_hits == 0
+    margin = ServoConfig().joint_margin_rad
+    assert np.all(q >= iiwa_hand_e.q_lower + 0.5 * margin - 1e-12) and np.all(q <= iiwa_hand_e.q_upper - 0.5 * margin + 1e-12)
+    assert err[-1] > 0.3  # the target really was out of reach
+    # the arm came to rest at the boundary
+    assert np.abs(qd[t > 9.0]).max() < 0.02
