@@ -59,7 +59,6 @@ class ServoConfig:
     reference_hz: natural frequency of the critically damped second-order filter that turns
         the target stream into a C¹ reference (0 = use the target directly).
     smoothing_s: time constant of the jerk-limited first-order filter on q̇ (0 = off).
-    qddd_fraction: fraction of the robot's jerk limits used by that filter.
     """
 
     kp_lin_1_s: float = 3.0
@@ -76,7 +75,6 @@ class ServoConfig:
     damping: float | None = None
     smoothing_s: float = 0.03
     reference_hz: float = 2.0
-    qddd_fraction: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("kp_lin_1_s", "kp_ang_1_s", "v_max_m_s", "w_max_rad_s", "a_max_m_s2", "alpha_max_rad_s2"):
@@ -93,8 +91,6 @@ class ServoConfig:
             raise InputError(f"ServoConfig.smoothing_s: expected >= 0, got {self.smoothing_s}")
         if not (math.isfinite(self.reference_hz) and self.reference_hz >= 0):
             raise InputError(f"ServoConfig.reference_hz: expected >= 0, got {self.reference_hz}")
-        if not 0 < self.qddd_fraction <= 1:
-            raise InputError(f"ServoConfig.qddd_fraction: expected 0 < value <= 1, got {self.qddd_fraction}")
         if not self.nullspace_gain >= 0:
             raise InputError(f"ServoConfig.nullspace_gain: expected >= 0, got {self.nullspace_gain}")
 
@@ -182,12 +178,15 @@ def limit_joint_velocity(
     return qd
 
 
-def smooth_joint_velocity(qd_des, qd_prev, qdd_prev, dt_s: float, tau_s: float, qdd_max, qddd_max):
-    """(q̇, q̈): a first-order approach of q̇ to ``qd_des`` with time constant ``tau_s`` whose
-    acceleration changes by at most ``qddd_max·dt`` per period (uniform scaling) and stays
-    within ``qdd_max``: q̈* = (q̇* − q̇)/τ, q̈ = q̈_prev + sat(q̈* − q̈_prev), q̇ = q̇_prev + q̈ dt.
+def smooth_joint_velocity(qd_des, qd_prev, qdd_prev, dt_s: float, tau_s: float, qdd_max, qddd_max=None):
+    """(q̇, q̈): a first-order approach of q̇ to ``qd_des`` with time constant ``tau_s``,
+    acceleration within ``qdd_max`` and, when ``qddd_max`` is given, changing by at most
+    ``qddd_max·dt`` per period (uniform scaling): q̈* = (q̇* − q̇)/τ,
+    q̈ = q̈_prev + sat(q̈* − q̈_prev), q̇ = q̇_prev + q̈ dt.
 
-    Near the target velocity q̈* → 0, so the jerk limit does not make it overshoot much."""
+    The servo uses it without the jerk cap: inside the position loop a hard jerk limit at
+    the iiwa's assumed 15–25 rad/s³ turns estimation noise into a limit cycle (measured);
+    the reference filter upstream is what keeps the jerk low."""
     qd_des = np.asarray(qd_des, float)
     qd_prev = np.asarray(qd_prev, float)
     qdd_prev = np.asarray(qdd_prev, float)
@@ -199,9 +198,10 @@ def smooth_joint_velocity(qd_des, qd_prev, qdd_prev, dt_s: float, tau_s: float, 
     if s > 1.0:
         qdd_star = qdd_star / s
     dqdd = qdd_star - qdd_prev
-    s = np.max(np.abs(dqdd) / (np.asarray(qddd_max, float) * dt_s))
-    if s > 1.0:
-        dqdd = dqdd / s
+    if qddd_max is not None:
+        s = np.max(np.abs(dqdd) / (np.asarray(qddd_max, float) * dt_s))
+        if s > 1.0:
+            dqdd = dqdd / s
     qdd = qdd_prev + dqdd
     return qd_prev + qdd * dt_s, qdd
 
@@ -279,7 +279,7 @@ class PBVSServo:
     def _finish(self, q, qd_des, dt_s, twist, e) -> ServoStep:
         c = self.config
         r = self.robot
-        qd_s, _ = smooth_joint_velocity(qd_des, self.qd_prev, self.qdd_prev, dt_s, c.smoothing_s, c.qdd_fraction * r.qdd_max, c.qddd_fraction * r.qddd_max * 1e3)
+        qd_s, _ = smooth_joint_velocity(qd_des, self.qd_prev, self.qdd_prev, dt_s, c.smoothing_s, c.qdd_fraction * r.qdd_max)
         qd = limit_joint_velocity(r, q, qd_s, self.qd_prev, dt_s, c.qd_fraction, c.qdd_fraction, c.joint_margin_rad)
         q_next = np.clip(q + qd * dt_s, self.robot.q_lower + 0.5 * c.joint_margin_rad, self.robot.q_upper - 0.5 * c.joint_margin_rad)
         qd = (q_next - q) / dt_s
