@@ -1,0 +1,396 @@
+"""Pinhole cameras in the OpenCV optical frame, and RGB-D frames from files or a RealSense.
+
+Conventions: the camera frame is OpenCV's optical frame (x right, y down, z forward); pixel
+(u, v) = (0, 0) is the *centre* of the top-left pixel; ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``
+in pixels; distortion coefficients are OpenCV's ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``.
+Depth images are float32 metres along the optical axis (z, not ray length), 0 or NaN where
+the sensor has no measurement.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from labarm._validate import as_float_array, check_finite, check_trailing_shape
+from labarm.errors import InputError
+
+__all__ = [
+    "Intrinsics",
+    "RGBDFrame",
+    "as_camera_matrix",
+    "project",
+    "back_project",
+    "load_rgbd",
+    "save_rgbd",
+    "RealSenseSource",
+]
+
+
+def _positive(name: str, x) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a positive number, got {x!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise InputError(f"{name}: expected a positive finite number, got {x!r}")
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class Intrinsics:
+    """Pinhole intrinsics of an image of ``width`` × ``height`` pixels (OpenCV conventions).
+
+    ``fx, fy, cx, cy`` in pixels; ``dist`` the OpenCV distortion coefficients (0, 4, 5, 8, 12 or 14
+    values; empty means none). ``.K`` is the (3, 3) camera matrix, ``.dist`` a read-only float64
+    array. Equality compares all values.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    dist: np.ndarray = field(default=())
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        for name in ("cx", "cy"):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise InputError(f"{name}: expected a finite number of pixels, got {v!r}") from None
+            if not math.isfinite(v):
+                raise InputError(f"{name}: expected a finite number of pixels, got {v!r}")
+            object.__setattr__(self, name, v)
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, float) and v.is_integer():
+                v = int(v)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v <= 0:
+                raise InputError(f"{name}: expected a positive integer pixel count, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        d = as_float_array("dist", self.dist).ravel()
+        if d.size not in (0, 4, 5, 8, 12, 14):
+            raise InputError(f"dist: expected 0, 4, 5, 8, 12 or 14 OpenCV coefficients, got {d.size}")
+        check_finite("dist", d)
+        d = d.copy()
+        d.flags.writeable = False
+        object.__setattr__(self, "dist", d)
+
+    # -- constructors ---------------------------------------------------------------------
+    @classmethod
+    def from_matrix(cls, K, width: int, height: int, dist=()) -> "Intrinsics":
+        """From a (3, 3) camera matrix."""
+        K = check_finite("K", check_trailing_shape("K", as_float_array("K", K), (3, 3)))
+        if K.shape != (3, 3):
+            raise InputError(f"K: expected shape (3, 3), got {K.shape}")
+        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], width, height, dist)
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, fovy_rad: float) -> "Intrinsics":
+        """Square pixels, principal point at the image centre ((W − 1)/2, (H − 1)/2 in OpenCV's
+        pixel-centre convention), vertical field of view ``fovy_rad`` — the camera MuJoCo and
+        OpenGL render: ``fy = (H / 2) / tan(fovy / 2)``."""
+        fovy = _positive("fovy_rad", fovy_rad)
+        if fovy >= math.pi:
+            raise InputError(f"fovy_rad: expected a field of view in (0, π), got {fovy_rad!r}")
+        h = _positive("height", height)
+        f = 0.5 * h / math.tan(0.5 * fovy)
+        return cls(f, f, (int(width) - 1) / 2.0, (int(height) - 1) / 2.0, width, height)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Intrinsics":
+        """From a mapping with ``fx, fy, cx, cy, width, height[, dist]`` — or an OpenCV/ROS
+        calibration (``camera_matrix``/``K`` as 9 numbers or 3×3 nested lists, or ROS
+        ``{"data": [...]}``; ``distortion_coefficients``/``D``/``dist``/``distortion``;
+        ``image_width``/``image_height``)."""
+        if not isinstance(d, dict):
+            raise InputError(f"intrinsics: expected a mapping, got {type(d).__name__}")
+
+        def unwrap(v):
+            return v["data"] if isinstance(v, dict) and "data" in v else v
+
+        width = d.get("width", d.get("image_width"))
+        height = d.get("height", d.get("image_height"))
+        if width is None or height is None:
+            raise InputError(f"intrinsics: missing 'width'/'height' (or 'image_width'/'image_height'); keys are {sorted(d)}")
+        dist = ()
+        for key in ("dist", "distortion", "distortion_coefficients", "D", "coeffs"):
+            if key in d and d[key] is not None:
+                dist = unwrap(d[key])
+                break
+        if all(k in d for k in ("fx", "fy", "cx", "cy")):
+            return cls(d["fx"], d["fy"], d["cx"], d["cy"], width, height, dist)
+        for key in ("camera_matrix", "K", "k"):
+            if key in d:
+                K = as_float_array(key, unwrap(d[key])).reshape(-1)
+                if K.size != 9:
+                    raise InputError(f"intrinsics: '{key}' must hold 9 numbers (3×3), got {K.size}")
+                return cls.from_matrix(K.reshape(3, 3), width, height, dist)
+        raise InputError(
+            f"intrinsics: expected fx, fy, cx, cy or a camera_matrix/K entry; keys are {sorted(d)}"
+        )
+
+    @classmethod
+    def from_file(cls, path) -> "Intrinsics":
+        """Read a JSON (``.json``) or YAML (``.yaml``/``.yml``) file; see :meth:`from_dict`."""
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"intrinsics file: {str(p)!r} does not exist")
+        text = p.read_text()
+        suffix = p.suffix.lower()
+        try:
+            if suffix == ".json":
+                data = json.loads(text)
+            elif suffix in (".yaml", ".yml"):
+                import yaml
+
+                # OpenCV's FileStorage YAML starts with a %YAML:1.0 directive PyYAML rejects
+                lines = [ln for ln in text.splitlines() if not ln.startswith("%YAML")]
+                text = "\n".join(lines).replace("!!opencv-matrix", "")
+                data = yaml.safe_load(text)
+            else:
+                raise InputError(f"intrinsics file: unknown extension {p.suffix!r}; expected .json, .yaml or .yml")
+        except (json.JSONDecodeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"intrinsics file {str(p)!r}: cannot parse ({exc})") from None
+        except Exception as exc:  # yaml.YAMLError has no common base we can import lazily
+            if type(exc).__module__.startswith("yaml"):
+                raise InputError(f"intrinsics file {str(p)!r}: cannot parse YAML ({exc})") from None
+            raise
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-serializable mapping (round-trips through :meth:`from_dict`)."""
+        return {
+            "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+            "width": self.width, "height": self.height, "dist": [float(x) for x in self.dist],
+        }
+
+    def save(self, path) -> None:
+        """Write JSON or YAML depending on the extension."""
+        p = Path(path)
+        if p.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            p.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+        else:
+            p.write_text(json.dumps(self.to_dict(), indent=2))
+
+    # -- derived --------------------------------------------------------------------------
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) camera matrix (a fresh array)."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) in pixels."""
+        return (self.width, self.height)
+
+    @property
+    def fovy_rad(self) -> float:
+        return 2.0 * math.atan(0.5 * self.height / self.fy)
+
+    def scaled(self, s: float) -> "Intrinsics":
+        """Intrinsics of the image resized by ``s`` (pixel-centre convention preserved)."""
+        s = _positive("s", s)
+        return Intrinsics(
+            self.fx * s, self.fy * s, (self.cx + 0.5) * s - 0.5, (self.cy + 0.5) * s - 0.5,
+            max(1, round(self.width * s)), max(1, round(self.height * s)), self.dist,
+        )
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Intrinsics):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash((self.fx, self.fy, self.cx, self.cy, self.width, self.height, tuple(self.dist)))
+
+
+def as_camera_matrix(K, dist=None) -> tuple[np.ndarray, np.ndarray]:
+    """(K (3, 3), dist (n,)) from an :class:`Intrinsics` or a (3, 3) array (+ optional dist)."""
+    if isinstance(K, Intrinsics):
+        d = K.dist if dist is None else as_float_array("dist", dist).ravel()
+        return K.K, np.asarray(d, dtype=np.float64)
+    Km = check_finite("K", as_float_array("K", K))
+    if Km.shape != (3, 3):
+        raise InputError(f"K: expected an Intrinsics or a (3, 3) camera matrix, got shape {Km.shape}")
+    if Km[0, 0] <= 0 or Km[1, 1] <= 0 or abs(Km[2, 2] - 1.0) > 1e-9:
+        raise InputError("K: expected fx > 0, fy > 0 and K[2, 2] == 1")
+    d = np.zeros(0) if dist is None else check_finite("dist", as_float_array("dist", dist).ravel())
+    if d.size not in (0, 4, 5, 8, 12, 14):
+        raise InputError(f"dist: expected 0, 4, 5, 8, 12 or 14 OpenCV coefficients, got {d.size}")
+    return Km, d
+
+
+def project(K, p_cam, dist=None) -> np.ndarray:
+    """Pinhole projection of camera-frame points (..., 3) (z > 0) → pixels (..., 2).
+
+    Without distortion this is ``u = fx x/z + cx, v = fy y/z + cy``; with distortion it calls
+    ``cv2.projectPoints``. Points with z ≤ 0 give NaN.
+    """
+    Km, d = as_camera_matrix(K, dist)
+    p = check_finite("p_cam", check_trailing_shape("p_cam", as_float_array("p_cam", p_cam), (3,)))
+    z = p[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zs = np.where(z > 0, z, np.nan)
+        if d.size == 0 or not np.any(d):
+            u = Km[0, 0] * p[..., 0] / zs + Km[0, 2]
+            v = Km[1, 1] * p[..., 1] / zs + Km[1, 2]
+            return np.stack([u, v], -1)
+    import cv2
+
+    flat = p.reshape(-1, 3)
+    uv, _ = cv2.projectPoints(flat, np.zeros(3), np.zeros(3), Km, d)
+    uv = uv.reshape(p.shape[:-1] + (2,))
+    uv[~(z > 0)] = np.nan
+    return uv
+
+
+def back_project(K, uv, depth_m, dist=None) -> np.ndarray:
+    """Pixels (..., 2) with z-depths (...) in metres → camera-frame points (..., 3).
+
+    Inverse of :func:`project`: ``x = (u − cx) z / fx``, ``y = (v − cy) z / fy``; with distortion
+    the pixels are undistorted first (``cv2.undistortPoints``). Non-finite depth gives NaN.
+    """
+    Km, d = as_camera_matrix(K, dist)
+    uv = check_finite("uv", check_trailing_shape("uv", as_float_array("uv", uv), (2,)))
+    z = as_float_array("depth_m", depth_m)
+    if d.size and np.any(d):
+        import cv2
+
+        n = cv2.undistortPoints(uv.reshape(-1, 1, 2), Km, d).reshape(uv.shape)
+        x, y = n[..., 0], n[..., 1]
+    else:
+        x = (uv[..., 0] - Km[0, 2]) / Km[0, 0]
+        y = (uv[..., 1] - Km[1, 2]) / Km[1, 1]
+    z = np.broadcast_to(z, x.shape)
+    return np.stack([x * z, y * z, z], -1)
+
+
+@dataclass(frozen=True, eq=False)
+class RGBDFrame:
+    """One aligned RGB-D frame: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float32 metres (0 or
+    NaN = no measurement) or None, timestamp ``t_s`` in seconds, optional intrinsics."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray | None = None
+    t_s: float = 0.0
+    intrinsics: Intrinsics | None = None
+
+
+def load_rgbd(rgb_path, depth_path=None, *, depth_scale: float = 0.001, t_s: float = 0.0,
+              intrinsics: Intrinsics | None = None) -> RGBDFrame:
+    """Read an RGB image (any format OpenCV reads; returned as RGB, not BGR) and optionally a
+    depth image: a 16-bit PNG/TIFF of integer units (metres = value × ``depth_scale``; RealSense
+    default 0.001) or a ``.npy`` array (float: metres as is; integer: × ``depth_scale``).
+    Zero depth stays 0 (no measurement)."""
+    import cv2
+
+    p = Path(rgb_path)
+    if not p.is_file():
+        raise InputError(f"rgb: {str(p)!r} does not exist")
+    bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"rgb: OpenCV cannot read {str(p)!r} as an image")
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    depth = None
+    if depth_path is not None:
+        scale = _positive("depth_scale", depth_scale)
+        q = Path(depth_path)
+        if not q.is_file():
+            raise InputError(f"depth: {str(q)!r} does not exist")
+        if q.suffix.lower() == ".npy":
+            raw = np.load(q, allow_pickle=False)
+        else:
+            raw = cv2.imread(str(q), cv2.IMREAD_UNCHANGED)
+            if raw is None:
+                raise InputError(f"depth: OpenCV cannot read {str(q)!r}")
+        if raw.ndim == 3:
+            raise InputError(f"depth: expected a single-channel image in {str(q)!r}, got shape {raw.shape}")
+        if np.issubdtype(raw.dtype, np.floating):
+            depth = raw.astype(np.float32)
+        elif np.issubdtype(raw.dtype, np.integer):
+            depth = (raw.astype(np.float64) * scale).astype(np.float32)
+        else:
+            raise InputError(f"depth: unsupported dtype {raw.dtype} in {str(q)!r}")
+        if depth.shape != rgb.shape[:2]:
+            raise InputError(f"depth: shape {depth.shape} differs from the RGB image's {rgb.shape[:2]}; expected aligned frames")
+    return RGBDFrame(rgb, depth, float(t_s), intrinsics)
+
+
+def save_rgbd(frame_or_rgb, depth_m, rgb_path, depth_path, *, depth_scale: float = 0.001) -> None:
+    """Write RGB (PNG/JPEG) and depth (16-bit PNG in units of ``depth_scale`` m, or ``.npy`` float32)."""
+    import cv2
+
+    rgb = frame_or_rgb.rgb if isinstance(frame_or_rgb, RGBDFrame) else frame_or_rgb
+    cv2.imwrite(str(rgb_path), cv2.cvtColor(np.asarray(rgb, np.uint8), cv2.COLOR_RGB2BGR))
+    if depth_m is None:
+        return
+    d = np.nan_to_num(np.asarray(depth_m, np.float64), nan=0.0)
+    if str(depth_path).lower().endswith(".npy"):
+        np.save(depth_path, d.astype(np.float32))
+    else:
+        scale = _positive("depth_scale", depth_scale)
+        cv2.imwrite(str(depth_path), np.clip(np.round(d / scale), 0, 65535).astype(np.uint16))
+
+
+class RealSenseSource:
+    """Aligned colour + depth frames from an Intel RealSense through ``pyrealsense2``.
+
+    Optional: needs ``pyrealsense2`` and a connected camera. Depth is aligned to colour, so the
+    exposed :attr:`intrinsics` are the colour stream's (OpenCV optical frame). Use as an
+    iterator of :class:`RGBDFrame` or call :meth:`read`; close with :meth:`close` or ``with``.
+    """
+
+    def __init__(self, width: int = 640, height: int = 480, fps: int = 30, serial: str | None = None):
+        try:
+            import pyrealsense2 as rs
+        except ModuleNotFoundError:
+            raise InputError("RealSenseSource: the optional package 'pyrealsense2' is not installed "
+                             "(pip install pyrealsense2)") from None
+        self._rs = rs
+        self._pipe = rs.pipeline()
+        cfg = rs.config()
+        if serial:
+            cfg.enable_device(serial)
+        cfg.enable_stream(rs.stream.color, int(width), int(height), rs.format.rgb8, int(fps))
+        cfg.enable_stream(rs.stream.depth, int(width), int(height), rs.format.z16, int(fps))
+        profile = self._pipe.start(cfg)
+        self._scale = profile.get_device().first_depth_sensor().get_depth_scale()
+        self._align = rs.align(rs.stream.color)
+        vp = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
+        dist = list(vp.coeffs) if any(vp.coeffs) else ()
+        self.intrinsics = Intrinsics(vp.fx, vp.fy, vp.ppx, vp.ppy, vp.width, vp.height, dist)
+
+    def read(self, timeout_ms: int = 1000) -> RGBDFrame:
+        frames = self._align.process(self._pipe.wait_for_frames(int(timeout_ms)))
+        c, d = frames.get_color_frame(), frames.get_depth_frame()
+        rgb = np.asanyarray(c.get_data()).copy()
+        depth = (np.asanyarray(d.get_data()).astype(np.float32) * np.float32(self._scale))
+        return RGBDFrame(rgb, depth, c.get_timestamp() * 1e-3, self.intrinsics)
+
+    def __iter__(self) -> Iterator[RGBDFrame]:
+        while True:
+            yield self.read()
+
+    def close(self) -> None:
+        self._pipe.stop()
+
+    def __enter__(self) -> "RealSenseSource":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

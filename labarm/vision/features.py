@@ -1,0 +1,200 @@
+"""Stage 1 of the paper's pipeline (§3.6): SIFT keypoints and descriptors, FLANN kd-tree
+kNN matching with Lowe's ratio test, and affine-simulated template views for strong
+viewpoint change (the idea of ASIFT, Morel & Yu 2009, applied to the template only so the
+per-frame cost stays one SIFT pass).
+
+Coordinates are OpenCV pixels (x right, y down, (0, 0) = centre of the top-left pixel).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from labarm.errors import InputError
+
+__all__ = ["Features", "to_gray", "SiftDetector", "affine_views", "detect_affine", "FeatureMatcher", "MAX_IMAGE_SIDE_PX"]
+
+MAX_IMAGE_SIDE_PX = 8192  # larger images are refused (reason), not processed for minutes
+
+
+def to_gray(img, name: str = "rgb") -> np.ndarray:
+    """(H, W, 3) RGB / (H, W, 4) RGBA / (H, W) grey uint8 → (H, W) uint8 grey; InputError otherwise.
+
+    Float images in [0, 1] are not guessed at: the API takes uint8 (what cameras and MuJoCo give).
+    """
+    if not isinstance(img, np.ndarray):
+        raise InputError(f"{name}: expected a numpy uint8 image, got {type(img).__name__}")
+    if img.dtype != np.uint8:
+        raise InputError(f"{name}: expected dtype uint8 (H, W, 3) RGB, got dtype {img.dtype}")
+    if img.ndim == 2:
+        g = img
+    elif img.ndim == 3 and img.shape[2] == 3:
+        g = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY)
+    elif img.ndim == 3 and img.shape[2] == 4:
+        g = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGBA2GRAY)
+    elif img.ndim == 3 and img.shape[2] == 1:
+        g = img[..., 0]
+    else:
+        raise InputError(f"{name}: expected shape (H, W, 3), (H, W, 4) or (H, W), got {img.shape}")
+    if min(g.shape) < 16:
+        raise InputError(f"{name}: image {g.shape[1]}×{g.shape[0]} px is too small (need at least 16×16)")
+    if max(g.shape) > MAX_IMAGE_SIDE_PX:
+        raise InputError(f"{name}: image {g.shape[1]}×{g.shape[0]} px is too large (max side {MAX_IMAGE_SIDE_PX} px)")
+    return np.ascontiguousarray(g)
+
+
+@dataclass(frozen=True, eq=False)
+class Features:
+    """Keypoints and descriptors: ``xy`` (N, 2) float32 pixels, ``desc`` (N, 128) float32 SIFT
+    descriptors, ``size`` (N,) keypoint diameters in pixels (of the source image)."""
+
+    xy: np.ndarray
+    desc: np.ndarray
+    size: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.xy.shape[0])
+
+    @staticmethod
+    def empty() -> "Features":
+        return Features(np.zeros((0, 2), np.float32), np.zeros((0, 128), np.float32), np.zeros(0, np.float32))
+
+    @staticmethod
+    def concat(parts: list["Features"]) -> "Features":
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return Features.empty()
+        return Features(np.concatenate([p.xy for p in parts]), np.concatenate([p.desc for p in parts]),
+                        np.concatenate([p.size for p in parts]))
+
+
+class SiftDetector:
+    """OpenCV SIFT (Lowe 2004) with the paper's defaults; holds the cv2 object (cheap state)."""
+
+    def __init__(self, n_features: int = 0, contrast_threshold: float = 0.04, edge_threshold: float = 10.0,
+                 sigma: float = 1.6):
+        self.params = dict(nfeatures=int(n_features), contrastThreshold=float(contrast_threshold),
+                           edgeThreshold=float(edge_threshold), sigma=float(sigma))
+        self._sift = cv2.SIFT_create(**self.params)
+
+    def detect(self, gray: np.ndarray, mask: np.ndarray | None = None) -> Features:
+        """SIFT on a uint8 grey image (optionally inside a uint8 ``mask``)."""
+        kps, desc = self._sift.detectAndCompute(gray, mask)
+        if desc is None or not kps:
+            return Features.empty()
+        xy = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
+        size = np.array([k.size for k in kps], np.float32)
+        return Features(xy, np.asarray(desc, np.float32), size)
+
+
+def affine_views(tilts=(math.sqrt(2.0), 2.0), phi_step_deg: float = 72.0) -> list[tuple[float, float]]:
+    """The (tilt t, longitude φ rad) pairs of ASIFT's sampling: for each tilt t, φ ∈ [0, π) in
+    steps of ``phi_step_deg / t``. A tilt t = 1/cos θ simulates a camera latitude θ
+    (t = √2 → 45°, t = 2 → 60°)."""
+    out = []
+    for t in tilts:
+        t = float(t)
+        if not t > 1.0:
+            raise InputError(f"tilts: every tilt must be > 1 (t = 1/cos θ), got {t}")
+        for phi in np.arange(0.0, 180.0, phi_step_deg / t):
+            out.append((t, math.radians(float(phi))))
+    return out
+
+
+def _view_transform(w: int, h: int, t: float, phi: float):
+    """Rotation by φ (shifted to fit), then x-compression by 1/t: (R (2, 3), rotated size, S (2, 3), view size)."""
+    c, s = math.cos(phi), math.sin(phi)
+    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float) - 0.5
+    Rl = np.array([[c, -s], [s, c]])
+    rc = corners @ Rl.T
+    lo = rc.min(0)
+    R = np.hstack([Rl, (-lo)[:, None]])
+    rot_size = tuple(int(math.ceil(v)) + 1 for v in (rc.max(0) - lo))
+    S = np.array([[1.0 / t, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    view_size = (int(math.ceil(rot_size[0] / t)) + 1, rot_size[1])
+    return R, rot_size, S, view_size
+
+
+def detect_affine(detector: SiftDetector, gray: np.ndarray, tilts, phi_step_deg: float = 72.0,
+                  max_per_view: int = 0) -> Features:
+    """SIFT on affine-simulated views of ``gray``, keypoints mapped back to ``gray``'s pixels.
+
+    Each view is the image rotated by φ, blurred along x (σ = 0.8·√(t² − 1), ASIFT's
+    anti-aliasing) and compressed by 1/t along x. ``max_per_view`` > 0 keeps only the largest
+    keypoints per view. The keypoint ``size`` is reported at the template's scale (× √t).
+    """
+    h, w = gray.shape
+    parts = []
+    full = np.full((h, w), 255, np.uint8)
+    for t, phi in affine_views(tilts, phi_step_deg):
+        R, rot_size, S, view_size = _view_transform(w, h, t, phi)
+        rot = cv2.warpAffine(gray, R, rot_size, flags=cv2.INTER_LINEAR, borderValue=0)
+        mrot = cv2.warpAffine(full, R, rot_size, flags=cv2.INTER_NEAREST, borderValue=0)
+        rot = cv2.GaussianBlur(rot, (0, 0), sigmaX=0.8 * math.sqrt(t * t - 1.0), sigmaY=0.01)
+        view = cv2.warpAffine(rot, S, view_size, flags=cv2.INTER_LINEAR, borderValue=0)
+        vmask = cv2.erode(cv2.warpAffine(mrot, S, view_size, flags=cv2.INTER_NEAREST, borderValue=0),
+                          np.ones((7, 7), np.uint8))
+        f = detector.detect(view, vmask)
+        if not len(f):
+            continue
+        if max_per_view and len(f) > max_per_view:
+            keep = np.argsort(-f.size)[:max_per_view]
+            f = Features(f.xy[keep], f.desc[keep], f.size[keep])
+        M = np.vstack([S, [0, 0, 1]]) @ np.vstack([R, [0, 0, 1]])
+        Minv = np.linalg.inv(M)
+        xy = f.xy.astype(np.float64) @ Minv[:2, :2].T + Minv[:2, 2]
+        inside = (xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5)
+        parts.append(Features(xy[inside].astype(np.float32), f.desc[inside],
+                              (f.size[inside] * math.sqrt(t)).astype(np.float32)))
+    return Features.concat(parts)
+
+
+class FeatureMatcher:
+    """FLANN kd-tree index over a template's descriptors; kNN (k = 2 or more) + Lowe ratio test.
+
+    When the template holds affine-simulated views, one physical point has several descriptors,
+    so the ratio test compares the best neighbour with the best neighbour lying more than
+    ``distinct_px`` away in the template (the paper's k = 2 test when all points are distinct).
+    """
+
+    def __init__(self, train: Features, ratio: float = 0.8, trees: int = 4, checks: int = 32,
+                 distinct_px: float = 3.0, k: int = 2):
+        if not 0.0 < ratio <= 1.0:
+            raise InputError(f"ratio: Lowe's ratio must be in (0, 1], got {ratio}")
+        if k < 2:
+            raise InputError(f"k: the ratio test needs k ≥ 2 neighbours, got {k}")
+        self.train = train
+        self.ratio = float(ratio)
+        self.k = int(k)
+        self.checks = int(checks)
+        self.distinct_px = float(distinct_px)
+        self._index = None
+        if len(train) >= 2:
+            self._index = cv2.flann_Index(np.ascontiguousarray(train.desc, np.float32), dict(algorithm=1, trees=int(trees)))
+
+    def match(self, query: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """→ (query_idx, train_idx, ratio) of the matches passing the ratio test, int/float arrays."""
+        if len(query) == 0 or self._index is None:
+            return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
+        k = min(self.k, len(self.train))
+        idx, d2 = self._index.knnSearch(np.ascontiguousarray(query.desc, np.float32), k, params=dict(checks=self.checks))
+        idx = idx.astype(np.int64)
+        dist = np.sqrt(np.maximum(d2.astype(np.float64), 0.0))
+        best = idx[:, 0]
+        if k == 2:
+            second = dist[:, 1]
+        else:
+            # first neighbour that is a different template point (not a copy from another view)
+            txy = self.train.xy
+            far = np.sum((txy[idx[:, 1:]] - txy[best][:, None, :]) ** 2, axis=-1) > self.distinct_px ** 2
+            j = np.where(far.any(axis=1), np.argmax(far, axis=1), k - 2) + 1
+            second = dist[np.arange(len(idx)), j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(second > 0, dist[:, 0] / second, np.inf)
+        ok = (r < self.ratio) & (best >= 0)
+        q = np.nonzero(ok)[0]
+        return q, best[ok], r[ok]

@@ -1,0 +1,148 @@
+"""Stage 2 of the paper's pipeline (§3.6, eq. v1–v2): robust homography between template and
+image pixels, the projection of points through it, and the rejection of degenerate
+homographies (the paper's "minimal set of geometric constraints", made explicit).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from labarm.errors import InputError
+
+__all__ = ["HOMOGRAPHY_METHODS", "find_homography", "apply_homography", "quad_reason", "corner_error_px",
+           "template_corners_px"]
+
+# name → OpenCV robust estimator flag (USAC variants: Barath et al., OpenCV ≥ 4.5)
+HOMOGRAPHY_METHODS: dict[str, int] = {
+    "ransac": cv2.RANSAC,
+    "lmeds": cv2.LMEDS,
+    "rho": cv2.RHO,
+    "usac_default": cv2.USAC_DEFAULT,
+    "usac_fast": cv2.USAC_FAST,
+    "usac_accurate": cv2.USAC_ACCURATE,
+    "usac_prosac": cv2.USAC_PROSAC,
+    "usac_magsac": cv2.USAC_MAGSAC,
+}
+
+
+def template_corners_px(width_px: int, height_px: int) -> np.ndarray:
+    """The template image's outer corners (4, 2) in pixel coordinates, in the order
+    top-left, top-right, bottom-right, bottom-left (pixel centres are integers, so the image
+    border lies at −0.5 and W − 0.5)."""
+    w, h = float(width_px), float(height_px)
+    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+
+
+def method_flag(method: str) -> int:
+    try:
+        return HOMOGRAPHY_METHODS[method]
+    except KeyError:
+        raise InputError(f"homography method: unknown {method!r}; expected one of {sorted(HOMOGRAPHY_METHODS)}") from None
+
+
+def find_homography(src_px, dst_px, method: str = "usac_magsac", thresh_px: float = 3.0,
+                    confidence: float = 0.999, max_iters: int = 5000):
+    """Robust H (3, 3) with ``dst ~ H src`` from N ≥ 4 correspondences (N, 2).
+
+    Returns ``(H, inlier_mask)``; ``H`` is None when the estimator finds no model. PROSAC
+    assumes the correspondences are sorted best first.
+    """
+    src = np.asarray(src_px, np.float64).reshape(-1, 2)
+    dst = np.asarray(dst_px, np.float64).reshape(-1, 2)
+    if src.shape != dst.shape:
+        raise InputError(f"find_homography: src {src.shape} and dst {dst.shape} must have the same shape")
+    if len(src) < 4:
+        return None, np.zeros(len(src), bool)
+    flag = method_flag(method)
+    try:
+        H, mask = cv2.findHomography(src, dst, flag, float(thresh_px), maxIters=int(max_iters),
+                                     confidence=float(confidence))
+    except cv2.error:
+        return None, np.zeros(len(src), bool)
+    if H is None or not np.isfinite(H).all() or abs(H[2, 2]) < 1e-12:
+        return None, np.zeros(len(src), bool)
+    return H / H[2, 2], mask.ravel().astype(bool)
+
+
+def apply_homography(H, pts) -> np.ndarray:
+    """Eq. v1–v2: (x', y') = (a/c, b/c) with (a, b, c) = H (x, y, 1); pts (..., 2) → (..., 2).
+    Points mapped to c ≤ 0 (behind the camera / across the horizon) give NaN."""
+    H = np.asarray(H, np.float64)
+    p = np.asarray(pts, np.float64)
+    abc = p @ H[:, :2].T + H[:, 2]
+    c = abc[..., 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = abc[..., :2] / np.where(c > 1e-12, c, np.nan)
+    return out
+
+
+def _segments_intersect(p1, p2, p3, p4) -> bool:
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    d1, d2 = orient(p3, p4, p1), orient(p3, p4, p2)
+    d3, d4 = orient(p1, p2, p3), orient(p1, p2, p4)
+    return (d1 * d2 < 0) and (d3 * d4 < 0)
+
+
+def quad_reason(corners_px, template_aspect: float = 1.0, *, min_area_px: float = 200.0,
+                max_aspect_change: float = 6.0, min_angle_deg: float = 12.0,
+                min_side_ratio: float = 0.08, image_size: tuple[int, int] | None = None,
+                max_outside_frac: float = 0.9) -> str:
+    """Why the projected template quad (4, 2) (TL, TR, BR, BL) is degenerate, or "" if it is fine.
+
+    Rejected: non-finite corners (a corner behind the camera), self-intersecting or non-convex
+    quads, a mirrored quad (the printed face seen from behind is impossible), area below
+    ``min_area_px``, an interior angle below ``min_angle_deg`` (nearly collinear corners), the
+    shortest side below ``min_side_ratio`` × the longest, a width/height ratio changed by more
+    than ``max_aspect_change`` × relative to the template's, and, with ``image_size`` (W, H),
+    quads with more than ``max_outside_frac`` of their area outside the image.
+    """
+    c = np.asarray(corners_px, np.float64).reshape(4, 2)
+    if not np.isfinite(c).all():
+        return "degenerate homography: a template corner maps to infinity (behind the camera)"
+    if _segments_intersect(c[0], c[1], c[2], c[3]) or _segments_intersect(c[1], c[2], c[3], c[0]):
+        return "degenerate homography: the projected quad is self-intersecting"
+    e = np.roll(c, -1, axis=0) - c
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    if not (np.all(cross > 0) or np.all(cross < 0)):
+        return "degenerate homography: the projected quad is not convex"
+    if np.all(cross < 0):
+        # TL→TR→BR→BL runs clockwise on screen (y down) when the face is seen from the front
+        return "degenerate homography: the projected quad is mirrored (face seen from behind)"
+    x, y = c[:, 0], c[:, 1]
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    if area < min_area_px:
+        return f"degenerate homography: projected area {area:.0f} px² < {min_area_px:.0f} px²"
+    sides = np.linalg.norm(e, axis=1)
+    if sides.min() < min_side_ratio * sides.max():
+        return f"degenerate homography: side ratio {sides.min() / sides.max():.3f} < {min_side_ratio}"
+    prev = -np.roll(e, 1, axis=0)
+    cosang = np.sum(e * prev, axis=1) / (sides * np.roll(sides, 1) + 1e-12)
+    ang = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
+    if ang.min() < min_angle_deg:
+        return f"degenerate homography: interior angle {ang.min():.1f}° < {min_angle_deg}° (nearly collinear corners)"
+    width = 0.5 * (sides[0] + sides[2])
+    height = 0.5 * (sides[1] + sides[3])
+    change = (width / height) / template_aspect
+    if change > max_aspect_change or change < 1.0 / max_aspect_change:
+        return f"degenerate homography: aspect ratio changed {change:.2f}× (allowed 1/{max_aspect_change:g}…{max_aspect_change:g})"
+    if image_size is not None:
+        W, H = image_size
+        poly = c.astype(np.float32)
+        box = np.array([[-0.5, -0.5], [W - 0.5, -0.5], [W - 0.5, H - 0.5], [-0.5, H - 0.5]], np.float32)
+        inter, _ = cv2.intersectConvexConvex(poly, box)
+        if inter < (1.0 - max_outside_frac) * area:
+            return f"degenerate homography: {100 * (1 - inter / area):.0f}% of the quad lies outside the image"
+    return ""
+
+
+def corner_error_px(H_est, H_true, width_px: int, height_px: int) -> float:
+    """Mean distance (px) between the template's corners mapped by ``H_est`` and ``H_true``
+    (the Oxford-benchmark homography error); inf when ``H_est`` is None."""
+    if H_est is None:
+        return float("inf")
+    c = template_corners_px(width_px, height_px)
+    d = np.linalg.norm(apply_homography(H_est, c) - apply_homography(H_true, c), axis=1)
+    return float(np.mean(d)) if np.isfinite(d).all() else float("inf")

@@ -1,0 +1,687 @@
+"""6-DoF pose of a textured planar object from one RGB-D frame (the paper's §3.6, eq. v1–v5).
+
+Pipeline (each stage gated by a named minimum and timed):
+
+1. SIFT on the frame, FLANN kd-tree kNN with Lowe's ratio test against the template's
+   descriptors — the template's own plus those of affine-simulated views (tilts), so that views
+   up to ~70° off-axis still match;
+2. robust homography (USAC MAGSAC++ by default; ``"ransac"`` is the paper's), an LM refit on the
+   inliers, and optionally a *rectified re-match*: the frame is warped into the template by the
+   first estimate and matched again, which removes the foreshortening from the descriptors;
+   degenerate homographies are rejected (:func:`labarm.vision.homography.quad_reason`);
+3. pose from all inliers by IPPE (``cv2.SOLVEPNP_IPPE``): both planar candidates are kept,
+   refined by LM and disambiguated with depth and reprojection error;
+4. depth fusion: a robust plane fitted to depth samples inside the projected quad gives the
+   surface normal and the distance; the in-plane rotation comes from the PnP x axis
+   orthogonalized against the normal (the paper's "orthogonalized edge"), the origin is the
+   ray through the projected template centre intersected with the plane.
+
+``pose_method="paper"`` instead follows eq. v3–v5 literally: depth read at the projected
+reference points P_c, P_x, P_y (patch median, nearest valid pixel, then a plane fitted to the
+inliers' depth as fallbacks), i = x/|x|, j = y/|y|, k = i × j, re-orthonormalized. The paper's
+P_x = (w, h/2) and P_y = (w/2, 0) lie on the object's border, where a depth patch half reads
+the background; ``reference_inset`` (default 0.5) pulls them toward the centre (0 = the paper's).
+
+Frames: camera = OpenCV optical (x right, y down, z forward); object origin at the template
+centre, x toward the template's right edge, y toward its top edge, z out of the printed face.
+``corners_px`` are the template's corners top-left, top-right, bottom-right, bottom-left (as
+seen in the template image) in frame pixels; in the object frame they are (−w/2, h/2, 0),
+(w/2, h/2, 0), (w/2, −h/2, 0), (−w/2, −h/2, 0).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+
+import cv2
+import numpy as np
+
+from labarm._validate import check_rigid
+from labarm.errors import InputError
+from labarm.lie import project_to_so3
+from labarm.vision.camera import Intrinsics, as_camera_matrix, back_project
+from labarm.vision.features import FeatureMatcher, Features, SiftDetector, detect_affine, to_gray
+from labarm.vision.homography import (
+    HOMOGRAPHY_METHODS,
+    apply_homography,
+    find_homography,
+    quad_reason,
+    template_corners_px,
+)
+
+__all__ = ["PoseEstimate", "EstimatorOptions", "PlanarPoseEstimator", "detect_all", "check_depth",
+           "pose_from_reference_points", "fit_plane", "to_base"]
+
+
+@dataclass(frozen=True, eq=False)
+class PoseEstimate:
+    """Result of one estimate. When ``found`` is False, ``reason`` says why and the pose fields
+    are None.
+
+    T_cam_obj: (4, 4) object pose in the OpenCV optical camera frame (metres).
+    corners_px: (4, 2) template corners TL, TR, BR, BL in frame pixels.
+    inliers: homography/PnP inlier count; n_matches: ratio-test matches.
+    reprojection_error_px: RMS reprojection error of the inliers under ``T_cam_obj``.
+    confidence: [0, 1] from inlier count and ratio, reprojection and depth agreement, ambiguity.
+    ambiguity: error ratio best/second of the two IPPE candidates (1 = indistinguishable).
+    depth_used: whether depth entered the pose; depth_rms_m: RMS plane residual of depth samples.
+    timings_s: seconds per stage (features, matching, homography, rectify, pose, total).
+    mode: "detect" or "track" (set by the tracker); t_s: frame time (tracker).
+    T_base_obj: pose in the robot base frame when an extrinsic ``T_base_cam`` was given.
+    T_cam_obj_raw: the unfiltered pose when a tracker filtered ``T_cam_obj``.
+    inlier_template_px / inlier_image_px: the (N, 2) inlier correspondences.
+    """
+
+    found: bool
+    T_cam_obj: np.ndarray | None = None
+    corners_px: np.ndarray | None = None
+    inliers: int = 0
+    reprojection_error_px: float = float("nan")
+    confidence: float = 0.0
+    reason: str = ""
+    timings_s: dict = field(default_factory=dict)
+    name: str = ""
+    H: np.ndarray | None = None
+    n_matches: int = 0
+    ambiguity: float = float("nan")
+    depth_used: bool = False
+    depth_rms_m: float = float("nan")
+    mode: str = "detect"
+    t_s: float = float("nan")
+    T_base_obj: np.ndarray | None = None
+    T_cam_obj_raw: np.ndarray | None = None
+    inlier_template_px: np.ndarray | None = field(default=None, repr=False)  # (N, 2) template px
+    inlier_image_px: np.ndarray | None = field(default=None, repr=False)
+
+    def as_dict(self) -> dict:
+        """JSON-friendly mapping (arrays as nested lists; the inlier point lists left out)."""
+        out = {}
+        for f in fields(self):
+            if f.name in ("inlier_template_px", "inlier_image_px"):
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, float) and not math.isfinite(v):
+                v = None
+            out[f.name] = v
+        return out
+
+
+@dataclass(frozen=True)
+class EstimatorOptions:
+    """Tunables of :class:`PlanarPoseEstimator` (all have working defaults).
+
+    ratio: Lowe's ratio. homography_method: a key of ``HOMOGRAPHY_METHODS``. ransac_thresh_px:
+    inlier threshold. min_matches / min_inliers: stage gates. affine_tilts: ASIFT tilts simulated
+    on the template (() = plain SIFT). rectify: "auto" (re-match when the view is foreshortened
+    by more than ``rectify_min_tilt`` or inliers are few), "always" or "never".
+    pose_method: "fused" (IPPE + depth plane), "pnp" (IPPE only), "paper" (eq. v3–v5).
+    reference_inset: 0 = paper's border reference points, 1 = all at the centre.
+    depth_range_m: valid depth interval. depth_patch_px: patch side for reference-point depth.
+    min_depth_points: fewer valid depth samples on the object → not found (with a reason).
+    rgb_only_fallback: when depth is given but unusable, return the PnP pose instead of failing.
+    template_max_side_px: larger templates are downscaled (INTER_AREA) before feature extraction.
+    min_template_features: fewer SIFT features on the template → InputError at construction.
+    """
+
+    ratio: float = 0.8
+    homography_method: str = "usac_magsac"
+    ransac_thresh_px: float = 3.0
+    min_matches: int = 10
+    min_inliers: int = 10
+    min_inlier_ratio: float = 0.15
+    affine_tilts: tuple = (math.sqrt(2.0), 2.0, 2.0 * math.sqrt(2.0))
+    affine_phi_step_deg: float = 72.0
+    rectify: str = "auto"
+    rectify_min_tilt: float = 1.6
+    rectify_min_inliers: int = 40
+    pose_method: str = "fused"
+    reference_inset: float = 0.5
+    depth_range_m: tuple = (0.1, 10.0)
+    depth_patch_px: int = 7
+    depth_grid: int = 24
+    min_depth_points: int = 20
+    rgb_only_fallback: bool = False
+    template_max_side_px: int = 640
+    min_template_features: int = 20
+    n_features: int = 0
+    flann_checks: int = 32
+
+    def __post_init__(self) -> None:
+        if self.homography_method not in HOMOGRAPHY_METHODS:
+            raise InputError(f"homography_method: unknown {self.homography_method!r}; expected one of {sorted(HOMOGRAPHY_METHODS)}")
+        if self.rectify not in ("auto", "always", "never"):
+            raise InputError(f"rectify: expected 'auto', 'always' or 'never', got {self.rectify!r}")
+        if self.pose_method not in ("fused", "pnp", "paper"):
+            raise InputError(f"pose_method: expected 'fused', 'pnp' or 'paper', got {self.pose_method!r}")
+        if not 0.0 <= self.reference_inset < 1.0:
+            raise InputError(f"reference_inset: expected a value in [0, 1), got {self.reference_inset}")
+        lo, hi = self.depth_range_m
+        if not 0 <= lo < hi:
+            raise InputError(f"depth_range_m: expected (min, max) with 0 ≤ min < max, got {self.depth_range_m}")
+        if self.min_inliers < 4 or self.min_matches < 4:
+            raise InputError("min_inliers, min_matches: a homography needs at least 4 correspondences")
+        object.__setattr__(self, "affine_tilts", tuple(float(t) for t in self.affine_tilts))
+
+
+def check_depth(depth_m, shape: tuple[int, int]) -> tuple[np.ndarray | None, str]:
+    """Validate a depth image against an RGB image of ``shape`` (H, W) → (float32 depth, reason)."""
+    if depth_m is None:
+        return None, ""
+    if not isinstance(depth_m, np.ndarray):
+        return None, f"depth_m: expected a numpy array, got {type(depth_m).__name__}"
+    if depth_m.ndim == 3 and depth_m.shape[2] == 1:
+        depth_m = depth_m[..., 0]
+    if depth_m.ndim != 2:
+        return None, f"depth_m: expected shape (H, W), got {depth_m.shape}"
+    if depth_m.shape != tuple(shape):
+        return None, f"depth_m: shape {depth_m.shape} differs from the RGB image's {tuple(shape)}; expected aligned frames"
+    if not (np.issubdtype(depth_m.dtype, np.floating)):
+        return None, f"depth_m: expected float metres (float32), got dtype {depth_m.dtype} (convert with the depth scale)"
+    return np.asarray(depth_m, np.float32), ""
+
+
+def fit_plane(P: np.ndarray, n_iter: int = 4, min_tol_m: float = 0.002, init=None):
+    """Robust plane n·X = d through points P (N, 3): least squares with MAD-based re-weighting
+    (inliers |r| < max(3.5 σ̂, ``min_tol_m``)). → (n (3,), d, inlier mask, rms residual m) or None."""
+    if len(P) < 3:
+        return None
+    keep = np.ones(len(P), bool)
+    if init is not None:
+        n0, d0 = init
+        r = P @ n0 - d0
+        s = 1.4826 * np.median(np.abs(r - np.median(r)))
+        keep = np.abs(r - np.median(r)) < max(3.5 * s, min_tol_m, 0.01)
+    n = d = None
+    for _ in range(n_iter):
+        if keep.sum() < 3:
+            return None
+        Q = P[keep]
+        c = Q.mean(0)
+        _, _, Vt = np.linalg.svd(Q - c, full_matrices=False)
+        n = Vt[2]
+        d = float(n @ c)
+        r = P @ n - d
+        s = 1.4826 * np.median(np.abs(r[keep]))
+        new = np.abs(r) < max(3.5 * s, min_tol_m)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    if keep.sum() < 3:
+        return None
+    rms = float(np.sqrt(np.mean((P[keep] @ n - d) ** 2)))
+    return n, d, keep, rms
+
+
+def _sample_depth(depth: np.ndarray, uv: np.ndarray, lo: float, hi: float):
+    """Nearest-pixel depth at uv (N, 2) → (z (N,), valid (N,), integer pixel uv (N, 2))."""
+    h, w = depth.shape
+    ij = np.rint(uv).astype(np.int64)
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+    z = np.full(len(uv), np.nan, np.float64)
+    z[inside] = depth[ij[inside, 1], ij[inside, 0]]
+    valid = np.isfinite(z) & (z > lo) & (z < hi)
+    return z, valid, ij.astype(np.float64)
+
+
+def _patch_depth(depth: np.ndarray, uv, patch: int, lo: float, hi: float) -> float:
+    """Depth at pixel uv: median of the valid values in a patch; the nearest valid pixel when
+    fewer than half are valid; NaN when none is."""
+    h, w = depth.shape
+    u, v = int(round(uv[0])), int(round(uv[1]))
+    r = max(1, patch // 2)
+    u0, u1, v0, v1 = max(0, u - r), min(w, u + r + 1), max(0, v - r), min(h, v + r + 1)
+    if u0 >= u1 or v0 >= v1:
+        return float("nan")
+    P = depth[v0:v1, u0:u1].astype(np.float64)
+    ok = np.isfinite(P) & (P > lo) & (P < hi)
+    if not ok.any():
+        return float("nan")
+    if ok.sum() >= 0.5 * ok.size:
+        return float(np.median(P[ok]))
+    vv, uu = np.nonzero(ok)
+    k = np.argmin((uu + u0 - u) ** 2 + (vv + v0 - v) ** 2)
+    return float(P[vv[k], uu[k]])
+
+
+def pose_from_reference_points(P_c, P_x, P_y) -> np.ndarray:
+    """Eq. v4–v5 (+ the paper's "refined by enforcing orthonormality"): i = x/|x|,
+    j = y/|y|, k = x × y/|x × y| with x = P_x − P_c, y = P_y − P_c; R = [i j k] projected onto
+    SO(3) (SVD); translation P_c. All (3,) in the camera frame → T_cam_obj (4, 4)."""
+    P_c, P_x, P_y = (np.asarray(p, np.float64) for p in (P_c, P_x, P_y))
+    x, y = P_x - P_c, P_y - P_c
+    nx, ny = np.linalg.norm(x), np.linalg.norm(y)
+    k = np.cross(x, y)
+    nk = np.linalg.norm(k)
+    if nx < 1e-9 or ny < 1e-9 or nk < 1e-12 * nx * ny:
+        raise InputError("reference points: collinear or coincident; cannot build a frame")
+    R = project_to_so3(np.column_stack([x / nx, y / ny, k / nk]))
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = P_c
+    return T
+
+
+def to_base(result: PoseEstimate, T_base_cam) -> PoseEstimate:
+    """The estimate with ``T_base_obj = T_base_cam @ T_cam_obj`` (the fixed extrinsic, §3.6)."""
+    T_base_cam = check_rigid("T_base_cam", T_base_cam, atol=1e-5)
+    if not result.found or result.T_cam_obj is None:
+        return result
+    return replace(result, T_base_obj=T_base_cam @ result.T_cam_obj)
+
+
+class PlanarPoseEstimator:
+    """Pose of one textured planar object (a template image printed ``size_m`` = (width, height)
+    metres large) in RGB-D frames of a camera with intrinsics ``K``.
+
+    ``template_rgb``: (h, w, 3) uint8 RGB (or grey). ``K``: :class:`Intrinsics` or a (3, 3) matrix
+    (``dist`` then gives the distortion). Options: see :class:`EstimatorOptions` (pass as keyword
+    arguments). ``T_base_cam`` (4, 4), when given, adds ``T_base_obj`` to every estimate.
+    Raises InputError for a useless template (too small, uniform, too few features).
+    """
+
+    def __init__(self, template_rgb, size_m, K, dist=None, *, name: str = "", T_base_cam=None, **options):
+        self.options = EstimatorOptions(**options)
+        o = self.options
+        self.name = str(name)
+        self.K, self.dist = as_camera_matrix(K, dist)
+        self.intrinsics = K if isinstance(K, Intrinsics) else None
+        try:
+            sw, sh = (float(s) for s in size_m)
+        except (TypeError, ValueError):
+            raise InputError(f"size_m: expected (width_m, height_m), got {size_m!r}") from None
+        if not (sw > 0 and sh > 0 and math.isfinite(sw) and math.isfinite(sh)):
+            raise InputError(f"size_m: expected positive finite (width_m, height_m), got {size_m!r}")
+        self.size_m = (sw, sh)
+        self.T_base_cam = None if T_base_cam is None else check_rigid("T_base_cam", T_base_cam, atol=1e-5)
+        gray = to_gray(template_rgb, "template_rgb")
+        scale = min(1.0, o.template_max_side_px / max(gray.shape))
+        if scale < 1.0:
+            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        if float(gray.std()) < 2.0:
+            raise InputError("template_rgb: the template is (nearly) uniform; a textured template is needed")
+        self.template_gray = gray
+        self.template_size_px = (gray.shape[1], gray.shape[0])
+        self.detector = SiftDetector(n_features=o.n_features)
+        base = self.detector.detect(gray)
+        if len(base) < o.min_template_features:
+            raise InputError(f"template_rgb: only {len(base)} SIFT features on the template (need ≥ "
+                             f"{o.min_template_features}); use a more textured or larger template")
+        self.base_features = base
+        feats = base
+        if o.affine_tilts:
+            feats = Features.concat([base, detect_affine(self.detector, gray, o.affine_tilts, o.affine_phi_step_deg)])
+        self.features = feats
+        self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=4 if o.affine_tilts else 2)
+        self._base_matcher = None  # built lazily (rectified re-matching)
+        w, h = self.template_size_px
+        self.corners_template_px = template_corners_px(w, h)
+        self.corners_obj = self.template_to_object(self.corners_template_px)
+
+    # -- geometry helpers -----------------------------------------------------------------
+    def template_to_object(self, uv) -> np.ndarray:
+        """Template pixels (..., 2) → object-frame points (..., 3) on the face (z = 0)."""
+        uv = np.asarray(uv, np.float64)
+        w, h = self.template_size_px
+        sw, sh = self.size_m
+        x = ((uv[..., 0] + 0.5) / w - 0.5) * sw
+        y = (0.5 - (uv[..., 1] + 0.5) / h) * sh
+        return np.stack([x, y, np.zeros_like(x)], -1)
+
+    def object_to_template(self, xy) -> np.ndarray:
+        """Object-frame (x, y) (..., 2) in metres → template pixels (..., 2)."""
+        xy = np.asarray(xy, np.float64)
+        w, h = self.template_size_px
+        sw, sh = self.size_m
+        return np.stack([(xy[..., 0] / sw + 0.5) * w - 0.5, (0.5 - xy[..., 1] / sh) * h - 0.5], -1)
+
+    def _fail(self, reason: str, timings: dict, t0: float, **kw) -> PoseEstimate:
+        timings["total"] = time.perf_counter() - t0
+        return PoseEstimate(False, reason=reason, timings_s=timings, name=self.name, **kw)
+
+    # -- the pipeline ---------------------------------------------------------------------
+    def estimate(self, rgb, depth_m=None) -> PoseEstimate:
+        """Pose in one frame: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float32 metres aligned
+        to it (0/NaN = invalid) or None (RGB only: IPPE pose, scale from ``size_m``).
+        Never raises for a bad frame: returns ``found=False`` with a reason."""
+        t0 = time.perf_counter()
+        timings: dict = {}
+        try:
+            gray = to_gray(rgb, "rgb")
+        except InputError as exc:
+            return self._fail(str(exc), timings, t0)
+        depth, why = check_depth(depth_m, gray.shape)
+        if why:
+            return self._fail(why, timings, t0)
+        t = time.perf_counter()
+        frame = self.detector.detect(gray)
+        timings["features"] = time.perf_counter() - t
+        return self.estimate_from_features(frame, gray, depth, timings=timings, t0=t0)
+
+    def estimate_from_features(self, frame: Features, gray: np.ndarray, depth: np.ndarray | None,
+                               *, timings: dict | None = None, t0: float | None = None, mask_xy=None) -> PoseEstimate:
+        """Stages 2–4 on precomputed frame features (shared by several templates)."""
+        t0 = time.perf_counter() if t0 is None else t0
+        timings = {} if timings is None else timings
+        o = self.options
+        try:
+            t = time.perf_counter()
+            if len(frame) < o.min_matches:
+                return self._fail(f"too few keypoints in the frame ({len(frame)} < {o.min_matches}): blank, uniform or tiny image?", timings, t0)
+            qi, ti, rr = self.matcher.match(frame)
+            timings["matching"] = time.perf_counter() - t
+            if len(qi) < o.min_matches:
+                return self._fail(f"too few matches ({len(qi)} < {o.min_matches}): object not in view", timings, t0, n_matches=len(qi))
+            order = np.argsort(rr)  # best first (PROSAC)
+            src = self.features.xy[ti[order]].astype(np.float64)
+            dst = frame.xy[qi[order]].astype(np.float64)
+            return self.estimate_from_matches(src, dst, gray, depth, timings=timings, t0=t0)
+        except (cv2.error, np.linalg.LinAlgError, InputError) as exc:
+            return self._fail(f"estimation failed: {type(exc).__name__}: {exc}", timings, t0)
+
+    def estimate_from_matches(self, src_tmpl_px, dst_img_px, gray, depth, *, timings=None, t0=None,
+                              rectify: str | None = None, mode: str = "detect") -> PoseEstimate:
+        """Stages 2–4 from putative template ↔ frame correspondences (N, 2) each."""
+        t0 = time.perf_counter() if t0 is None else t0
+        timings = {} if timings is None else timings
+        o = self.options
+        n_matches = len(src_tmpl_px)
+        t = time.perf_counter()
+        H, mask = find_homography(src_tmpl_px, dst_img_px, o.homography_method, o.ransac_thresh_px)
+        if H is None or mask.sum() < o.min_inliers:
+            timings["homography"] = time.perf_counter() - t
+            n = 0 if H is None else int(mask.sum())
+            return self._fail(f"too few homography inliers ({n} < {o.min_inliers})", timings, t0, n_matches=n_matches)
+        src, dst = src_tmpl_px[mask], dst_img_px[mask]
+        if mask.mean() < o.min_inlier_ratio and mask.sum() < 3 * o.min_inliers:
+            timings["homography"] = time.perf_counter() - t
+            return self._fail(f"inlier ratio {mask.mean():.2f} < {o.min_inlier_ratio} with only {int(mask.sum())} inliers",
+                              timings, t0, n_matches=n_matches)
+        H, inl = _refit(src, dst, H, min(2.0, o.ransac_thresh_px))
+        src, dst = src[inl], dst[inl]
+        timings["homography"] = time.perf_counter() - t
+        w, h = self.template_size_px
+        corners = apply_homography(H, self.corners_template_px)
+        why = quad_reason(corners, w / h, image_size=(gray.shape[1], gray.shape[0]))
+        if why:
+            return self._fail(why, timings, t0, n_matches=n_matches, inliers=len(src))
+        rect = o.rectify if rectify is None else rectify
+        if rect != "never":
+            t = time.perf_counter()
+            if rect == "always" or len(src) < o.rectify_min_inliers or _foreshortening(H, self.template_size_px) > o.rectify_min_tilt:
+                got = self._rectified_rematch(H, gray)
+                if got is not None:
+                    H2, src2, dst2 = got
+                    c2 = apply_homography(H2, self.corners_template_px)
+                    if not quad_reason(c2, w / h, image_size=(gray.shape[1], gray.shape[0])) and len(src2) >= o.min_inliers:
+                        H, src, dst, corners = H2, src2, dst2, c2
+            timings["rectify"] = time.perf_counter() - t
+        t = time.perf_counter()
+        res = self._pose(src, dst, H, corners, depth, n_matches, mode)
+        timings["pose"] = time.perf_counter() - t
+        timings["total"] = time.perf_counter() - t0
+        res = replace(res, timings_s=timings, inlier_template_px=src, inlier_image_px=dst)
+        if res.found and self.T_base_cam is not None:
+            res = replace(res, T_base_obj=self.T_base_cam @ res.T_cam_obj)
+        return res
+
+    def _rectified_rematch(self, H, gray):
+        """Warp the frame into template pixels with H⁻¹, SIFT + match against the template's own
+        (un-simulated) features, and compose: H_new = H · H_rect. Returns (H, src, dst) or None."""
+        o = self.options
+        w, h = self.template_size_px
+        # resample no finer than the frame's resolution on the object (saves time on small views)
+        scale = min(1.0, max(0.25, math.sqrt(_quad_area(apply_homography(H, self.corners_template_px)) / (w * h)) * 1.25))
+        S = np.diag([scale, scale, 1.0])
+        S[0, 2] = S[1, 2] = 0.5 * scale - 0.5  # pixel-centre convention
+        Hs = H @ np.linalg.inv(S)  # rectified (scaled) px → frame px
+        rw, rh = max(16, int(round(w * scale))), max(16, int(round(h * scale)))
+        rect = cv2.warpPerspective(gray, np.linalg.inv(Hs), (rw, rh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        f = self.detector.detect(rect)
+        if len(f) < o.min_inliers:
+            return None
+        if self._base_matcher is None:
+            self._base_matcher = FeatureMatcher(self.base_features, ratio=o.ratio, checks=o.flann_checks, k=2)
+        qi, ti, _ = self._base_matcher.match(f)
+        if len(qi) < o.min_inliers:
+            return None
+        src = self.base_features.xy[ti].astype(np.float64)
+        rect_xy = f.xy[qi].astype(np.float64)
+        dst = apply_homography(Hs, rect_xy)  # where the feature is in the frame
+        H2, mask = find_homography(src, dst, o.homography_method, o.ransac_thresh_px)
+        if H2 is None or mask.sum() < o.min_inliers:
+            return None
+        H2, inl = _refit(src[mask], dst[mask], H2, min(1.5, o.ransac_thresh_px))
+        return H2, src[mask][inl], dst[mask][inl]
+
+    def _pose(self, src, dst, H, corners, depth, n_matches, mode) -> PoseEstimate:
+        o = self.options
+        lo, hi = o.depth_range_m
+        obj = self.template_to_object(src)
+        fail_kw = dict(n_matches=n_matches, inliers=len(src), corners_px=corners, H=H, mode=mode)
+        if o.pose_method == "paper":
+            if depth is None:
+                return PoseEstimate(False, reason="pose_method='paper' needs a depth image", name=self.name, **fail_kw)
+            T, why = self._paper_pose(H, src, dst, depth)
+            if T is None:
+                return PoseEstimate(False, reason=why, name=self.name, **fail_kw)
+            err = _reproj_rms(T, obj, dst, self.K, self.dist)
+            conf = _confidence(len(src), n_matches, err, o.ransac_thresh_px, None, 1.0)
+            return PoseEstimate(True, T, corners, len(src), err, conf, "", {}, self.name, H, n_matches,
+                                float("nan"), True, float("nan"), mode)
+        cands = _ippe(obj, dst, self.K, self.dist)
+        if not cands:
+            return PoseEstimate(False, reason="IPPE found no pose", name=self.name, **fail_kw)
+        samples = None
+        if depth is not None:
+            # depth samples on a grid inside the projected quad (10 % margin from the border)
+            g = np.linspace(0.1, 0.9, o.depth_grid)
+            w, h = self.template_size_px
+            gu, gv = np.meshgrid(g * w - 0.5, g * h - 0.5)
+            uv = apply_homography(H, np.stack([gu.ravel(), gv.ravel()], -1))
+            z, valid, ij = _sample_depth(depth, uv, lo, hi)
+            samples = back_project(self.K, ij[valid], z[valid], self.dist) if valid.any() else np.zeros((0, 3))
+            if len(samples) < o.min_depth_points and not o.rgb_only_fallback:
+                return PoseEstimate(False, reason=f"too few valid depth samples on the object ({len(samples)} < "
+                                    f"{o.min_depth_points}): depth missing, NaN, zero or out of {lo}–{hi} m",
+                                    name=self.name, **fail_kw)
+            if len(samples) < o.min_depth_points:
+                samples = None
+        # pick the IPPE candidate: reprojection error, plus depth agreement when available
+        scored = []
+        for T, err in cands:
+            s = err / max(o.ransac_thresh_px, 1e-6)
+            if samples is not None:
+                n, d = T[:3, 2], float(T[:3, 2] @ T[:3, 3])
+                r = samples @ n - d
+                s += float(np.median(np.abs(r))) / 0.005
+            scored.append((s, T, err))
+        scored.sort(key=lambda x: x[0])
+        best_s, T, err = scored[0]
+        ambiguity = float(best_s / scored[1][0]) if len(scored) > 1 and scored[1][0] > 0 else 0.0
+        depth_rms = float("nan")
+        depth_used = False
+        if samples is not None and o.pose_method == "fused":
+            n0 = T[:3, 2]
+            plane = fit_plane(samples, init=(n0, float(n0 @ T[:3, 3])))
+            if plane is None or plane[2].sum() < o.min_depth_points:
+                if not o.rgb_only_fallback:
+                    return PoseEstimate(False, reason="depth on the object does not fit a plane (occluded or noisy)",
+                                        name=self.name, **fail_kw)
+            else:
+                n, d, keep, depth_rms = plane
+                if n @ T[:3, 2] < 0:
+                    n, d = -n, -d
+                Tf = _fuse(T, n, d, H, self.object_to_template(np.zeros(2)), self.K, self.dist)
+                if Tf is not None and math.degrees(math.acos(np.clip(n @ T[:3, 2], -1, 1))) < 25.0:
+                    T = Tf
+                    depth_used = True
+                    err = _reproj_rms(T, obj, dst, self.K, self.dist)
+        conf = _confidence(len(src), n_matches, err, o.ransac_thresh_px, depth_rms if depth_used else None,
+                           ambiguity if not depth_used else min(ambiguity, 0.5))
+        return PoseEstimate(True, T, corners, len(src), err, conf, "", {}, self.name, H, n_matches, ambiguity,
+                            depth_used, depth_rms, mode)
+
+    def _paper_pose(self, H, src, dst, depth):
+        """Eq. v3–v5 with the paper's depth fallbacks. → (T or None, reason)."""
+        o = self.options
+        lo, hi = o.depth_range_m
+        w, h = self.template_size_px
+        a = 1.0 - o.reference_inset
+        # eq. v3 in template pixels: P_c = (w/2, h/2), P_x = (w, h/2), P_y = (w/2, 0), pulled inward by the inset
+        ref = np.array([[0.5, 0.5], [0.5 + 0.5 * a, 0.5], [0.5, 0.5 - 0.5 * a]]) * [w, h] - 0.5
+        uv = apply_homography(H, ref)
+        zs = np.array([_patch_depth(depth, p, o.depth_patch_px, lo, hi) for p in uv])
+        if not np.isfinite(zs).all():
+            # planar fit on the inliers' depth, intersected with the reference rays
+            z, valid, ij = _sample_depth(depth, dst, lo, hi)
+            if valid.sum() < 3:
+                return None, f"too few valid depth values ({int(valid.sum())}) at the reference points and inliers"
+            plane = fit_plane(back_project(self.K, ij[valid], z[valid], self.dist))
+            if plane is None:
+                return None, "inlier depth does not fit a plane"
+            n, d = plane[0], plane[1]
+            for k in np.nonzero(~np.isfinite(zs))[0]:
+                ray = back_project(self.K, uv[k], 1.0, self.dist)
+                den = float(n @ ray)
+                zs[k] = d / den if abs(den) > 1e-9 else np.nan
+            if not (np.isfinite(zs).all() and np.all(zs > lo)):
+                return None, "depth plane fallback failed at the reference points"
+        P = back_project(self.K, uv, zs, self.dist)
+        try:
+            return pose_from_reference_points(P[0], P[1], P[2]), ""
+        except InputError as exc:
+            return None, str(exc)
+
+
+def detect_all(estimators, rgb, depth_m=None) -> list[PoseEstimate]:
+    """Estimate several templates in one frame with one SIFT pass (the estimators must share the
+    frame-SIFT settings; the first one's detector is used)."""
+    ests = list(estimators)
+    if not ests:
+        return []
+    t0 = time.perf_counter()
+    try:
+        gray = to_gray(rgb, "rgb")
+    except InputError as exc:
+        return [e._fail(str(exc), {}, t0) for e in ests]
+    depth, why = check_depth(depth_m, gray.shape)
+    if why:
+        return [e._fail(why, {}, t0) for e in ests]
+    t = time.perf_counter()
+    frame = ests[0].detector.detect(gray)
+    tf = time.perf_counter() - t
+    return [e.estimate_from_features(frame, gray, depth, timings={"features": tf}) for e in ests]
+
+
+# -- small numerical helpers ------------------------------------------------------------------
+def _refit(src, dst, H, thresh_px: float, n_iter: int = 2):
+    """Least-squares (LM) homography on the points within ``thresh_px``; → (H, inlier mask)."""
+    inl = np.ones(len(src), bool)
+    for _ in range(n_iter):
+        e = np.linalg.norm(apply_homography(H, src) - dst, axis=1)
+        new = np.isfinite(e) & (e < thresh_px)
+        if new.sum() < 8:
+            break
+        inl = new
+        H2, _ = cv2.findHomography(src[inl], dst[inl], 0)
+        if H2 is None or not np.isfinite(H2).all() or abs(H2[2, 2]) < 1e-12:
+            break
+        H = H2 / H2[2, 2]
+    e = np.linalg.norm(apply_homography(H, src) - dst, axis=1)
+    inl = np.isfinite(e) & (e < thresh_px)
+    if inl.sum() < 4:
+        inl = np.ones(len(src), bool)
+    return H, inl
+
+
+def _quad_area(c) -> float:
+    x, y = c[:, 0], c[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _foreshortening(H, size_px) -> float:
+    """Ratio of the largest to the smallest singular value of H's local affine at the template
+    centre (≈ 1/cos(tilt) for a pure tilt)."""
+    w, h = size_px
+    c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    eps = 1.0
+    p0 = apply_homography(H, c)
+    J = np.column_stack([apply_homography(H, c + [eps, 0]) - p0, apply_homography(H, c + [0, eps]) - p0]) / eps
+    s = np.linalg.svd(J, compute_uv=False)
+    return float(s[0] / max(s[1], 1e-12))
+
+
+def _ippe(obj, img, K, dist):
+    """Both IPPE candidates, each LM-refined: list of (T (4, 4), rms reprojection px)."""
+    obj = np.ascontiguousarray(obj, np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(img, np.float64).reshape(-1, 1, 2)
+    d = dist if dist.size else None
+    try:
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, K, d, flags=cv2.SOLVEPNP_IPPE)
+    except cv2.error:
+        return []
+    out = []
+    for rv, tv in zip(rvecs, tvecs):
+        rv, tv = rv.copy(), tv.copy()
+        try:
+            rv, tv = cv2.solvePnPRefineLM(obj, img, K, d, rv, tv)
+        except cv2.error:
+            pass
+        R, _ = cv2.Rodrigues(rv)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = tv.ravel()
+        if T[2, 3] <= 0:
+            continue
+        out.append((T, _reproj_rms(T, obj.reshape(-1, 3), img.reshape(-1, 2), K, dist)))
+    return out
+
+
+def _reproj_rms(T, obj, img, K, dist) -> float:
+    rv, _ = cv2.Rodrigues(T[:3, :3])
+    proj, _ = cv2.projectPoints(np.asarray(obj, np.float64).reshape(-1, 3), rv, T[:3, 3], K, dist if dist.size else None)
+    e = proj.reshape(-1, 2) - np.asarray(img, np.float64).reshape(-1, 2)
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+
+
+def _fuse(T, n, d, H, centre_tmpl_px, K, dist):
+    """Depth-fused pose: z = plane normal toward the camera, x = PnP x axis orthogonalized
+    against it, origin = ray through the projected template centre ∩ plane n·X = d."""
+    c_px = apply_homography(H, centre_tmpl_px[None])[0]
+    if not np.isfinite(c_px).all():
+        return None
+    ray = back_project(K, c_px, 1.0, dist)
+    # z out of the face points toward the camera: z · ray < 0 at the object's centre
+    z, dd = (n, d) if n @ ray < 0 else (-n, -d)
+    x = T[:3, 0] - (T[:3, 0] @ z) * z
+    nx = np.linalg.norm(x)
+    if nx < 1e-9:
+        return None
+    x /= nx
+    y = np.cross(z, x)
+    den = float(z @ ray)
+    if abs(den) < 1e-9:
+        return None
+    p = ray * (dd / den)
+    if p[2] <= 0:
+        return None
+    out = np.eye(4)
+    out[:3, :3] = np.column_stack([x, y, z])
+    out[:3, 3] = p
+    return out
+
+
+def _confidence(n_inl, n_matches, err_px, thresh_px, depth_rms, ambiguity) -> float:
+    c = 1.0 - math.exp(-n_inl / 15.0)
+    ratio = n_inl / max(n_matches, 1)
+    c *= min(1.0, math.sqrt(ratio / 0.3))
+    c *= math.exp(-((err_px / (2.0 * thresh_px)) ** 2)) if math.isfinite(err_px) else 0.0
+    if depth_rms is not None and math.isfinite(depth_rms):
+        c *= math.exp(-((depth_rms / 0.01) ** 2))
+    if math.isfinite(ambiguity) and ambiguity > 0.8:
+        c *= 0.75
+    return float(min(1.0, max(0.0, c)))
