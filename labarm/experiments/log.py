@@ -1,0 +1,136 @@
+"""Crash-safe run log: one JSON object per line, written and flushed as the run goes.
+
+A run killed at any moment (Ctrl-C, ``kill -9``, a crash) leaves ``log.jsonl`` readable up
+to the last complete line: every event is serialised first and written with a single
+``write`` of a whole line, the file is flushed after every event and ``os.fsync``-ed every
+``fsync_every_s`` seconds, so at most the last partial line is lost; :func:`read_log`
+ignores such a line. Arrays become nested lists; NaN/inf become null.
+
+Event kinds written by the demo: "meta" (configuration, once), "phase" (start/end of each
+phase with its result), "control" (every control period), "frame" (every camera frame),
+"truth" (ground truth for evaluation, every control period), "summary" (final figures).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from labarm.errors import InputError
+
+__all__ = ["RunLog", "read_log", "iter_log", "to_jsonable", "events_array"]
+
+
+def to_jsonable(x: Any) -> Any:
+    """Recursively convert numpy arrays/scalars, tuples and paths to JSON values (NaN → None)."""
+    if isinstance(x, np.ndarray):
+        if x.dtype.kind in "fc":
+            return [to_jsonable(v) for v in x.tolist()] if x.ndim else to_jsonable(float(x))
+        return x.tolist()
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, Mapping):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+class RunLog:
+    """Append events to ``path`` (JSON lines). Use as a callable recorder: ``log(event)``.
+
+    Args:
+        path: file to create (its folder is created); an existing file is replaced.
+        fsync_every_s: wall-clock period of ``os.fsync`` (flush happens after every event).
+        keep: kinds of events also kept in memory (``self.events[kind]``) for the report.
+    """
+
+    def __init__(self, path: str | Path, fsync_every_s: float = 1.0, keep: tuple[str, ...] = ()) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "w", encoding="utf-8", buffering=1 << 16)
+        self._fsync_every = float(fsync_every_s)
+        self._last_sync = time.monotonic()
+        self.n_events = 0
+        self.keep = set(keep)
+        self.events: dict[str, list[dict]] = {k: [] for k in keep}
+
+    def __call__(self, event: Mapping[str, Any]) -> None:
+        if self._f.closed:
+            raise InputError(f"RunLog {self.path}: already closed")
+        line = json.dumps(to_jsonable(event), separators=(",", ":"), allow_nan=False)
+        self._f.write(line + "\n")
+        self._f.flush()
+        self.n_events += 1
+        kind = event.get("kind")
+        if kind in self.keep:
+            self.events[kind].append(dict(event))
+        now = time.monotonic()
+        if now - self._last_sync >= self._fsync_every:
+            os.fsync(self._f.fileno())
+            self._last_sync = now
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+
+    def __enter__(self) -> "RunLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def iter_log(path: str | Path) -> Iterator[dict]:
+    """Events of a JSON-lines log; a truncated last line (a killed run) is skipped."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"log: no such file {str(path)!r}")
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if not line.endswith("\n"):
+                return  # partial last line of a killed run
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                yield json.loads(line)
+            except json.JSONDecodeError:
+                return
+
+
+def read_log(path: str | Path, kinds: tuple[str, ...] | None = None) -> list[dict]:
+    """All (or only ``kinds``) events of a log as a list of dicts."""
+    return [e for e in iter_log(path) if kinds is None or e.get("kind") in kinds]
+
+
+def events_array(events: list[Mapping[str, Any]], key: str, default=np.nan) -> np.ndarray:
+    """Stack ``event[key]`` over events into a float array; missing/None entries → ``default``."""
+    vals = [e.get(key) for e in events]
+    shape = None
+    for v in vals:
+        if v is not None:
+            shape = np.shape(v)
+            break
+    if shape is None:
+        return np.full(len(vals), default, float)
+    out = np.full((len(vals),) + shape, default, float)
+    for i, v in enumerate(vals):
+        if v is not None:
+            out[i] = np.asarray(v, dtype=float)
+    return out
