@@ -1,0 +1,155 @@
+"""The compiled building blocks of labarm.ik against independent implementations:
+labarm.kinematics (a different kernel), pinocchio, numpy's LAPACK SVD and the closed forms."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+from hypothesis.extra.numpy import arrays
+
+from labarm import ik, lie
+from labarm.ik import _kernels as K
+from labarm.ik.common import model_constants
+from labarm.kinematics import fk_jacobian
+
+finite = st.floats(-3.0, 3.0, allow_nan=False, width=64)
+
+
+def _fk_point(model, q):
+    c = model_constants(model)
+    T = np.empty((4, 4))
+    J = np.empty((6, model.dof))
+    K.fk_point(np.ascontiguousarray(q, dtype=float), c.v, c.w, c.M, T, J)
+    return T, J
+
+
+@pytest.mark.parametrize("tool", [None, "hand_e"])
+def test_fk_point_matches_labarm_kinematics(tool, rng):
+    from labarm.robots import iiwa14
+
+    model = iiwa14(tool)
+    Q = model.random_q(rng, 200)
+    T_ref, J_ref = fk_jacobian(model, Q, kind="point")
+    for q, T0, J0 in zip(Q, T_ref, J_ref):
+        T, J = _fk_point(model, q)
+        np.testing.assert_allclose(T, T0, atol=1e-12)
+        np.testing.assert_allclose(J, J0, atol=1e-12)
+
+
+def test_fk_point_matches_pinocchio(iiwa, rng):
+    pin = pytest.importorskip("pinocchio")
+    pybullet_data = pytest.importorskip("pybullet_data")
+    m = pin.buildModelFromUrdf(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa/model.urdf"))
+    parent = m.getFrameId("lbr_iiwa_link_7")
+    pl = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.045]))  # labarm's flange = link 7 · Tz(0.045)
+    fid = m.addFrame(pin.Frame("flange", m.frames[parent].parentJoint, parent, m.frames[parent].placement * pl, pin.FrameType.OP_FRAME))
+    d = m.createData()
+    for q in iiwa.random_q(rng, 50):
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        J_pin = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        T, J = _fk_point(iiwa, q)
+        np.testing.assert_allclose(T, d.oMf[fid].homogeneous, atol=1e-9)
+        np.testing.assert_allclose(J, J_pin, atol=1e-9)
+
+
+def test_point_jacobian_is_derivative_of_pose_error(iiwa, rng):
+    """d/dq of the error (Δp, log(R_t Rᵀ)) at the target is −J: finite differences."""
+    q = iiwa.random_q(rng)
+    T_t, J = _fk_point(iiwa, q)
+    h = 1e-6
+    for j in range(iiwa.dof):
+        dq = np.zeros(iiwa.dof)
+        dq[j] = h
+        ep = lie.pose_error(iiwa.fk(q + dq), T_t)
+        em = lie.pose_error(iiwa.fk(q - dq), T_t)
+        np.testing.assert_allclose(-(ep - em) / (2 * h), J[:, j], atol=1e-7)
+
+
+@given(arrays(np.float64, 3, elements=finite), arrays(np.float64, 3, elements=finite),
+       arrays(np.float64, 3, elements=finite), st.floats(0.0, math.pi, allow_nan=False))
+def test_pose_error_matches_lie(w1, axis, p, angle):
+    n = np.linalg.norm(axis)
+    axis = axis / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+    T = lie.make_transform(lie.so3_exp(w1), p)
+    T_t = lie.make_transform(lie.so3_exp(axis * angle) @ T[:3, :3], -p)  # includes angles near π
+    e = np.empty(6)
+    pe, re = K.pose_error(T, T_t, e)
+    e_ref = lie.pose_error(T, T_t)
+    if angle < math.pi - 1e-6:  # at exactly π the sign of the axis is arbitrary
+        np.testing.assert_allclose(e, e_ref, atol=1e-9)
+    assert pe == pytest.approx(np.linalg.norm(e_ref[:3]), abs=1e-12)
+    assert re == pytest.approx(float(lie.rotation_distance(T[:3, :3], T_t[:3, :3])), abs=1e-9)
+
+
+@given(arrays(np.float64, (6, 7), elements=finite), st.integers(0, 3))
+def test_svd_thin_matches_lapack(A, drop):
+    A = A.copy()
+    for k in range(drop):  # rank deficiency
+        A[k] = A[k + 1]
+    U, S, Vt = K.svd_thin(A)
+    np.testing.assert_allclose(U @ np.diag(S) @ Vt, A, atol=1e-9)
+    np.testing.assert_allclose(np.sort(S)[::-1], np.linalg.svd(A, compute_uv=False), atol=1e-9)
+    np.testing.assert_allclose(U.T @ U, np.eye(6), atol=1e-9)
+
+
+@given(arrays(np.float64, (6, 7), elements=finite), arrays(np.float64, 6, elements=finite), st.floats(1e-3, 2.0))
+def test_dls_step_is_eq44(J, e, alpha):
+    ref = J.T @ np.linalg.solve(J @ J.T + alpha**2 * np.eye(6), e)
+    np.testing.assert_allclose(ik.dls_step(J, e, alpha), ref, rtol=1e-7, atol=1e-9)
+
+
+def test_pinv_transpose_sdls_steps(iiwa, rng):
+    for q in iiwa.random_q(rng, 20):
+        _, J = _fk_point(iiwa, q)
+        e = rng.normal(size=6) * 1e-3
+        np.testing.assert_allclose(ik.pinv_step(J, e), np.linalg.pinv(J) @ e, atol=1e-10)
+        np.testing.assert_allclose(ik.dls_step(J, e, 0.0), np.linalg.pinv(J) @ e, atol=1e-8)
+        jt = J.T @ e
+        u = J @ jt
+        np.testing.assert_allclose(ik.transpose_step(J, e), (e @ u) / (u @ u) * jt, atol=1e-12)
+        # a small error away from singularities: SDLS's clamps are inactive and it is the
+        # pseudoinverse step
+        if np.linalg.svd(J, compute_uv=False)[-1] > 0.05:
+            np.testing.assert_allclose(ik.sdls_step(J, e * 1e-3), np.linalg.pinv(J) @ e * 1e-3, atol=1e-10)
+        # a large one: every joint change bounded by γ_max
+        big = ik.sdls_step(J, e * 1e4, gamma_max=0.3)
+        assert np.abs(big).max() <= 0.3 + 1e-12
+
+
+def test_sdls_damps_only_the_singular_direction(iiwa):
+    q = np.array([0.3, 0.5, 0.2, 1e-4, 0.4, 0.6, 0.1])  # elbow almost straight
+    _, J = _fk_point(iiwa, q)
+    U, S, Vt = np.linalg.svd(J)
+    e_bad = U[:, -1] * 0.01  # along the near-singular direction: pinv wants a huge step
+    e_good = U[:, 0] * 0.01
+    assert np.abs(ik.pinv_step(J, e_bad)).max() > 10.0
+    assert np.abs(ik.sdls_step(J, e_bad)).max() <= math.pi / 4 + 1e-12
+    np.testing.assert_allclose(ik.sdls_step(J, e_good), np.linalg.pinv(J) @ e_good, atol=1e-9)
+
+
+def test_damping_rules(iiwa):
+    assert ik.paper_damping(0.0, iiwa.chain_length_m) == pytest.approx(iiwa.chain_length_m / 100)
+    assert ik.paper_damping(0.5, 1.3, gain=2.0) == pytest.approx(1.0 + 0.013)
+    assert ik.adaptive_damping(0.1, 0.04, 0.08) == 0.0
+    assert ik.adaptive_damping(0.0, 0.04, 0.08) == pytest.approx(0.08)
+    assert ik.adaptive_damping(0.02, 0.04, 0.08) == pytest.approx(0.08 * math.sqrt(0.75))
+
+
+def test_nullspace_projector(iiwa, rng):
+    for q in iiwa.random_q(rng, 10):
+        _, J = _fk_point(iiwa, q)
+        N = ik.nullspace_projector(J)
+        np.testing.assert_allclose(J @ N, 0.0, atol=1e-10)
+        np.testing.assert_allclose(N @ N, N, atol=1e-10)
+        assert np.trace(N) == pytest.approx(1.0, abs=1e-9)  # 7 − 6
+        z = rng.normal(size=7)
+        out = np.empty(7)
+        K.null_project(J, z, out)
+        np.testing.assert_allclose(out, N @ z, atol=1e-8)
+    g = ik.joint_limit_gradient(iiwa, iiwa.q_upper * 0.5)
+    assert np.all(g < 0)  # pushes back toward the middle
