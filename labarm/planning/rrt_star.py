@@ -1,0 +1,436 @@
+"""Bidirectional informed RRT* in joint space with batched collision checks.
+
+The core is RRT* of Karaman & Frazzoli (2011): each new state x_new (steered ≤ ``range_rad``
+from its nearest tree node towards a sample) takes as parent the near node minimizing
+cost-to-come + ‖x − x_new‖ over a valid edge (*choose-parent*), and then becomes the parent
+of every near node it reaches more cheaply (*rewire*, costs propagated to the subtree). The
+near set is the ball of radius r(n) = γ (log n / n)^{1/d} (γ = ``gamma_factor``·γ*, γ* of
+K&F's Theorem 38 from the measure of the limit box), capped at ``range_rad`` and at the
+``k_max`` closest nodes.
+
+What makes it faster than the textbook algorithm (each is a named option):
+
+* a straight start → goal edge is tried first: in the paper's obstacle-free scene the
+  answer is the optimal straight line after one motion check;
+* two trees (start, and the goal configurations as roots) grown alternately, each new state
+  connected to the other tree — RRT-Connect's speed to the first solution, every edge still
+  chosen and rewired the RRT* way;
+* informed sampling (Gammell et al. 2014) once a solution of cost c exists: samples come
+  from the prolate hyperspheroid ‖x − start‖ + ‖x − goal‖ < c, and states that cannot
+  improve on c are not added;
+* every improved solution is shortened by :func:`labarm.planning.shortcut.shortcut`, and
+  the shortened cost becomes the informed bound;
+* all edges of one step (choose-parent, rewire, connect) go to the motion validator in one
+  batch; its default "certified" mode proves edges free from clearance bounds.
+
+The planner runs until ``time_budget_s`` (or ``max_iterations``), unless the solution is
+within ``optimality_tol`` of the straight-line lower bound or ``stop_on_first`` is set.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from labarm.collision import CollisionChecker
+from labarm.errors import InputError
+from labarm.planning.problem import PlanResult, PlanStatus, resolve_goals
+from labarm.planning.shortcut import shortcut as shortcut_path
+from labarm.planning.space import JointSpace, path_length
+from labarm.planning.validity import MotionValidator
+from labarm.robot import RobotModel
+
+__all__ = ["RRTStarOptions", "plan_rrt_star"]
+
+
+@dataclass(frozen=True)
+class RRTStarOptions:
+    """Tunables of :func:`plan_rrt_star` (defaults in brackets are used by the demo).
+
+    range_rad: steering distance η — the longest new edge [1.5].
+    resolution_rad: motion-check resolution [0.01].
+    motion_check: "certified" or "discrete" (see :mod:`labarm.planning.validity`).
+    gamma_factor: γ / γ* of the RRT* near radius [1.0].
+    k_max: at most this many nearest nodes in the near set [12].
+    bidirectional: grow a goal tree too [True].
+    informed: informed sampling and pruning once a solution exists [True].
+    shortcut: shorten every improved solution [True].
+    shortcut_time_s: time for each shortening [0.05]; the final one gets up to 3× this.
+    optimality_tol: stop when cost ≤ (1 + tol) × straight-line distance to the nearest goal [0.005].
+    stop_on_first: return right after the first (shortened) solution [False].
+    max_iterations: iteration cap (None: only the time budget) [None].
+    max_nodes: tree size cap [200000].
+    n_ik: IK attempts for a pose goal [8].
+    """
+
+    range_rad: float = 1.5
+    resolution_rad: float = 0.01
+    motion_check: str = "certified"
+    gamma_factor: float = 1.0
+    k_max: int = 12
+    bidirectional: bool = True
+    informed: bool = True
+    shortcut: bool = True
+    shortcut_time_s: float = 0.05
+    optimality_tol: float = 0.005
+    stop_on_first: bool = False
+    max_iterations: int | None = None
+    max_nodes: int = 200_000
+    n_ik: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("range_rad", "resolution_rad", "gamma_factor", "shortcut_time_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"{name}: expected a positive number, got {v!r}")
+        if not (isinstance(self.k_max, int) and self.k_max >= 1):
+            raise InputError(f"k_max: expected an integer ≥ 1, got {self.k_max!r}")
+        if not (self.optimality_tol >= 0):
+            raise InputError(f"optimality_tol: expected ≥ 0, got {self.optimality_tol!r}")
+        if self.max_iterations is not None and not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
+            raise InputError(f"max_iterations: expected None or an integer ≥ 0, got {self.max_iterations!r}")
+
+
+class _Tree:
+    """Nodes (N, n) with parent index, cost-to-root and child lists; roots have parent −1."""
+
+    def __init__(self, roots: np.ndarray, cap: int = 1024):
+        n = roots.shape[1]
+        self.X = np.empty((cap, n))
+        self.parent = np.full(cap, -1, np.int64)
+        self.cost = np.zeros(cap)
+        self.children: list[list[int]] = []
+        self.size = 0
+        self.root_of = np.zeros(cap, np.int64)
+        for r in roots:
+            i = self._push(r, -1, 0.0)
+            self.root_of[i] = i
+
+    def _push(self, q, parent: int, cost: float) -> int:
+        if self.size == len(self.X):
+            grow = len(self.X)
+            self.X = np.concatenate([self.X, np.empty_like(self.X[:grow])])
+            self.parent = np.concatenate([self.parent, np.full(grow, -1, np.int64)])
+            self.cost = np.concatenate([self.cost, np.zeros(grow)])
+            self.root_of = np.concatenate([self.root_of, np.zeros(grow, np.int64)])
+        i = self.size
+        self.X[i] = q
+        self.parent[i] = parent
+        self.cost[i] = cost
+        self.children.append([])
+        if parent >= 0:
+            self.children[parent].append(i)
+            self.root_of[i] = self.root_of[parent]
+        self.size += 1
+        return i
+
+    def add(self, q, parent: int, edge: float) -> int:
+        return self._push(q, parent, self.cost[parent] + edge)
+
+    def dist(self, q) -> np.ndarray:
+        d = self.X[: self.size] - q
+        return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+    def reparent(self, i: int, p: int, edge: float) -> None:
+        old = self.parent[i]
+        if old >= 0:
+            self.children[old].remove(i)
+        self.parent[i] = p
+        self.children[p].append(i)
+        delta = self.cost[p] + edge - self.cost[i]
+        stack = [i]
+        root = self.root_of[p]
+        while stack:
+            k = stack.pop()
+            self.cost[k] += delta
+            self.root_of[k] = root
+            stack.extend(self.children[k])
+
+    def branch(self, i: int) -> np.ndarray:
+        """Configurations from the root to node i, (m, n)."""
+        idx = []
+        while i >= 0:
+            idx.append(i)
+            i = int(self.parent[i])
+        return self.X[idx[::-1]]
+
+
+def _options(options) -> RRTStarOptions:
+    if isinstance(options.get("options"), RRTStarOptions):
+        if len(options) > 1:
+            raise InputError("pass either options=RRTStarOptions(...) or keyword tunables, not both")
+        return options["options"]
+    known = set(RRTStarOptions.__dataclass_fields__)
+    unknown = set(options) - known
+    if unknown:
+        raise InputError(f"unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+    return RRTStarOptions(**options)
+
+
+def plan_rrt_star(
+    robot: RobotModel,
+    checker: CollisionChecker,
+    q_start,
+    goal,
+    time_budget_s: float = 1.0,
+    rng: np.random.Generator | None = None,
+    progress=None,
+    **options,
+) -> PlanResult:
+    """Plan a collision-free joint path from ``q_start`` to ``goal``.
+
+    Args:
+        robot: the arm.
+        checker: collision checker of the scene (its margin applies).
+        q_start: (n,) start configuration.
+        goal: (n,) configuration, (K, n) configurations (any one will do), or a (4, 4)
+            end-effector pose T_base_ee (goal configurations by IK, several seeds).
+        time_budget_s: wall-clock budget (s), including goal IK and shortening.
+        rng: a numpy Generator (required for reproducible sampling).
+        progress: optional callback ``progress(t_s, best_cost_rad)`` on each improvement.
+        **options: tunables of :class:`RRTStarOptions` (or ``options=RRTStarOptions(...)``).
+
+    Returns:
+        :class:`PlanResult`: EXACT with a valid path to a goal configuration; APPROXIMATE
+        with a valid path towards the goal when the budget ran out; TIMEOUT with an empty
+        path; INVALID_START / INVALID_GOAL when the query itself is infeasible.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(robot, RobotModel):
+        raise InputError(f"robot: expected a RobotModel, got {type(robot).__name__}")
+    if not isinstance(checker, CollisionChecker):
+        raise InputError(f"checker: expected a CollisionChecker, got {type(checker).__name__}")
+    if rng is None:
+        rng = np.random.default_rng()
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
+    budget = float(time_budget_s)
+    if not (math.isfinite(budget) and budget > 0):
+        raise InputError(f"time_budget_s: expected a positive number of seconds, got {time_budget_s!r}")
+    opt = _options(options)
+    space = JointSpace(robot)
+    n = space.dim
+    q_start = space.check("q_start", q_start)
+    deadline = t0 + budget
+    checks0 = checker.n_checks
+    empty = np.zeros((0, n))
+
+    def result(status, path, reason, t_first=math.inf, goal_index=-1, **stats):
+        stats.setdefault("collision_checks", checker.n_checks - checks0)
+        stats["options"] = asdict(opt)
+        return PlanResult(status, path, reason, t_first, time.perf_counter() - t0, goal_index, stats)
+
+    if not checker.is_valid(q_start):
+        why = "outside the joint limits" if not robot.within_limits(q_start) else f"in collision (clearance {checker.clearance(q_start):.4f} m ≤ margin {checker.margin_m} m)"
+        return result(PlanStatus.INVALID_START, empty, f"start configuration is {why}")
+    goals = resolve_goals(robot, checker, goal, rng, n_ik=opt.n_ik, q_seed=q_start)
+    if len(goals.q) == 0:
+        return result(PlanStatus.INVALID_GOAL, empty, goals.reason)
+    G = goals.q
+    mv = MotionValidator(checker, opt.resolution_rad, opt.motion_check)
+    d_goal = np.linalg.norm(G - q_start, axis=1)
+    c_lb = float(d_goal.min())
+    history: list[tuple[float, float]] = []
+
+    best_path: np.ndarray | None = None
+    best_cost = math.inf
+    best_goal = -1
+    t_first = math.inf
+
+    def goal_index_of(q_end) -> int:
+        return int(np.argmin(np.linalg.norm(G - q_end, axis=1)))
+
+    def offer(path: np.ndarray, t_found: float) -> None:
+        nonlocal best_path, best_cost, best_goal, t_first
+        c = path_length(path)
+        if opt.shortcut and len(path) > 2:
+            sc = shortcut_path(path, mv, rng, time_budget_s=min(opt.shortcut_time_s, max(0.0, deadline - time.perf_counter())))
+            if path_length(sc) < c:
+                path, c = sc, path_length(sc)
+        if c < best_cost - 1e-9:
+            if best_path is None:
+                t_first = t_found
+            best_path, best_cost, best_goal = path, c, goal_index_of(path[-1])
+            history.append((time.perf_counter() - t0, c))
+            if progress is not None:
+                progress(time.perf_counter() - t0, c)
+
+    def converged() -> bool:
+        return best_cost <= (1.0 + opt.optimality_tol) * c_lb + 1e-12
+
+    # 1. straight lines to the goals (the optimum when one is free)
+    order = np.argsort(d_goal)
+    direct = mv.check_motions(np.broadcast_to(q_start, G.shape)[order], G[order], assume_ends_valid=True)
+    if direct.any():
+        k = order[int(np.argmax(direct))]
+        offer(np.stack([q_start, G[k]]), time.perf_counter() - t0)
+    if best_path is not None and (converged() or opt.stop_on_first):
+        return result(PlanStatus.EXACT, best_path, "straight line to the goal is collision-free", t_first, best_goal,
+                      iterations=0, nodes=(1, len(G)), cost_history=history, lower_bound_rad=c_lb)
+
+    # 2. trees
+    Ts = _Tree(q_start[None])
+    Tg = _Tree(G) if opt.bidirectional else None
+    gamma = opt.gamma_factor * space.gamma_rrt_star()
+    it = 0
+    eta = opt.range_rad
+    sample_buf = np.empty((0, n))
+    connect_to_goal_states = Tg is None
+    while True:
+        if time.perf_counter() >= deadline or (opt.max_iterations is not None and it >= opt.max_iterations):
+            break
+        if best_path is not None and (opt.stop_on_first or converged()):
+            break
+        if Ts.size + (Tg.size if Tg else 0) >= opt.max_nodes:
+            break
+        it += 1
+        if len(sample_buf) == 0:
+            if opt.informed and best_path is not None:
+                sample_buf = space.sample_informed(rng, q_start, G, best_cost, 64)
+            else:
+                sample_buf = space.sample_uniform(rng, 64)
+            if Tg is None:  # unidirectional: goal bias
+                mask = rng.random(len(sample_buf)) < 0.05
+                sample_buf[mask] = G[rng.integers(len(G), size=int(mask.sum()))]
+            if len(sample_buf) == 0:
+                continue
+        x_rand, sample_buf = sample_buf[0], sample_buf[1:]
+        if Tg is not None and it % 2 == 0:
+            Ta, Tb, a_is_start = Tg, Ts, False
+        else:
+            Ta, Tb, a_is_start = Ts, Tg, True
+        d = Ta.dist(x_rand)
+        i_near = int(np.argmin(d))
+        if d[i_near] < 1e-9:
+            continue
+        x_new = x_rand if d[i_near] <= eta else Ta.X[i_near] + (eta / d[i_near]) * (x_rand - Ta.X[i_near])
+        if opt.informed and best_path is not None:
+            # cannot improve: lower bound through x_new already ≥ best
+            h = np.linalg.norm(x_new - q_start) + np.min(np.linalg.norm(G - x_new, axis=1))
+            if h >= best_cost:
+                continue
+        if not checker.is_valid(x_new):
+            continue
+        # near set: RRT* ball, capped at η and k_max
+        m = Ta.size
+        r = min(eta, gamma * (math.log(m + 1) / (m + 1)) ** (1.0 / n))
+        dn = Ta.dist(x_new)
+        near = np.flatnonzero(dn <= r)
+        if near.size > opt.k_max:
+            near = near[np.argpartition(dn[near], opt.k_max - 1)[: opt.k_max]]
+        if i_near not in near:
+            near = np.append(near, i_near)
+        through = Ta.cost[near] + dn[near]
+        srt = np.argsort(through)
+        near, through = near[srt], through[srt]
+        # choose parent lazily: the two cheapest first, then the rest
+        parent = -1
+        checked = np.zeros(near.size, bool)
+        valid = np.zeros(near.size, bool)
+        for lo, hi in ((0, 2), (2, near.size)):
+            hi = min(hi, near.size)
+            if lo >= hi:
+                break
+            sl = slice(lo, hi)
+            valid[sl] = mv.check_motions(Ta.X[near[sl]], np.broadcast_to(x_new, (hi - lo, n)), assume_ends_valid=True)
+            checked[sl] = True
+            if valid[sl].any():
+                parent = int(near[lo + int(np.argmax(valid[sl]))])
+                break
+        if parent < 0:
+            continue
+        j_new = Ta.add(x_new, parent, float(dn[parent]))
+        c_new = Ta.cost[j_new]
+        # rewire near nodes that x_new reaches more cheaply
+        better = (c_new + dn[near] < Ta.cost[near] - 1e-12) & (near != parent)
+        if better.any():
+            cand = np.flatnonzero(better)
+            todo = cand[~checked[cand]]
+            if todo.size:
+                valid[todo] = mv.check_motions(np.broadcast_to(x_new, (todo.size, n)), Ta.X[near[todo]], assume_ends_valid=True)
+            for k in cand:
+                i = int(near[k])
+                if valid[k] and c_new + dn[i] < Ta.cost[i] - 1e-12 and not _is_ancestor(Ta, i, j_new):
+                    Ta.reparent(i, j_new, float(dn[i]))
+        # connect x_new to the other tree (or to a goal state)
+        if Tb is not None:
+            joined = _connect(Tb, x_new, mv, eta, gamma, opt.k_max, n, deadline)
+            if joined is not None:
+                j_b, edge = joined
+                cost = c_new + edge + Tb.cost[j_b]
+                if cost < best_cost - 1e-9:
+                    pa, pb = Ta.branch(j_new), Tb.branch(j_b)
+                    path = np.concatenate([pa, pb[::-1]]) if a_is_start else np.concatenate([pb, pa[::-1]])
+                    offer(path, time.perf_counter() - t0)
+        elif connect_to_goal_states:
+            dg = np.linalg.norm(G - x_new, axis=1)
+            close = np.flatnonzero(dg <= eta)
+            if close.size:
+                ok = mv.check_motions(np.broadcast_to(x_new, (close.size, n)), G[close], assume_ends_valid=True)
+                if ok.any():
+                    k = close[np.argmin(np.where(ok, dg[close], np.inf))]
+                    if c_new + dg[k] < best_cost - 1e-9:
+                        offer(np.concatenate([Ts.branch(j_new), G[k][None]]), time.perf_counter() - t0)
+
+    nodes = (Ts.size, Tg.size if Tg is not None else 0)
+    stats = dict(iterations=it, nodes=nodes, cost_history=history, lower_bound_rad=c_lb, motion_checks=mv.n_motions)
+    if best_path is not None:
+        # spend a little of what is left on a final shortening
+        left = deadline - time.perf_counter()
+        if opt.shortcut and left > 0 and len(best_path) > 2:
+            sc = shortcut_path(best_path, mv, rng, time_budget_s=min(3 * opt.shortcut_time_s, left))
+            if path_length(sc) < best_cost:
+                best_path, best_cost = sc, path_length(sc)
+                history.append((time.perf_counter() - t0, best_cost))
+        why = "within the optimality tolerance of the straight-line bound" if converged() else "time budget used for improvement" if not opt.stop_on_first else "first solution (stop_on_first)"
+        return result(PlanStatus.EXACT, best_path, f"solved: {best_cost:.3f} rad ({why})", t_first, goal_index_of(best_path[-1]), **stats)
+    # approximate: the start-tree node closest to a goal
+    dg = np.min(np.linalg.norm(Ts.X[: Ts.size, None, :] - G[None], axis=2), axis=1)
+    k = int(np.argmin(dg))
+    if k == 0:
+        return result(PlanStatus.TIMEOUT, empty, f"no path within {budget:.3g} s ({it} iterations, trees {nodes})", **stats)
+    return result(PlanStatus.APPROXIMATE, Ts.branch(k), f"no exact path within {budget:.3g} s; the returned path ends {dg[k]:.3f} rad from the nearest goal", **stats)
+
+
+def _is_ancestor(T: _Tree, i: int, j: int) -> bool:
+    """Is node i an ancestor of node j (rewiring i under j would make a cycle)?"""
+    while j >= 0:
+        if j == i:
+            return True
+        j = int(T.parent[j])
+    return False
+
+
+def _connect(Tb: _Tree, x: np.ndarray, mv: MotionValidator, eta: float, gamma: float, k_max: int, n: int, deadline: float):
+    """Join x to tree Tb: the best near node (cost + distance) over a valid edge, or, if Tb
+    is farther than η, greedy RRT-Connect steps of η from its nearest node towards x (the
+    new states join Tb, choosing their parent the RRT* way). Returns (node, edge) or None."""
+    d = Tb.dist(x)
+    m = Tb.size
+    r = min(eta, gamma * (math.log(m + 1) / (m + 1)) ** (1.0 / n))
+    near = np.flatnonzero(d <= max(r, d.min()))
+    if near.size > k_max:
+        near = near[np.argpartition(d[near], k_max - 1)[:k_max]]
+    if d.min() <= eta:
+        near = near[np.argsort(Tb.cost[near] + d[near])]
+        ok = mv.check_motions(Tb.X[near], np.broadcast_to(x, (near.size, n)), assume_ends_valid=True)
+        if ok.any():
+            k = int(near[int(np.argmax(ok))])
+            return k, float(d[k])
+        return None
+    # greedy extension of Tb towards x
+    cur = int(np.argmin(d))
+    while time.perf_counter() < deadline:
+        gap = float(np.linalg.norm(x - Tb.X[cur]))
+        if gap <= eta:
+            if mv.check_motion(Tb.X[cur], x, assume_ends_valid=True):
+                return cur, gap
+            return None
+        step = Tb.X[cur] + (eta / gap) * (x - Tb.X[cur])
+        if not mv.check_motion(Tb.X[cur], step):
+            return None
+        cur = Tb.add(step, cur, eta)
+    return None

@@ -1,0 +1,120 @@
+"""Path shortening: greedy vertex reduction and batched random shortcuts.
+
+Both keep the path valid: every new straight segment is checked by the
+:class:`~labarm.planning.validity.MotionValidator` before it replaces a piece of the path,
+so the result is never longer than the input and never invalid.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from labarm.errors import InputError
+from labarm.planning.validity import MotionValidator
+
+__all__ = ["shortcut", "reduce_vertices"]
+
+
+def _clean(P: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Drop repeated waypoints."""
+    if len(P) < 2:
+        return P
+    keep = np.ones(len(P), bool)
+    keep[1:] = np.linalg.norm(np.diff(P, axis=0), axis=1) > tol
+    keep[-1] = True
+    if not keep[-2] and len(P) > 1 and np.linalg.norm(P[-1] - P[-2]) <= tol:
+        keep[-2] = False
+    return P[keep]
+
+
+def reduce_vertices(path, validator: MotionValidator) -> np.ndarray:
+    """From each kept waypoint, jump to the farthest later waypoint reachable in a straight
+    valid line (all candidates of one waypoint checked in one batch)."""
+    P = np.asarray(path, float)
+    if len(P) <= 2:
+        return P.copy()
+    out = [P[0]]
+    i = 0
+    K = len(P)
+    while i < K - 1:
+        js = np.arange(K - 1, i + 1, -1)  # farthest first
+        if js.size:
+            ok = validator.check_motions(np.broadcast_to(P[i], (js.size, P.shape[1])), P[js], assume_ends_valid=True)
+            j = int(js[np.argmax(ok)]) if ok.any() else i + 1
+        else:
+            j = i + 1
+        out.append(P[j])
+        i = j
+    return np.array(out)
+
+
+def shortcut(
+    path,
+    validator: MotionValidator,
+    rng: np.random.Generator,
+    time_budget_s: float = 0.1,
+    max_rounds: int = 300,
+    batch: int = 24,
+    min_gain_rad: float = 1e-4,
+) -> np.ndarray:
+    """A shorter valid path through the same homotopy class.
+
+    Rounds of random shortcuts: ``batch`` pairs of points (s₁ < s₂, uniform in arc length,
+    anywhere on the path, not only at waypoints) are drawn, sorted by the length they
+    would save, and the best ones are checked in one batch; the first valid one is spliced
+    in. Stops after ``max_rounds`` rounds, ``time_budget_s`` seconds, or 25 rounds in a row
+    without a gain ≥ ``min_gain_rad``. Greedy vertex reduction runs before and after.
+
+    Args:
+        path: (K, n) valid path.
+        validator: checks the new segments (its mode and resolution apply).
+        rng: randomness for the shortcut points.
+    Returns:
+        (K', n) path, same end points, length ≤ the input's.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
+    P = np.asarray(path, float)
+    if P.ndim != 2 or P.shape[1] != validator.robot.dof:
+        raise InputError(f"path: expected shape (K, {validator.robot.dof}), got {P.shape}")
+    P = _clean(P)
+    if len(P) <= 2:
+        return P.copy()
+    deadline = time.perf_counter() + float(time_budget_s)
+    P = reduce_vertices(P, validator)
+    stale = 0
+    for _ in range(int(max_rounds)):
+        if len(P) <= 2 or time.perf_counter() > deadline or stale >= 25:
+            break
+        seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        total = cum[-1]
+        u = np.sort(rng.uniform(0.0, total, size=(batch, 2)), axis=1)
+        i1 = np.clip(np.searchsorted(cum, u[:, 0], side="right") - 1, 0, len(seg) - 1)
+        i2 = np.clip(np.searchsorted(cum, u[:, 1], side="right") - 1, 0, len(seg) - 1)
+        diff = i1 != i2  # points on the same segment cannot shorten anything
+        if not diff.any():
+            stale += 1
+            continue
+        u, i1, i2 = u[diff], i1[diff], i2[diff]
+        t1 = (u[:, 0] - cum[i1]) / np.maximum(seg[i1], 1e-300)
+        t2 = (u[:, 1] - cum[i2]) / np.maximum(seg[i2], 1e-300)
+        p1 = P[i1] + t1[:, None] * (P[i1 + 1] - P[i1])
+        p2 = P[i2] + t2[:, None] * (P[i2 + 1] - P[i2])
+        gain = (u[:, 1] - u[:, 0]) - np.linalg.norm(p2 - p1, axis=1)
+        order = np.argsort(-gain)
+        order = order[gain[order] > min_gain_rad][:8]
+        if order.size == 0:
+            stale += 1
+            continue
+        ok = validator.check_motions(p1[order], p2[order], assume_ends_valid=True)
+        if not ok.any():
+            stale += 1
+            continue
+        k = order[int(np.argmax(ok))]
+        P = _clean(np.concatenate([P[: i1[k] + 1], p1[k][None], p2[k][None], P[i2[k] + 1 :]]))
+        stale = 0
+    P = reduce_vertices(P, validator)
+    return P
