@@ -1,0 +1,139 @@
+"""ik.differential_step: the twist is realised (checked with labarm's point Jacobian and with
+finite differences of FK), limits hold, the null space leaves the task alone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+from hypothesis.extra.numpy import arrays
+
+from labarm import ik, lie
+from labarm.errors import InputError
+from labarm.kinematics import jacobian_point
+
+
+def _well_conditioned(iiwa, rng, k):
+    out = []
+    while len(out) < k:
+        q = iiwa.random_q(rng) * 0.7
+        if np.linalg.svd(jacobian_point(iiwa, q), compute_uv=False)[-1] > 0.08:
+            out.append(q)
+    return out
+
+
+def test_realises_the_twist(iiwa, rng):
+    for q in _well_conditioned(iiwa, rng, 20):
+        tw = rng.normal(size=6) * np.array([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
+        qd = ik.differential_step(iiwa, q, tw, 0.01, damping=0.0)
+        np.testing.assert_allclose(jacobian_point(iiwa, q) @ qd, tw, atol=1e-9)
+        qd_def = ik.differential_step(iiwa, q, tw, 0.01)  # default tiny damping
+        np.testing.assert_allclose(jacobian_point(iiwa, q) @ qd_def, tw, atol=1e-4 * np.linalg.norm(tw) + 1e-12)
+
+
+def test_first_order_motion_matches_fk(iiwa, rng):
+    """Integrate q + qd·dt and compare the pose change with the twist·dt (finite differences)."""
+    dt = 1e-4
+    for q in _well_conditioned(iiwa, rng, 10):
+        tw = np.array([0.05, -0.02, 0.03, 0.1, -0.2, 0.05])
+        qd = ik.differential_step(iiwa, q, tw, dt, damping=0.0)
+        T0, T1 = iiwa.fk(q), iiwa.fk(q + qd * dt)
+        e = lie.pose_error(T0, T1)
+        np.testing.assert_allclose(e / dt, tw, atol=2e-3)
+
+
+def test_velocity_limits_scale_uniformly(iiwa, rng):
+    for q in _well_conditioned(iiwa, rng, 10):
+        tw = np.array([1.0, -0.5, 0.8, 2.0, -1.0, 1.5])  # far beyond the joint speed limits
+        free = ik.differential_step(iiwa, q, tw, 0.01, qd_max=np.full(7, 1e6), position_margin_rad=0.0)
+        info = ik.differential_step_info(iiwa, q, tw, 0.01, position_margin_rad=0.0)
+        if info.saturated:
+            continue
+        assert np.all(np.abs(info.qd) <= iiwa.qd_max + 1e-12)
+        assert info.velocity_scale < 1.0
+        cos = info.qd @ free / (np.linalg.norm(info.qd) * np.linalg.norm(free))
+        assert cos == pytest.approx(1.0, abs=1e-12)  # direction preserved
+        np.testing.assert_allclose(info.qd, free * info.velocity_scale, atol=1e-9)
+        # scalar qd_max
+        assert np.abs(ik.differential_step(iiwa, q, tw, 0.01, qd_max=0.3)).max() <= 0.3 + 1e-12
+
+
+@given(arrays(np.float64, 7, elements=st.floats(-1.0, 1.0)), arrays(np.float64, 6, elements=st.floats(-2.0, 2.0)),
+       st.floats(1e-3, 0.2))
+def test_never_leaves_the_position_limits(iiwa, u, tw, dt):
+    """Property: from any q within the limits, q + qd·dt stays within them, qd within |qd_max|."""
+    q = np.clip(u * iiwa.q_upper * 1.02, iiwa.q_lower, iiwa.q_upper)  # many at the limits exactly
+    qd = ik.differential_step(iiwa, q, tw, dt)
+    assert np.all(np.isfinite(qd))
+    q1 = q + qd * dt
+    assert np.all(q1 >= iiwa.q_lower - 1e-12) and np.all(q1 <= iiwa.q_upper + 1e-12)
+    assert np.all(np.abs(qd) <= iiwa.qd_max + 1e-12)
+
+
+def test_saturated_joint_and_task_resolved_by_the_others(iiwa):
+    q = np.array([0.3, 0.5, 0.2, -1.2, 0.4, 0.6, iiwa.q_upper[6]])  # joint 7 at its upper limit
+    J = jacobian_point(iiwa, q)
+    tw = J @ np.array([0, 0, 0, 0, 0, 0, 0.5]) * 0.2  # motion that joint 7 alone would give
+    info = ik.differential_step_info(iiwa, q, tw, 0.01, damping=0.0)
+    assert info.qd[6] <= 0.0  # cannot move deeper past its limit
+    assert info.saturated >= 1
+    # the other six joints realise the task as far as they can: the residual is smaller than
+    # without any motion
+    assert np.linalg.norm(J @ info.qd - tw) < 0.5 * np.linalg.norm(tw)
+
+
+def test_nullspace_terms_do_not_disturb_the_task(iiwa, rng):
+    q_rest = np.zeros(7)
+    for q in _well_conditioned(iiwa, rng, 10):
+        tw = rng.normal(size=6) * 0.05
+        J = jacobian_point(iiwa, q)
+        a = ik.differential_step(iiwa, q, tw, 0.01, damping=0.0, qd_max=np.full(7, 1e6))
+        b = ik.differential_step(iiwa, q, tw, 0.01, damping=0.0, q_rest=q_rest, nullspace_gain=2.0, limit_gain=1.0,
+                                 qd_max=np.full(7, 1e6))
+        np.testing.assert_allclose(J @ b, J @ a, atol=1e-9)
+        assert not np.allclose(a, b)
+        # with no task the posture term moves toward the rest posture
+        c = ik.differential_step(iiwa, q, np.zeros(6), 0.01, q_rest=q_rest, nullspace_gain=2.0, qd_max=np.full(7, 1e6))
+        assert np.linalg.norm(q + 0.01 * c - q_rest) < np.linalg.norm(q - q_rest)
+
+
+@pytest.mark.parametrize("name, q", [
+    ("elbow", [0.2, 0.4, 0.1, 0.0, 0.3, 0.5, 0.1]),
+    # q2 = 0 aligns axes 1 and 3, q6 = 0 axes 5 and 7: one alone leaves rank 6 (redundancy),
+    # both together lose a direction
+    ("shoulder+wrist", [0.2, 0.0, 0.1, -1.0, 0.3, 0.0, 0.1]),
+    ("upright", [0.0] * 7),
+])
+def test_bounded_at_singularities(iiwa, name, q):
+    q = np.array(q)
+    s = np.linalg.svd(jacobian_point(iiwa, q), compute_uv=False)
+    assert s[-1] < 1e-9  # truly singular
+    J = jacobian_point(iiwa, q)
+    U = np.linalg.svd(J)[0]
+    tw = U[:, -1] * 0.05  # ask exactly for the lost direction
+    info = ik.differential_step_info(iiwa, q, tw, 0.01, qd_max=np.full(7, 1e6))
+    assert np.all(np.isfinite(info.qd))
+    # adaptive damping: at most |tw|/(2λ_max) in the lost direction
+    assert np.linalg.norm(info.qd) <= np.linalg.norm(tw) / (2 * 0.08) + 1e-9
+    assert info.sigma_min < 0.04
+
+
+def test_bad_input(iiwa):
+    q = np.zeros(7)
+    tw = np.zeros(6)
+    with pytest.raises(InputError, match="twist"):
+        ik.differential_step(iiwa, q, np.zeros(5), 0.01)
+    with pytest.raises(InputError, match="twist"):
+        ik.differential_step(iiwa, q, np.full(6, np.nan), 0.01)
+    with pytest.raises(InputError, match="dt_s"):
+        ik.differential_step(iiwa, q, tw, 0.0)
+    with pytest.raises(InputError, match="q"):
+        ik.differential_step(iiwa, np.zeros(6), tw, 0.01)
+    with pytest.raises(InputError, match="q.*outside"):
+        ik.differential_step(iiwa, np.full(7, 3.1), tw, 0.01)
+    with pytest.raises(InputError, match="qd_max"):
+        ik.differential_step(iiwa, q, tw, 0.01, qd_max=np.zeros(7))
+    with pytest.raises(InputError, match="damping"):
+        ik.differential_step(iiwa, q, tw, 0.01, damping=-1.0)
