@@ -273,8 +273,12 @@ def motion_pose(motion: Motion, T_world_start: np.ndarray, t_s: float) -> np.nda
 
 @dataclass(frozen=True)
 class RobotPlacement:
-    """The arm on its pedestal. ``base`` = T_world_base; the pedestal is a box of
-    ``pedestal_size`` (x, y, height) under the base, offset by ``pedestal_offset_xy``."""
+    """The arm on a mobile-base-like pedestal. ``base`` = T_world_base.
+
+    The pedestal is a block of ``pedestal_size`` (x, y, height) standing on the floor,
+    centred at the base's xy + ``pedestal_offset_xy`` (the mobile base); when the block is
+    lower than the base, a column of ``column_size`` (x, y) centred under the base fills
+    the gap (the riser the arm is bolted to)."""
 
     base: Pose = Pose((0.0, 0.0, 0.6))
     home_q: tuple[float, ...] = ()
@@ -282,6 +286,18 @@ class RobotPlacement:
     pedestal_size: tuple[float, float, float] = (0.6, 0.5, 0.6)
     pedestal_offset_xy: tuple[float, float] = (-0.1, 0.0)
     pedestal_rgba: tuple[float, float, float, float] = (0.25, 0.27, 0.30, 1.0)
+    column_size: tuple[float, float] = (0.26, 0.26)
+
+    def pedestal_boxes(self) -> list[tuple[str, tuple[float, float, float], np.ndarray]]:
+        """(name, full extents, T_world_centre) of the pedestal block and, if any, the column."""
+        bx, by, bz = self.base.xyz
+        px, py, ph = self.pedestal_size
+        ph = min(ph, bz)
+        out = [("pedestal", (px, py, ph), lie.make_transform(None, np.array([bx + self.pedestal_offset_xy[0], by + self.pedestal_offset_xy[1], ph / 2])))]
+        if bz - ph > 1e-6:
+            h = bz - ph
+            out.append(("pedestal_column", (self.column_size[0], self.column_size[1], h), lie.make_transform(None, np.array([bx, by, ph + h / 2]))))
+        return out
 
 
 @dataclass(frozen=True)
@@ -466,10 +482,8 @@ class Scenario:
         if frame not in ("world", "base"):
             raise ScenarioError(f"frame: expected 'world' or 'base', got {frame!r}")
         out: list[Primitive] = []
-        r = self.robot
-        px, py, ph = r.pedestal_size
-        bx, by, bz = r.base.xyz
-        out.append(Primitive("pedestal", "box", (px, py, ph), lie.make_transform(None, np.array([bx + r.pedestal_offset_xy[0], by + r.pedestal_offset_xy[1], bz - ph / 2]))))
+        for pname, psize, T in self.robot.pedestal_boxes():
+            out.append(Primitive(pname, "box", psize, T))
         if self.bench is not None:
             b = self.bench
             out.append(Primitive("bench", "box", (b.size[0], b.size[1], b.height), b.T_world_center))
@@ -842,14 +856,17 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = No
             home = rs.vector("home_q", None)
         rs.used.update({"home_q", "home_q_deg"})
         ped = rs.sub("pedestal")
-        psize, poff, prgba = robot.pedestal_size, robot.pedestal_offset_xy, robot.pedestal_rgba
+        psize, poff, prgba, csize = robot.pedestal_size, robot.pedestal_offset_xy, robot.pedestal_rgba, robot.column_size
         if ped is not None:
             psize = ped.vector("size", 3, default=psize, positive=True)
             poff = ped.vector("offset_xy", 2, default=poff)
             prgba = _rgba(ped, prgba)
+            csize = ped.vector("column_size", 2, default=csize, positive=True)
             ped.done()
         width = rs.number("gripper_width_m", default=robot.gripper_width_m, nonneg=True)
-        robot = RobotPlacement(base_pose, home, width, psize, poff, prgba)
+        if base_pose.xyz[2] < 0:
+            raise ScenarioError(f"{rs.path('base_xyz')}: the base must be above the floor (z ≥ 0), got {base_pose.xyz}")
+        robot = RobotPlacement(base_pose, home, width, psize, poff, prgba, csize)
         rs.done()
 
     bs = top.sub("bench")
