@@ -1,0 +1,598 @@
+"""The demo, end to end: see → plan → approach → track → grasp, in the MuJoCo world.
+
+Phases (the paper's §4 experiment, extended with the grasp):
+
+1. **detect** — the scene camera (a fixed RealSense-like camera; its T_world_cam is a
+   calibration constant) sees the book; ``labarm.vision`` estimates T_cam_obj; the pose is
+   carried to the robot base frame.
+2. **plan + approach** — RRT* (``labarm.planning``) to the stand-off pose 15 cm in front of
+   the cover, face to face (goal configurations by DLS IK), timed under velocity/
+   acceleration/jerk limits (``labarm.trajectory``) and played on the arm.
+3. **track** — the wrist camera takes over: PBVS with the DLS step on every new estimate
+   (``labarm.control.run_servo``) while the book moves (a scripted motion of the scene's
+   "hand"), without re-planning.
+4. **grasp** — the arm swings above the book's top edge (fingers across the thickness),
+   descends, closes the Hand-E, the scene hand lets go, the arm lifts the book ≥ 5 cm and
+   holds it for 2 s. The book pose for this phase is the last visual estimate.
+
+The controller only sees camera images and joint encoders. Ground truth from the simulator
+is logged separately ("truth" events) for the evaluation. Everything is logged as it
+happens (:class:`labarm.experiments.log.RunLog`), so an interrupted run keeps its record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from labarm import lie
+from labarm.control import (
+    CameraMount,
+    LoopConfig,
+    PBVSServo,
+    ServoConfig,
+    TargetFilter,
+    Watchdog,
+    WatchdogConfig,
+    follow_trajectory,
+    run_servo,
+    smoothstep,
+)
+from labarm.errors import InputError, ScenarioError
+from labarm.experiments.adapters import SimCamera, SimRobot, VisionPoseSource
+from labarm.experiments.log import RunLog
+
+__all__ = ["DemoConfig", "DemoResult", "run_demo", "book_motion", "min_jerk"]
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Knobs of the demo (SI units). The defaults are the README's ``labarm demo``.
+
+    target: scenario object to detect, follow and grasp; scene_camera / wrist_camera: names.
+    standoff_m: approach and tracking distance in front of the face (the paper's 15 cm).
+    control_dt_s: control period; camera_fps: frame rate of the wrist camera (and vision).
+    plan_budget_s: RRT* wall-clock budget; seed: the run's random seed (planner).
+    speed_m_s, travel_m, motion_axis: scripted motion of the target during tracking — it
+        goes ``travel_m`` along ``motion_axis`` (world), back 2·travel_m and returns, at
+        ``speed_m_s`` with smooth 0.5 s speed ramps; ``motion_axis`` None = no motion.
+    settle_s: pause before the target starts moving / after it stopped.
+    lift_m, hold_s, grasp_depth_m: grasp — lift height, hold time, TCP depth below the top edge.
+    render_scale: scale of every camera's resolution (and intrinsics) for fast runs.
+    video: write the camera video; video_scene_every: render the scene camera for the
+        video every k-th wrist frame.
+    drop_rate: fraction of wrist frames dropped at random (robustness);
+    occlusion_s: (start, end) times relative to the start of tracking during which the wrist
+        camera is covered; None = never.
+    grasp: run the grasp phase.
+    """
+
+    target: str = "book"
+    scene_camera: str = "scene"
+    wrist_camera: str = "wrist"
+    standoff_m: float = 0.15
+    control_dt_s: float = 0.01
+    camera_fps: float = 15.0
+    plan_budget_s: float = 3.0
+    seed: int = 0
+    speed_m_s: float = 0.05
+    travel_m: float = 0.08
+    motion_axis: tuple[float, float, float] | None = (0.0, 1.0, 0.0)
+    settle_s: float = 1.0
+    lift_m: float = 0.08
+    hold_s: float = 2.0
+    grasp_depth_m: float = 0.04
+    render_scale: float = 1.0
+    video: bool = True
+    video_scene_every: int = 3
+    drop_rate: float = 0.0
+    occlusion_s: tuple[float, float] | None = None
+    grasp: bool = True
+    servo: ServoConfig = field(default_factory=ServoConfig)
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+
+    def __post_init__(self) -> None:
+        pos = ("standoff_m", "control_dt_s", "camera_fps", "plan_budget_s", "speed_m_s", "render_scale", "hold_s")
+        for name in pos:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"DemoConfig.{name}: expected a finite number > 0, got {v!r}")
+        for name in ("travel_m", "settle_s", "lift_m", "grasp_depth_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"DemoConfig.{name}: expected a finite number >= 0, got {v!r}")
+        if not 0 <= self.drop_rate < 1:
+            raise InputError(f"DemoConfig.drop_rate: expected 0 <= rate < 1, got {self.drop_rate}")
+        if self.occlusion_s is not None and not (len(self.occlusion_s) == 2 and self.occlusion_s[0] < self.occlusion_s[1]):
+            raise InputError(f"DemoConfig.occlusion_s: expected (start, end) with start < end, got {self.occlusion_s}")
+        if self.motion_axis is not None and not np.linalg.norm(self.motion_axis) > 0:
+            raise InputError(f"DemoConfig.motion_axis: expected a non-zero 3-vector or None, got {self.motion_axis}")
+
+
+@dataclass
+class DemoResult:
+    """What the run did: ``status`` "completed" / "failed" / "interrupted", the phase where it
+    stopped, per-phase records, and the output folder."""
+
+    status: str
+    reason: str
+    out_dir: Path
+    phases: dict[str, dict] = field(default_factory=dict)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+
+
+def min_jerk(s: float) -> float:
+    """Minimum-jerk blend 10s³ − 15s⁴ + 6s⁵ on [0, 1] (clamped)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def _min_jerk_d(s: float) -> float:
+    if s <= 0.0 or s >= 1.0:
+        return 0.0
+    return 30.0 * s * s * (1.0 - s) ** 2
+
+
+def book_motion(T_world_start, t0_s: float, axis, speed_m_s: float, travel_m: float, ramp_s: float = 0.5):
+    """(motion(t) → T_world_obj, t_end_s): out ``travel_m`` along ``axis``, back 2·travel_m,
+    and home again at ``speed_m_s``; every leg starts and ends at rest with smoothstep speed
+    ramps of ``ramp_s`` (so the target's acceleration is bounded)."""
+    T0 = np.array(T_world_start, float)
+    u = np.asarray(axis, float) / np.linalg.norm(axis)
+    legs = [travel_m, -2.0 * travel_m, travel_m]
+    # each leg: ramp up (ramp_s, covers v·ramp/2), cruise, ramp down (covers v·ramp/2)
+    segs = []
+    t = float(t0_s)
+    for d in legs:
+        L = abs(d)
+        cruise = max(L / speed_m_s - ramp_s, 0.0)
+        dur = cruise + 2 * ramp_s if L > 0 else 0.0
+        segs.append((t, dur, math.copysign(1.0, d), L))
+        t += dur
+    t_end = t
+
+    def leg_dist(tau: float, dur: float, L: float) -> float:
+        if dur <= 0:
+            return 0.0
+        v = L / (dur - ramp_s)  # the speed giving exactly L with the two half-ramps
+
+        def s_int(x):
+            if x <= 0:
+                return 0.0
+            if x >= ramp_s:
+                return ramp_s / 2 + (x - ramp_s)
+            z = x / ramp_s
+            return ramp_s * (z ** 3 - z ** 4 / 2)
+
+        return v * (s_int(tau) - s_int(tau - (dur - ramp_s)))
+
+    def motion(t_s: float) -> np.ndarray:
+        off = 0.0
+        for ts, dur, sgn, L in segs:
+            if t_s >= ts + dur:
+                off += sgn * L
+            elif t_s > ts:
+                off += sgn * leg_dist(t_s - ts, dur, L)
+        T = T0.copy()
+        T[:3, 3] = T0[:3, 3] + u * off
+        return T
+
+    return motion, t_end
+
+
+def _scaled_scenario(scenario, scale: float):
+    if scale == 1.0:
+        return scenario
+    cams = tuple(
+        dataclasses.replace(c, width=max(16, int(round(c.width * scale))), height=max(16, int(round(c.height * scale))), fx=c.fx * scale, fy=c.fy * scale, cx=(c.cx + 0.5) * scale - 0.5, cy=(c.cy + 0.5) * scale - 0.5)
+        for c in scenario.cameras
+    )
+    return scenario.replace(cameras=cams)
+
+
+class _Truth:
+    """Ground-truth sampler for the evaluation (never seen by the controller)."""
+
+    def __init__(self, sim, target: str, log: RunLog, phase: list[str]):
+        self.sim, self.target, self.log, self.phase = sim, target, log, phase
+        self.T_base_world = lie.inverse(sim.T_world_base)
+
+    def T_base_obj(self) -> np.ndarray:
+        return self.T_base_world @ self.sim.T_world_obj(self.target)
+
+    def __call__(self) -> None:
+        self.log({"kind": "truth", "phase": self.phase[0], "t": float(self.sim.time_s), "T_base_obj": self.T_base_obj(), "T_base_tcp": self.T_base_world @ self.sim.T_world_tcp(), "gripper_m": float(self.sim.gripper_width_m)})
+
+
+def _servo_path(robot: SimRobot, servo: PBVSServo, path: Callable[[float], tuple[np.ndarray, np.ndarray]], duration_s: float, dt_s: float, q_cmd, log: RunLog, phase: str):
+    """Follow a Cartesian path ``path(τ) → (T_base_tcp, twist)`` with the servo (T_obj_tcp = I)."""
+    t0 = robot.read().t_s
+    n_steps = int(math.ceil(duration_s / dt_s - 1e-9))
+    q = np.array(q_cmd, float)
+    for k in range(1, n_steps + 1):
+        T, tw = path(min(k * dt_s, duration_s))
+        st = servo.step(q, T, tw, dt_s)
+        robot.command(st.q_next, st.qd, dt_s)
+        q = st.q_next
+        js = robot.read()
+        log({"kind": "control", "phase": phase, "t": js.t_s, "q_cmd": q, "qd_cmd": st.qd, "q": js.q, "qd": js.qd, "state": "open_loop", "weight": 1.0, "twist": st.twist, "error": st.error, "T_base_tcp_des": T})
+    return q, robot.read().t_s - t0
+
+
+def _se3_min_jerk(T_a, T_b, duration_s: float):
+    """Path τ ↦ (T, twist) from T_a to T_b: straight line + constant-axis rotation, min-jerk timing."""
+    T_a = np.array(T_a, float)
+    T_b = np.array(T_b, float)
+    dp = T_b[:3, 3] - T_a[:3, 3]
+    rv = lie.so3_log(T_b[:3, :3] @ T_a[:3, :3].T)
+
+    def path(tau: float):
+        s = tau / duration_s
+        m, md = min_jerk(s), _min_jerk_d(s) / duration_s
+        T = lie.make_transform(lie.so3_exp(rv * m) @ T_a[:3, :3], T_a[:3, 3] + dp * m)
+        return T, np.concatenate([dp * md, rv * md])
+
+    return path
+
+
+def run_demo(
+    scenario=None,
+    out_dir: str | Path = "labarm-demo",
+    config: DemoConfig | None = None,
+    progress: Callable[[str, str], None] | None = None,
+) -> DemoResult:
+    """Run the whole demo and write ``log.jsonl`` (+ video frames) into ``out_dir``.
+
+    Args:
+        scenario: None (the default scene), a ``Scenario``, or a path to a scenario file.
+        out_dir: output folder (created).
+        config: :class:`DemoConfig`.
+        progress: ``progress(phase, message)`` for a human (the CLI prints it to stderr).
+
+    The report (metrics, tables, plots, video, HTML) is made by
+    :func:`labarm.experiments.report.write_report` from the log.
+    """
+    from labarm.scenario import default_scenario, load_scenario
+
+    cfg = config or DemoConfig()
+    say = progress or (lambda phase, msg: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if scenario is None:
+        scn = default_scenario()
+    elif isinstance(scenario, (str, Path)):
+        scn = load_scenario(scenario)
+    else:
+        scn = scenario
+    scn.object(cfg.target)
+    for cam in (cfg.scene_camera, cfg.wrist_camera):
+        scn.camera(cam)
+    if scn.camera(cfg.wrist_camera).mount != "flange":
+        raise ScenarioError(f"cameras: {cfg.wrist_camera!r} must have mount = 'flange' (eye-in-hand) for the tracking phase")
+    if scn.camera(cfg.scene_camera).mount != "world":
+        raise ScenarioError(f"cameras: {cfg.scene_camera!r} must have mount = 'world' (the fixed scene camera)")
+    obj = scn.object(cfg.target)
+    if obj.texture is None or obj.shape != "box":
+        raise ScenarioError(f"objects: {cfg.target!r} must be a textured box (a planar target) for the demo")
+    scn = _scaled_scenario(scn, cfg.render_scale)
+
+    wall0 = time.perf_counter()
+    log = RunLog(out / "log.jsonl", keep=())
+    result = DemoResult("failed", "", out)
+    phase = ["setup"]
+    sim = None
+    video = None
+    try:
+        from labarm import ik, vision
+        from labarm.collision import CollisionChecker, scene_from_scenario
+        from labarm.planning import plan_rrt_star
+        from labarm.sim import LabSim
+        from labarm.trajectory import time_parameterize
+
+        say("setup", f"building the MuJoCo world of scenario {scn.name!r}")
+        sim = LabSim(scn)
+        sim.reset()
+        model = sim.robot
+        truth = _Truth(sim, cfg.target, log, phase)
+
+        def on_step() -> None:
+            truth()
+            if video is not None and phase[0] in ("approach", "grasp"):
+                video.on_step_scene(phase[0])
+
+        robot = SimRobot(sim, on_step=on_step)
+        T_world_base = np.array(sim.T_world_base, float)
+        T_base_world = lie.inverse(T_world_base)
+        template = obj.texture.image()
+        face = obj.face_size
+        T_obj_tcp = lie.make_transform(lie.rot_x(math.pi), np.array([0.0, 0.0, cfg.standoff_m]))
+        log({"kind": "meta", "scenario": scn.name, "scenario_source": str(scn.source) if scn.source else None, "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
+             "robot": model.name, "dof": model.dof, "q_lower": model.q_lower, "q_upper": model.q_upper, "qd_max": model.qd_max, "qdd_max": model.qdd_max, "qddd_max": model.qddd_max,
+             "T_world_base": T_world_base, "T_obj_tcp_track": T_obj_tcp, "target": cfg.target, "face_size_m": face, "physics_dt_s": getattr(sim, "physics_dt_s", None)})
+        video = _Video(out, sim, cfg, T_base_world) if cfg.video else None
+
+        # ---- 1. detect with the scene camera -------------------------------------------
+        phase[0] = "detect"
+        log({"kind": "phase", "phase": "detect", "event": "start", "t": sim.time_s})
+        K_scene = sim.intrinsics(cfg.scene_camera)
+        est_scene = vision.PlanarPoseEstimator(template, face, K_scene, name=cfg.target)
+        T_world_cam = np.array(sim.T_world_cam(cfg.scene_camera), float)
+        q_home = np.array(sim.q, float)
+        for _ in range(int(round(0.3 / cfg.control_dt_s))):  # let the arm settle on its servos
+            robot.command(q_home, np.zeros(model.dof), cfg.control_dt_s)
+        T_base_obj0 = None
+        for attempt in range(10):
+            rgb, depth = sim.render(cfg.scene_camera)
+            r = est_scene.estimate(rgb, depth)
+            if video is not None:
+                video.scene_frame(rgb, r, cfg.scene_camera)
+            log({"kind": "frame", "phase": "detect", "t": sim.time_s, "t_capture": sim.time_s, "camera": cfg.scene_camera, "dropped": False, "found": bool(r.found), "accepted": bool(r.found), "reason": r.reason, "confidence": float(r.confidence),
+                 "T_cam_obj": r.T_cam_obj if r.found else None, "T_base_cam": T_base_world @ T_world_cam, "vision_wall_s": float(r.timings_s.get("total", float("nan")))})
+            if r.found:
+                T_base_obj0 = T_base_world @ T_world_cam @ r.T_cam_obj
+                break
+            for _ in range(10):
+                robot.command(q_home, np.zeros(model.dof), cfg.control_dt_s)
+        if T_base_obj0 is None:
+            result.reason = f"the scene camera did not find {cfg.target!r} in 10 frames ({r.reason})"
+            log({"kind": "phase", "phase": "detect", "event": "end", "t": sim.time_s, "status": "failed", "reason": result.reason})
+            return result
+        e = lie.pose_error(truth.T_base_obj(), T_base_obj0)
+        rec = {"status": "completed", "attempts": attempt + 1, "position_error_m": float(np.linalg.norm(e[:3])), "rotation_error_rad": float(np.linalg.norm(e[3:])), "T_base_obj": T_base_obj0}
+        result.phases["detect"] = rec
+        log({"kind": "phase", "phase": "detect", "event": "end", "t": sim.time_s, **rec})
+        say("detect", f"{cfg.target} found by the scene camera (vision error {rec['position_error_m'] * 1e3:.1f} mm, {math.degrees(rec['rotation_error_rad']):.2f}°)")
+
+        # ---- 2. plan (RRT*) and approach -----------------------------------------------
+        phase[0] = "approach"
+        log({"kind": "phase", "phase": "plan", "event": "start", "t": sim.time_s})
+        T_goal = T_base_obj0 @ T_obj_tcp
+        checker = CollisionChecker(model, scene_from_scenario(scn))
+        rng = np.random.default_rng(cfg.seed)
+        w0 = time.perf_counter()
+        plan = plan_rrt_star(model, checker, np.array(sim.q, float), T_goal, time_budget_s=cfg.plan_budget_s, rng=rng)
+        plan_wall = time.perf_counter() - w0
+        rec = {"status": plan.status.value, "reason": plan.reason, "waypoints": int(len(plan.path)), "length_rad": float(getattr(plan, "length_rad", float("nan"))), "wall_s": plan_wall}
+        result.phases["plan"] = rec
+        log({"kind": "phase", "phase": "plan", "event": "end", "t": sim.time_s, **rec, "path": plan.path})
+        if not plan.status.solved:
+            result.reason = f"RRT* did not reach the stand-off pose: {plan.status.value} ({plan.reason})"
+            return result
+        say("plan", f"RRT*: {plan.status.value}, {len(plan.path)} waypoints, {rec['length_rad']:.2f} rad in {plan_wall:.2f} s")
+        traj = time_parameterize(model, plan.path, dt_s=cfg.control_dt_s)
+        log({"kind": "phase", "phase": "approach", "event": "start", "t": sim.time_s, "duration_s": float(traj.duration_s)})
+        tr = follow_trajectory(robot, traj, cfg.control_dt_s, recorder=log, phase="approach", progress=lambda p, t, i: say("approach", f"t = {t:4.1f}/{i['of_s']:.1f} s"))
+        if tr.status != "completed":
+            result.reason = f"approach: {tr.status} ({tr.reason})"
+            result.status = "interrupted" if tr.status == "interrupted" else "failed"
+            return result
+        q_goal = np.array(plan.path[-1], float)
+        for _ in range(int(round(0.5 / cfg.control_dt_s))):  # settle at the goal
+            robot.command(q_goal, np.zeros(model.dof), cfg.control_dt_s)
+            log({"kind": "control", "phase": "settle", "t": sim.time_s, "q_cmd": q_goal, "qd_cmd": np.zeros(model.dof), "q": np.array(sim.q), "qd": np.array(sim.qd)})
+        T_tcp_true = T_base_world @ np.array(sim.T_world_tcp(), float)
+        e_true = lie.pose_error(T_tcp_true, T_goal)
+        e_kin = lie.pose_error(model.fk(q_goal), T_goal)
+        e_obj = lie.pose_error(T_tcp_true, truth.T_base_obj() @ T_obj_tcp)
+        rec = {"status": "completed", "duration_s": float(traj.duration_s), "goal_position_error_m": float(np.linalg.norm(e_true[:3])), "goal_rotation_error_rad": float(np.linalg.norm(e_true[3:])),
+               "goal_error_xyz_m": e_true[:3], "ik_position_error_m": float(np.linalg.norm(e_kin[:3])), "ik_rotation_error_rad": float(np.linalg.norm(e_kin[3:])),
+               "standoff_vs_true_book_m": float(np.linalg.norm(e_obj[:3])), "standoff_vs_true_book_rad": float(np.linalg.norm(e_obj[3:])), "T_goal": T_goal}
+        result.phases["approach"] = rec
+        log({"kind": "phase", "phase": "approach", "event": "end", "t": sim.time_s, **rec})
+        say("approach", f"at the stand-off pose: {rec['goal_position_error_m'] * 1e3:.3f} mm / {math.degrees(rec['goal_rotation_error_rad']):.4f}° from the goal")
+
+        # ---- 3. track with the wrist camera (PBVS) -------------------------------------
+        phase[0] = "track"
+        K_wrist = sim.intrinsics(cfg.wrist_camera)
+        est_wrist = vision.PlanarPoseEstimator(template, face, K_wrist, name=cfg.target)
+        tracker = vision.PlanarTracker(est_wrist, filter=False)
+        src = VisionPoseSource(tracker)
+        mount = CameraMount("flange", np.array(sim.T_flange_cam(cfg.wrist_camera), float))
+        t_track0 = float(sim.time_s)
+        rng_drop = np.random.default_rng(cfg.seed + 1)
+        drop = (lambda t: rng_drop.random() < cfg.drop_rate) if cfg.drop_rate > 0 else None
+        occl = None
+        if cfg.occlusion_s is not None:
+            a, b = cfg.occlusion_s
+            occl = lambda t: t_track0 + a <= t < t_track0 + b  # noqa: E731
+        cam = SimCamera(sim, cfg.wrist_camera, drop=drop, occlude=occl)
+        if video is not None:
+            src = video.wrap(src, mount, model, robot)
+        t_motion0 = t_track0 + cfg.settle_s
+        T_world_obj_start = np.array(sim.T_world_obj(cfg.target), float)
+        if cfg.motion_axis is not None and cfg.travel_m > 0:
+            motion, t_motion_end = book_motion(T_world_obj_start, t_motion0, cfg.motion_axis, cfg.speed_m_s, cfg.travel_m)
+            sim.set_motion(cfg.target, motion)
+        else:
+            motion, t_motion_end = None, t_motion0
+        track_s = (t_motion_end - t_track0) + cfg.settle_s
+        log({"kind": "phase", "phase": "track", "event": "start", "t": t_track0, "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "speed_m_s": cfg.speed_m_s, "travel_m": cfg.travel_m})
+        say("track", f"wrist camera PBVS for {track_s:.1f} s of simulated time; the {cfg.target} moves at {cfg.speed_m_s * 100:.0f} cm/s")
+        filt = TargetFilter()
+        wd = Watchdog(cfg.watchdog)
+        servo = PBVSServo(model, T_obj_tcp, cfg.servo)
+        loop_cfg = LoopConfig(control_dt_s=cfg.control_dt_s, camera_period_s=1.0 / cfg.camera_fps)
+        lr = run_servo(robot, cam, mount, src, servo, track_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=q_goal, recorder=log, phase="track",
+                       progress=lambda p, t, i: say("track", f"t = {t:4.1f}/{track_s:.1f} s  {i['state']:9s} frames {i['frames']}, poses {i['accepted']}"))
+        rec = {"status": lr.status, "reason": lr.reason, "frames": lr.n_frames, "dropped": lr.n_dropped, "found": lr.n_found, "accepted": lr.n_accepted, "errors": list(lr.errors), "transitions": [list(x) for x in lr.transitions],
+               "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "wall_s": lr.wall_s}
+        result.phases["track"] = rec
+        log({"kind": "phase", "phase": "track", "event": "end", "t": sim.time_s, **rec})
+        if lr.status != "completed":
+            result.reason = f"tracking: {lr.status} ({lr.reason})"
+            result.status = "interrupted" if lr.status == "interrupted" else "failed"
+            return result
+        if lr.T_base_obj is None:
+            result.reason = "tracking: the wrist camera never found the target"
+            return result
+
+        # ---- 4. grasp from above and lift ----------------------------------------------
+        if cfg.grasp:
+            phase[0] = "grasp"
+            log({"kind": "phase", "phase": "grasp", "event": "start", "t": sim.time_s})
+            say("grasp", "from above onto the top edge; close the Hand-E; lift")
+            rec = _grasp(sim, robot, model, cfg, lr, truth, log)
+            result.phases["grasp"] = rec
+            log({"kind": "phase", "phase": "grasp", "event": "end", "t": sim.time_s, **rec})
+            say("grasp", f"lifted {rec['lift_m'] * 100:.1f} cm, held {rec['held_s']:.1f} s" + ("" if rec["status"] == "completed" else f" ({rec['reason']})"))
+            if rec["status"] != "completed":
+                result.reason = f"grasp: {rec['reason']}"
+                return result
+        result.status, result.reason = "completed", "all phases completed"
+        return result
+    except KeyboardInterrupt:
+        result.status, result.reason = "interrupted", f"Ctrl-C during {phase[0]}"
+        return result
+    except (ImportError, ModuleNotFoundError) as exc:
+        result.reason = f"a labarm part is missing: {exc}"
+        return result
+    finally:
+        result.wall_s = time.perf_counter() - wall0
+        result.sim_s = float(sim.time_s) if sim is not None else 0.0
+        try:
+            log({"kind": "result", "status": result.status, "reason": result.reason, "phase": phase[0], "wall_s": result.wall_s, "sim_s": result.sim_s, "phases": result.phases})
+        except Exception:
+            pass
+        log.close()
+
+
+def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog) -> dict:
+    """Swing above the top edge, descend, close, let the scene hand go, lift, hold."""
+    dt = cfg.control_dt_s
+    T_bo = np.array(lr.T_base_obj, float)  # last visual estimate of the (now still) book
+    obj = sim.scenario.object(cfg.target) if hasattr(sim, "scenario") else None
+    w, h = obj.face_size if obj is not None else (0.15, 0.21)
+    thick = obj.size[2] if obj is not None else 0.03
+    R_obj_grasp = lie.rot_x(math.pi / 2)  # tool z = −y_obj (down the cover), fingers close along z_obj
+    def at(y, z):
+        return T_bo @ lie.make_transform(R_obj_grasp, np.array([0.0, y, z]))
+    T_above_front = T_bo @ lie.make_transform(R_obj_grasp, np.array([0.0, h / 2 + 0.10, cfg.standoff_m * 0.8]))
+    T_pre = at(h / 2 + 0.08, -thick / 2)
+    T_grasp = at(h / 2 - cfg.grasp_depth_m, -thick / 2)
+    servo = PBVSServo(model, np.eye(4), dataclasses.replace(cfg.servo, feedforward=True, reference_hz=0.0, v_max_m_s=0.3))
+    servo.reset(qd0=lr.qd_cmd, q_rest=lr.q_cmd)
+    q = np.array(lr.q_cmd, float)
+    robot.set_gripper(float(model.tool_stroke_m or 0.05))
+    T_now = model.fk(q)
+    for T_to, dur, name in ((T_above_front, 3.0, "swing"), (T_pre, 1.5, "pre-grasp"), (T_grasp, 1.5, "descend")):
+        q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_to, dur), dur, dt, q, log, "grasp")
+        T_now = T_to
+    hold = lambda T: (lambda tau: (T, np.zeros(6)))  # noqa: E731
+    z_before = float(truth.T_base_obj()[2, 3])
+    robot.set_gripper(0.0)
+    q, _ = _servo_path(robot, servo, hold(T_now), 1.0, dt, q, log, "grasp")
+    width_closed = float(sim.gripper_width_m)
+    try:
+        sim.release_object(cfg.target)
+    except Exception:
+        pass
+    T_lift = T_now.copy()
+    T_lift[2, 3] += cfg.lift_m
+    q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0), 2.0, dt, q, log, "lift")
+    t_h0 = float(sim.time_s)
+    zs = []
+    n_hold = int(round(cfg.hold_s / dt))
+    for k in range(n_hold):
+        q, _ = _servo_path(robot, servo, hold(T_lift), dt, dt, q, log, "hold")
+        zs.append(float(truth.T_base_obj()[2, 3]))
+    zs = np.array(zs)
+    lift = float(zs.min() - z_before) if len(zs) else 0.0
+    held_s = float(sim.time_s) - t_h0 if lift >= 0.05 else 0.0
+    drift = float(np.ptp(zs)) if len(zs) else float("nan")
+    ok = lift >= 0.05 and drift < 0.01
+    return {"status": "completed" if ok else "failed", "reason": "" if ok else (f"book lifted only {lift * 100:.1f} cm" if lift < 0.05 else f"book slipped {drift * 1000:.0f} mm while held"),
+            "lift_m": lift, "held_s": held_s if ok else 0.0, "drift_m": drift, "gripper_closed_m": width_closed, "z_before_m": z_before, "T_base_obj_estimate": T_bo}
+
+
+class _Video:
+    """Writes annotated camera views as JPEG frames while the run goes (crash-safe), and
+    assembles them into ``demo.mp4`` (imageio-ffmpeg) at the end — see the report."""
+
+    def __init__(self, out: Path, sim, cfg: DemoConfig, T_base_world) -> None:
+        self.dir = out / "frames"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        for old in self.dir.glob("*.jpg"):
+            old.unlink()
+        self.sim, self.cfg, self.T_base_world = sim, cfg, T_base_world
+        self.k = 0
+        self.last_scene = None
+        self.last_scene_t = -1e9
+        self.n_wrist = 0
+
+    def _write(self, left, right, text: str) -> None:
+        import cv2
+
+        H = 240
+        def fit(im):
+            if im is None:
+                return np.zeros((H, 320, 3), np.uint8)
+            return cv2.resize(im, (int(round(im.shape[1] * H / im.shape[0])), H), interpolation=cv2.INTER_AREA)
+        img = np.concatenate([fit(left), fit(right)], axis=1)
+        cv2.putText(img, text, (8, H - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.imwrite(str(self.dir / f"{self.k:05d}.jpg"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
+        self.k += 1
+
+    def _axes(self, img, K, T_cam_obj, thick: int, style: str):
+        from labarm.experiments.report import draw_axes
+
+        return draw_axes(img, K, T_cam_obj, length_m=0.06, thickness=thick, style=style)
+
+    def _annotate_scene(self, rgb, est, camera):
+        K = self.sim.intrinsics(camera).K
+        T_world_cam = np.array(self.sim.T_world_cam(camera), float)
+        T_true = lie.inverse(T_world_cam) @ np.array(self.sim.T_world_obj(self.cfg.target), float)
+        img = self._axes(rgb.copy(), K, T_true, 1, "truth")
+        if est is not None and getattr(est, "found", False):
+            img = self._axes(img, K, est.T_cam_obj, 3, "estimate")
+        return img
+
+    def scene_frame(self, rgb, est, camera) -> None:
+        self.last_scene = self._annotate_scene(rgb, est, camera)
+        self.last_scene_t = float(self.sim.time_s)
+        self._write(None, self.last_scene, f"t={self.sim.time_s:5.2f}s detect (scene camera)")
+
+    def on_step_scene(self, phase: str) -> None:
+        """Approach and grasp: a scene-camera frame every 1/5 s of simulated time."""
+        t = float(self.sim.time_s)
+        if t - self.last_scene_t >= 0.2:
+            rgb, _ = self.sim.render(self.cfg.scene_camera)
+            self.last_scene = self._annotate_scene(rgb, None, self.cfg.scene_camera)
+            self.last_scene_t = t
+            label = "approach (RRT*)" if phase == "approach" else "grasp and lift"
+            self._write(None, self.last_scene, f"t={t:5.2f}s {label}")
+
+    def wrap(self, src, mount, model, robot):
+        video = self
+
+        class _Wrapped:
+            def update(self_inner, frame):
+                r = src.update(frame)
+                try:
+                    video.wrist_frame(frame, r)
+                except Exception:
+                    pass
+                return r
+
+        return _Wrapped()
+
+    def wrist_frame(self, frame, est) -> None:
+        cam = self.cfg.wrist_camera
+        K = self.sim.intrinsics(cam).K
+        T_world_cam = np.array(self.sim.T_world_cam(cam), float)
+        T_true = lie.inverse(T_world_cam) @ np.array(self.sim.T_world_obj(self.cfg.target), float)
+        img = self._axes(frame.rgb.copy(), K, T_true, 1, "truth")
+        if est is not None and getattr(est, "found", False):
+            img = self._axes(img, K, est.T_cam_obj, 3, "estimate")
+        self.n_wrist += 1
+        if self.cfg.video_scene_every > 0 and self.n_wrist % self.cfg.video_scene_every == 1:
+            rgb, _ = self.sim.render(self.cfg.scene_camera)
+            self.last_scene = self._annotate_scene(rgb, None, self.cfg.scene_camera)
+        state = "found" if getattr(est, "found", False) else "lost"
+        self._write(img, self.last_scene, f"t={frame.t_s:5.2f}s track (wrist camera: {state})")
