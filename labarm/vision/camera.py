@@ -263,7 +263,7 @@ def back_project(K, uv, depth_m, dist=None) -> np.ndarray:
     """Pixels (..., 2) with z-depths (...) in metres → camera-frame points (..., 3).
 
     Inverse of :func:`project`: ``x = (u − cx) z / fx``, ``y = (v − cy) z / fy``; with distortion
-    the pixels are undistorted first (``cv2.undistortPoints``). Non-finite depth gives NaN.
+    the pixels are undistorted first (``cv2.undistortPoints`` iterated to 1e-12). Non-finite depth gives NaN.
     """
     Km, d = as_camera_matrix(K, dist)
     uv = check_finite("uv", check_trailing_shape("uv", as_float_array("uv", uv), (2,)))
@@ -271,7 +271,8 @@ def back_project(K, uv, depth_m, dist=None) -> np.ndarray:
     if d.size and np.any(d):
         import cv2
 
-        n = cv2.undistortPoints(uv.reshape(-1, 1, 2), Km, d).reshape(uv.shape)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+        n = cv2.undistortPoints(uv.reshape(-1, 1, 2), Km, d, None, None, None, crit).reshape(uv.shape)
         x, y = n[..., 0], n[..., 1]
     else:
         x = (uv[..., 0] - Km[0, 2]) / Km[0, 0]

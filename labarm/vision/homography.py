@@ -96,7 +96,8 @@ def quad_reason(corners_px, template_aspect: float = 1.0, *, min_area_px: float 
     quads, a mirrored quad (the printed face seen from behind is impossible), area below
     ``min_area_px``, an interior angle below ``min_angle_deg`` (nearly collinear corners), the
     shortest side below ``min_side_ratio`` × the longest, a width/height ratio changed by more
-    than ``max_aspect_change`` × relative to the template's, and, with ``image_size`` (W, H),
+    than ``max_aspect_change`` × relative to the template's, an angle above 180° − ``min_angle_deg``
+    (three nearly collinear corners), and, with ``image_size`` (W, H),
     quads with more than ``max_outside_frac`` of their area outside the image.
     """
     c = np.asarray(corners_px, np.float64).reshape(4, 2)
@@ -122,7 +123,9 @@ def quad_reason(corners_px, template_aspect: float = 1.0, *, min_area_px: float 
     cosang = np.sum(e * prev, axis=1) / (sides * np.roll(sides, 1) + 1e-12)
     ang = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
     if ang.min() < min_angle_deg:
-        return f"degenerate homography: interior angle {ang.min():.1f}° < {min_angle_deg}° (nearly collinear corners)"
+        return f"degenerate homography: interior angle {ang.min():.1f}° < {min_angle_deg}° (extremely acute corner)"
+    if ang.max() > 180.0 - min_angle_deg:
+        return f"degenerate homography: interior angle {ang.max():.1f}° > {180 - min_angle_deg}° (nearly collinear corners)"
     width = 0.5 * (sides[0] + sides[2])
     height = 0.5 * (sides[1] + sides[3])
     change = (width / height) / template_aspect
