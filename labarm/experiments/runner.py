@@ -265,26 +265,15 @@ def run_demo(
     say = progress or (lambda phase, msg: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if scenario is None:
-        scn = default_scenario()
-    elif isinstance(scenario, (str, Path)):
-        scn = load_scenario(scenario)
-    else:
-        scn = scenario
-    scn.object(cfg.target)
-    for cam in (cfg.scene_camera, cfg.wrist_camera):
-        scn.camera(cam)
-    if scn.camera(cfg.wrist_camera).mount != "flange":
-        raise ScenarioError(f"cameras: {cfg.wrist_camera!r} must have mount = 'flange' (eye-in-hand) for the tracking phase")
-    if scn.camera(cfg.scene_camera).mount != "world":
-        raise ScenarioError(f"cameras: {cfg.scene_camera!r} must have mount = 'world' (the fixed scene camera)")
-    obj = scn.object(cfg.target)
-    if obj.texture is None or obj.shape != "box":
-        raise ScenarioError(f"objects: {cfg.target!r} must be a textured box (a planar target) for the demo")
-    scn = _scaled_scenario(scn, cfg.render_scale)
-
-    wall0 = time.perf_counter()
     log = RunLog(out / "log.jsonl", keep=())
+    try:
+        scn = _checked_scenario(scenario, cfg, default_scenario, load_scenario)
+    except Exception as exc:
+        log({"kind": "result", "status": "failed", "reason": f"{type(exc).__name__}: {exc}", "phase": "scenario", "wall_s": 0.0, "sim_s": 0.0, "phases": {}})
+        log.close()
+        raise
+    obj = scn.object(cfg.target)
+    wall0 = time.perf_counter()
     result = DemoResult("failed", "", out)
     phase = ["setup"]
     sim = None
@@ -461,6 +450,27 @@ def run_demo(
         except Exception:
             pass
         log.close()
+
+
+def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario):
+    """The scenario to run (loaded and checked for what the demo needs), or ScenarioError."""
+    if scenario is None:
+        scn = default_scenario()
+    elif isinstance(scenario, (str, Path)):
+        scn = load_scenario(scenario)
+    else:
+        scn = scenario
+    scn.object(cfg.target)
+    for cam in (cfg.scene_camera, cfg.wrist_camera):
+        scn.camera(cam)
+    if scn.camera(cfg.wrist_camera).mount != "flange":
+        raise ScenarioError(f"cameras: {cfg.wrist_camera!r} must have mount = 'flange' (eye-in-hand) for the tracking phase")
+    if scn.camera(cfg.scene_camera).mount != "world":
+        raise ScenarioError(f"cameras: {cfg.scene_camera!r} must have mount = 'world' (the fixed scene camera)")
+    obj = scn.object(cfg.target)
+    if obj.texture is None or obj.shape != "box":
+        raise ScenarioError(f"objects: {cfg.target!r} must be a textured box (a planar target) for the demo")
+    return _scaled_scenario(scn, cfg.render_scale)
 
 
 def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog) -> dict:

@@ -1,0 +1,79 @@
+"""``labarm bench demo``: the demo's goals (issue 7, item 4) over several seeds.
+
+    labarm bench demo [--seeds 3] [--out DIR] [--quick] [--video] [--json]
+
+Each seed is a full run (its own folder DIR/seed-K with log, metrics and report); the
+planner's random seed changes and so do the RRT* path and everything after it. Printed:
+every goal per seed, the median, and how many seeds pass.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seeds", type=int, default=3, help="number of runs (seeds 0..N-1, default 3)")
+    p.add_argument("--out", type=Path, default=Path("labarm-bench-demo"), help="output folder (default ./labarm-bench-demo/)")
+    p.add_argument("--quick", action="store_true", help="half-resolution cameras and a shorter motion")
+    p.add_argument("--video", action="store_true", help="also record the video of every run")
+    p.add_argument("--json", action="store_true", help="print the per-seed goals as JSON on stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    from labarm.errors import InputError
+    from labarm.experiments.report import GOALS, write_report
+    from labarm.experiments.runner import DemoConfig, run_demo
+
+    if args.seeds < 1:
+        raise InputError(f"--seeds: expected >= 1, got {args.seeds}")
+    t0 = time.perf_counter()
+    per_seed = []
+    for seed in range(args.seeds):
+        out = Path(args.out) / f"seed-{seed}"
+        kw = dict(seed=seed, video=args.video)
+        if args.quick:
+            kw.update(render_scale=0.5, travel_m=0.04)
+
+        def say(phase, msg, seed=seed):
+            print(f"[{time.perf_counter() - t0:6.1f} s] seed {seed} {phase:9s} {msg}", file=sys.stderr, flush=True)
+
+        res = run_demo(None, out, DemoConfig(**kw), progress=say)
+        m = write_report(out, video=args.video)
+        per_seed.append({"seed": seed, "status": res.status, "reason": res.reason, "goals": m["goals"], "wall_s": res.wall_s})
+    if args.json:
+        json.dump(per_seed, sys.stdout, indent=1)
+        print()
+        return 0
+    keys = [g[0] for g in GOALS]
+    head = ["goal", "target"] + [f"seed {s['seed']}" for s in per_seed] + ["median", "pass"]
+    rows = []
+    all_pass = True
+    for key in keys:
+        g0 = per_seed[0]["goals"][key]
+        vals = [s["goals"][key]["value"] for s in per_seed]
+        oks = [s["goals"][key]["pass"] for s in per_seed]
+        fin = [v for v in vals if v is not None and math.isfinite(v)]
+        med = sorted(fin)[len(fin) // 2] if fin else None
+        fmt = (lambda v: "n/a" if v is None else ("yes" if v else "no")) if g0["unit"] == "bool" else (lambda v: "n/a" if v is None else f"{v:.4g}")
+        npass = sum(1 for o in oks if o)
+        all_pass &= npass == len(oks)
+        tgt = "yes" if g0["unit"] == "bool" else f"{g0['op']} {g0['threshold']:g} {g0['unit']}"
+        rows.append([g0["label"], tgt] + [fmt(v) for v in vals] + [fmt(med), f"{npass}/{len(oks)}"])
+    w = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
+    sep = "  ".join("-" * x for x in w)
+    print(sep)
+    print("  ".join(h.ljust(x) for h, x in zip(head, w)))
+    print(sep)
+    for r in rows:
+        print("  ".join(str(c).ljust(x) for c, x in zip(r, w)))
+    print(sep)
+    print("runs: " + ", ".join(f"seed {s['seed']}: {s['status']} ({s['wall_s']:.0f} s)" for s in per_seed))
+    return 0 if all_pass else 1
