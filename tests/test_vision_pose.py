@@ -1,0 +1,262 @@
+"""PlanarPoseEstimator on synthetic RGB-D frames with exact ground truth, the paper's eq.
+v3–v5 construction, depth plane fitting, bad input, several templates, strong tilt."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from labarm.errors import InputError
+from labarm.lie import make_transform, matrix_from_rpy, rotation_distance, transform_points
+from labarm.vision import (
+    Intrinsics,
+    PlanarPoseEstimator,
+    apply_homography,
+    corner_error_px,
+    detect_all,
+    fit_plane,
+    pose_from_reference_points,
+    project,
+    to_base,
+)
+from labarm.vision.synthetic import SceneGenerator, SceneOptions, look_at_pose, object_homography, photo, procedural_texture
+
+SIZE = (0.18, 0.12)
+
+
+@pytest.fixture(scope="module")
+def template():
+    return cv2.resize(photo("chelsea"), (360, 240), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def label():
+    return procedural_texture(np.random.default_rng(3), 300, 300)
+
+
+@pytest.fixture(scope="module")
+def gen(template, label):
+    opts = SceneOptions(p_absent=0.0, p_occluder=0.0, n_distractors=(0, 1))
+    return SceneGenerator({"cat": (template, SIZE), "label": (label, (0.12, 0.12))}, np.random.default_rng(7),
+                          backgrounds=[photo("coffee"), photo("hubble_deep_field")], options=opts)
+
+
+@pytest.fixture(scope="module")
+def est(template, gen):
+    return PlanarPoseEstimator(template, SIZE, gen.K, name="cat")
+
+
+def _errors(T, T_true):
+    return np.linalg.norm(T[:3, 3] - T_true[:3, 3]), math.degrees(rotation_distance(T[:3, :3], T_true[:3, :3]))
+
+
+def test_fused_pose_accuracy_on_random_frames(est, gen):
+    """Goal of issue 4: ≤ 1 mm and ≤ 0.3° mean within 0.8 m (here on 8 frames, with noise)."""
+    pe, re = [], []
+    for _ in range(8):
+        f = gen.frame("cat", T_cam_obj=None, present=True)
+        while f.T_cam_obj[2, 3] > 0.8 or f.visible_fraction < 0.6:
+            f = gen.frame("cat", present=True)
+        r = est.estimate(f.rgb, f.depth_m)
+        assert r.found, r.reason
+        assert r.reason == "" and r.name == "cat" and r.depth_used
+        p, a = _errors(r.T_cam_obj, f.T_cam_obj)
+        pe.append(p)
+        re.append(a)
+        np.testing.assert_allclose(r.corners_px, f.corners_px, atol=3.0)
+        assert 0.5 < r.confidence <= 1.0
+        assert r.reprojection_error_px < 1.5
+        assert set(r.timings_s) >= {"features", "matching", "homography", "pose", "total"}
+        R = r.T_cam_obj[:3, :3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+    assert np.mean(pe) < 1.0e-3 and max(pe) < 3e-3
+    assert np.mean(re) < 0.3 and max(re) < 1.0
+
+
+def test_object_frame_convention(est, gen):
+    """x toward the template's right edge, y toward its top edge, z out of the face (toward the camera)."""
+    T = look_at_pose([0.02, -0.01, 0.5], 0.0, 0.0, 0.0)  # face-on
+    f = gen.frame("cat", T_cam_obj=T, present=True)
+    r = est.estimate(f.rgb, f.depth_m)
+    assert r.found, r.reason
+    c = r.corners_px  # TL, TR, BR, BL of the template image
+    proj = project(gen.K, transform_points(r.T_cam_obj, np.array([[SIZE[0] / 2, 0, 0], [0, SIZE[1] / 2, 0], [0, 0, 0]])))
+    right_mid, top_mid, centre = proj
+    np.testing.assert_allclose(right_mid, 0.5 * (c[1] + c[2]), atol=2.0)
+    np.testing.assert_allclose(top_mid, 0.5 * (c[0] + c[1]), atol=2.0)
+    assert r.T_cam_obj[:3, 2] @ r.T_cam_obj[:3, 3] < 0  # z points back toward the camera
+
+
+def test_rgb_only_and_paper_methods(template, gen):
+    f = gen.frame("cat", T_cam_obj=look_at_pose([0.03, 0.02, 0.55], math.radians(30), 0.4, 0.7), present=True)
+    pnp = PlanarPoseEstimator(template, SIZE, gen.K.K, pose_method="pnp", affine_tilts=())
+    r = pnp.estimate(f.rgb, None)
+    assert r.found and not r.depth_used
+    p, a = _errors(r.T_cam_obj, f.T_cam_obj)
+    assert p < 5e-3 and a < 1.0
+    paper = PlanarPoseEstimator(template, SIZE, gen.K, pose_method="paper", homography_method="ransac", affine_tilts=())
+    r = paper.estimate(f.rgb, f.depth_m)
+    assert r.found, r.reason
+    p, a = _errors(r.T_cam_obj, f.T_cam_obj)
+    assert p < 5e-3 and a < 3.0
+    assert "needs a depth" in paper.estimate(f.rgb, None).reason
+
+
+def test_paper_border_points_read_background_and_are_recovered(template, gen):
+    """With the paper's P_x = (w, h/2), P_y = (w/2, 0) (inset 0) the depth patch straddles the
+    border; the patch median/nearest-valid fallbacks must still give a usable pose."""
+    T = look_at_pose([0.0, 0.0, 0.6], math.radians(35), 1.0, 0.3)
+    f = gen.frame("cat", T_cam_obj=T, present=True)
+    border = PlanarPoseEstimator(template, SIZE, gen.K, pose_method="paper", reference_inset=0.0, affine_tilts=())
+    inner = PlanarPoseEstimator(template, SIZE, gen.K, pose_method="paper", reference_inset=0.5, affine_tilts=())
+    rb, ri = border.estimate(f.rgb, f.depth_m), inner.estimate(f.rgb, f.depth_m)
+    assert ri.found and rb.found
+    assert _errors(ri.T_cam_obj, T)[1] < 3.0
+
+
+def test_absent_object_is_not_found(est, gen):
+    for _ in range(3):
+        f = gen.frame("cat", present=False)
+        r = est.estimate(f.rgb, f.depth_m)
+        assert not r.found and r.reason and r.T_cam_obj is None
+
+
+@given(st.tuples(st.floats(-0.2, 0.2), st.floats(-0.2, 0.2), st.floats(0.3, 2.0)),
+       st.tuples(st.floats(-math.pi, math.pi), st.floats(-1.4, 1.4), st.floats(-math.pi, math.pi)),
+       st.floats(0.02, 0.5), st.floats(0.02, 0.5))
+def test_pose_from_reference_points_recovers_pose(p, rpy, hw, hh):
+    T = make_transform(matrix_from_rpy(rpy), p)
+    P = transform_points(T, np.array([[0, 0, 0], [hw, 0, 0], [0, hh, 0]]))
+    np.testing.assert_allclose(pose_from_reference_points(*P), T, atol=1e-9)
+
+
+def test_pose_from_reference_points_rejects_collinear():
+    with pytest.raises(InputError, match="collinear"):
+        pose_from_reference_points([0, 0, 1], [1, 0, 1], [2, 0, 1])
+
+
+def test_fit_plane_with_outliers(rng):
+    n = np.array([0.2, -0.3, -1.0])
+    n /= np.linalg.norm(n)
+    d = -0.7
+    a, b = np.linalg.svd(n[None])[2][1:]
+    P = rng.uniform(-0.1, 0.1, (400, 1)) * a + rng.uniform(-0.1, 0.1, (400, 1)) * b + d * n
+    P += rng.normal(0, 0.001, (400, 1)) * n
+    P[:80] -= 0.1 * n  # occluder 10 cm in front
+    n_est, d_est, keep, rms = fit_plane(P, init=(n, d))
+    s = np.sign(n_est @ n)
+    assert math.degrees(math.acos(min(1.0, s * n_est @ n))) < 0.5
+    assert abs(s * d_est - d) < 0.5e-3
+    assert keep[:80].sum() == 0 and keep[80:].mean() > 0.95
+    assert rms == pytest.approx(0.001, rel=0.2)
+
+
+@pytest.mark.parametrize("make, why", [
+    (lambda f: np.zeros_like(f.rgb), "keypoints"),
+    (lambda f: np.full_like(f.rgb, 128), "keypoints"),
+    (lambda f: f.rgb[:10, :10], "small"),
+    (lambda f: f.rgb.astype(np.float32), "uint8"),
+    (lambda f: f.rgb[..., :2], "shape"),
+    (lambda f: "not an image", "numpy"),
+    (lambda f: np.zeros((9000, 20, 3), np.uint8), "large"),
+])
+def test_bad_rgb_gives_reason(est, gen, make, why):
+    f = gen.frame("cat", present=True)
+    r = est.estimate(make(f), None)
+    assert not r.found and why in r.reason
+
+
+@pytest.mark.parametrize("make, why", [
+    (lambda d: np.full_like(d, np.nan), "depth"),
+    (lambda d: np.zeros_like(d), "depth"),
+    (lambda d: d[:100], "differs"),
+    (lambda d: (d * 1000).astype(np.uint16), "float"),
+    (lambda d: d + 50.0, "depth"),  # out of range
+])
+def test_bad_depth_gives_reason(est, gen, make, why):
+    f = gen.frame("cat", T_cam_obj=look_at_pose([0, 0, 0.5], 0.2, 0.0, 0.0), present=True)
+    r = est.estimate(f.rgb, make(f.depth_m))
+    assert not r.found and why in r.reason
+
+
+def test_rgb_only_fallback_option(template, gen):
+    f = gen.frame("cat", T_cam_obj=look_at_pose([0, 0, 0.5], 0.2, 0.0, 0.0), present=True)
+    e = PlanarPoseEstimator(template, SIZE, gen.K, rgb_only_fallback=True, affine_tilts=())
+    r = e.estimate(f.rgb, np.zeros_like(f.depth_m))
+    assert r.found and not r.depth_used
+
+
+def test_useless_templates_raise(gen):
+    with pytest.raises(InputError, match="uniform"):
+        PlanarPoseEstimator(np.full((200, 200, 3), 90, np.uint8), SIZE, gen.K)
+    plain = np.full((200, 200, 3), 255, np.uint8)
+    cv2.rectangle(plain, (60, 60), (140, 140), (0, 0, 0), -1)  # one square: a handful of features
+    with pytest.raises(InputError, match="SIFT features"):
+        PlanarPoseEstimator(plain, SIZE, gen.K)
+    with pytest.raises(InputError, match="small"):
+        PlanarPoseEstimator(photo("chelsea")[:8, :8], SIZE, gen.K)
+    with pytest.raises(InputError, match="size_m"):
+        PlanarPoseEstimator(photo("chelsea"), (0.1, -1), gen.K)
+    with pytest.raises(InputError, match="K"):
+        PlanarPoseEstimator(photo("chelsea"), SIZE, np.eye(4))
+    with pytest.raises(InputError, match="pose_method"):
+        PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, pose_method="magic")
+    with pytest.raises(TypeError):
+        PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, no_such_option=1)
+
+
+def test_several_templates_one_sift_pass(est, label, gen):
+    est_label = PlanarPoseEstimator(label, (0.12, 0.12), gen.K, name="label")
+    T_cat = look_at_pose([-0.08, 0.0, 0.6], math.radians(20), 0.0, 0.2)
+    T_lab = look_at_pose([0.1, 0.02, 0.65], math.radians(25), 1.0, 2.0)
+    bg = gen._background()
+    f = gen.frame("cat", T_cam_obj=T_cat, present=True, static=(bg[0], bg[1], [(label, (0.12, 0.12), T_lab)]))
+    r_cat, r_lab = detect_all([est, est_label], f.rgb, f.depth_m)
+    assert r_cat.found and r_lab.found and (r_cat.name, r_lab.name) == ("cat", "label")
+    assert _errors(r_cat.T_cam_obj, T_cat)[0] < 3e-3
+    assert _errors(r_lab.T_cam_obj, T_lab)[0] < 3e-3
+
+
+def test_extrinsic_to_base(est, gen):
+    T_base_cam = make_transform(matrix_from_rpy([0.1, -2.0, 0.5]), [0.5, 0.1, 1.2])
+    f = gen.frame("cat", T_cam_obj=look_at_pose([0, 0, 0.6], 0.3, 0.0, 0.0), present=True)
+    r = to_base(est.estimate(f.rgb, f.depth_m), T_base_cam)
+    np.testing.assert_allclose(r.T_base_obj, T_base_cam @ r.T_cam_obj)
+    with pytest.raises(InputError):
+        to_base(r, np.ones((4, 4)))
+
+
+def test_strong_tilt_needs_affine_views(template):
+    """A 70° view of the template (a pure homography, exact truth): the affine-simulated views
+    plus rectified re-matching recover it within 1 px; plain SIFT matching finds no homography."""
+    K = Intrinsics(800, 800, 399.5, 299.5, 800, 600)
+    T = look_at_pose([0.0, 0.0, 0.35], math.radians(70), 0.0, 0.3)
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    rng = np.random.default_rng(1)
+    bg = cv2.resize(photo("hubble_deep_field"), (800, 600))
+    img = cv2.warpPerspective(template, H, (800, 600))
+    mask = cv2.warpPerspective(np.ones(template.shape[:2], np.uint8), H, (800, 600)) > 0
+    img = np.where(mask[..., None], img, bg)
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    e = PlanarPoseEstimator(template, SIZE, K, pose_method="pnp")
+    r = e.estimate(img, None)
+    assert r.found, r.reason
+    assert corner_error_px(r.H, H, 360, 240) < 1.0
+    assert _errors(r.T_cam_obj, T)[1] < 1.0
+    plain = PlanarPoseEstimator(template, SIZE, K, pose_method="pnp", affine_tilts=(), rectify="never")
+    assert not plain.estimate(img, None).found
+
+
+def test_as_dict_is_json_serializable(est, gen):
+    import json
+
+    f = gen.frame("cat", T_cam_obj=look_at_pose([0, 0, 0.5], 0.2, 0.0, 0.0), present=True)
+    d = est.estimate(f.rgb, f.depth_m).as_dict()
+    json.dumps(d)
+    assert d["found"] and len(d["T_cam_obj"]) == 4

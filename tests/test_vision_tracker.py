@@ -1,0 +1,154 @@
+"""PlanarTracker on synthetic sequences (exact ground truth) and SE3Filter against closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from labarm.errors import InputError
+from labarm.lie import make_transform, rot_z, rotation_distance, se3_exp
+from labarm.vision import PlanarPoseEstimator, PlanarTracker, SE3Filter
+from labarm.vision.synthetic import SceneGenerator, SceneOptions, photo, procedural_texture
+
+SIZE = (0.16, 0.16)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    tex = cv2.resize(photo("astronaut"), (320, 320), interpolation=cv2.INTER_AREA)
+    lab = procedural_texture(np.random.default_rng(11), 320, 240)
+    gen = SceneGenerator({"astro": (tex, SIZE), "lab": (lab, (0.16, 0.12))}, np.random.default_rng(5),
+                         backgrounds=[photo("coffee")], options=SceneOptions(n_distractors=(0, 0)))
+    est = PlanarPoseEstimator(tex, SIZE, gen.K, name="astro")
+    est_lab = PlanarPoseEstimator(lab, (0.16, 0.12), gen.K, name="lab")
+    frames = list(gen.sequence(14, "astro", speed_mps=0.08))
+    return gen, est, est_lab, frames
+
+
+def _err(T, T_true):
+    return np.linalg.norm(T[:3, 3] - T_true[:3, 3]), math.degrees(rotation_distance(T[:3, :3], T_true[:3, :3]))
+
+
+def test_tracks_a_moving_object(setup):
+    gen, est, _, frames = setup
+    tr = PlanarTracker(est, filter=False)
+    modes = []
+    for f in frames:
+        r = tr.update(f.rgb, f.depth_m, f.t_s)
+        assert r.found, r.reason
+        modes.append(r.mode)
+        p, a = _err(r.T_cam_obj, f.T_cam_obj)
+        assert p < 3e-3 and a < 1.0
+        assert r.t_s == f.t_s
+    assert modes[0] == "detect"
+    assert modes.count("track") >= len(frames) - 3
+    # a tracked frame must not have run SIFT
+    assert "klt" in tr.last_results[0].timings_s and "features" not in tr.last_results[0].timings_s
+
+
+def test_bad_frames_never_end_the_loop(setup):
+    gen, est, _, frames = setup
+    tr = PlanarTracker(est)
+    bad = [
+        (np.zeros((480, 640, 3), np.float64), frames[0].depth_m),
+        (None, None),
+        (frames[0].rgb[:200], frames[0].depth_m),
+        (frames[0].rgb, np.full_like(frames[0].depth_m, np.nan)),
+        (np.zeros((480, 640, 3), np.uint8), frames[0].depth_m),
+        (frames[0].rgb, frames[0].depth_m[:10]),
+    ]
+    seen_ok = 0
+    for k, f in enumerate(frames[:6]):
+        r = tr.update(f.rgb, f.depth_m, f.t_s)
+        assert r.found, r.reason
+        seen_ok += 1
+        rgb, depth = bad[k]
+        rb = tr.update(rgb, depth, f.t_s + 0.001)
+        assert not rb.found and rb.reason
+    assert seen_ok == 6
+    r = tr.update(frames[6].rgb, frames[6].depth_m, "nan")
+    assert not r.found and "t_s" in r.reason
+
+
+def test_lost_then_redetected(setup):
+    gen, est, _, frames = setup
+    tr = PlanarTracker(est)
+    assert tr.update(frames[0].rgb, frames[0].depth_m, 0.0).found
+    empty = gen.frame("astro", present=False, static=(np.asarray(gen._background()[0]), gen._background()[1], []))
+    r = tr.update(empty.rgb, empty.depth_m, 0.03)
+    assert not r.found
+    r = tr.update(frames[1].rgb, frames[1].depth_m, 0.06)
+    assert r.found and r.mode == "detect"
+
+
+def test_several_targets_and_extrinsic(setup):
+    gen, est, est_lab, frames = setup
+    T_base_cam = make_transform(rot_z(0.3), [0.4, 0.0, 1.0])
+    tr = PlanarTracker([est, est_lab], T_base_cam=T_base_cam)
+    f = frames[0]
+    res = tr.update_all(f.rgb, f.depth_m, 0.0)
+    assert [r.name for r in res] == ["astro", "lab"]
+    assert res[0].found and not res[1].found
+    np.testing.assert_allclose(res[0].T_base_obj, T_base_cam @ res[0].T_cam_obj)
+    best = tr.update(frames[1].rgb, frames[1].depth_m, 0.033)
+    assert best.found and best.name == "astro"
+
+
+def test_tracker_rejects_bad_construction(setup):
+    with pytest.raises(InputError):
+        PlanarTracker([])
+    with pytest.raises(InputError):
+        PlanarTracker("estimator")
+    with pytest.raises(InputError):
+        PlanarTracker(setup[1], min_track_points=2)
+
+
+# -- SE3Filter --------------------------------------------------------------------------------
+@given(st.floats(0.05, 1.0), st.floats(-0.3, 0.3), st.floats(-1.0, 1.0))
+def test_filter_ema_matches_scalar_closed_form(alpha, step_m, step_rad):
+    """beta = 0, a step in translation along x and rotation about z: the filtered offset after
+    n updates is (1 − (1 − α)ⁿ) × step in both (the group EMA reduces to the scalar one)."""
+    f = SE3Filter(alpha, 0.0, max_jump_m=10.0, max_jump_rad=math.pi)
+    T0 = make_transform(rot_z(0.2), [0.1, 0.2, 0.7])
+    f.update(T0, 0.0)
+    step = se3_exp([step_m, 0, 0, 0, 0, step_rad])
+    T1 = T0 @ step
+    for n in range(1, 6):
+        T = f.update(T1, n * 0.03)
+        expect = T0 @ se3_exp(np.array([step_m, 0, 0, 0, 0, step_rad]) * (1 - (1 - alpha) ** n))
+        np.testing.assert_allclose(T, expect, atol=1e-9)
+
+
+def test_filter_alpha_one_is_identity_and_velocity_tracks_ramp():
+    f = SE3Filter(1.0, 0.0)
+    T = make_transform(rot_z(1.0), [0.3, -0.1, 0.9])
+    np.testing.assert_allclose(f.update(T, 0.0), T)
+    np.testing.assert_allclose(f.update(T @ se3_exp([0.01, 0, 0, 0, 0, 0.02]), 0.1), T @ se3_exp([0.01, 0, 0, 0, 0, 0.02]), atol=1e-12)
+    # constant body velocity: with beta > 0 the lag vanishes, without it stays
+    xi = np.array([0.05, 0.0, 0.02, 0.0, 0.0, 0.3])
+    fa, fb = SE3Filter(0.5, 0.2), SE3Filter(0.5, 0.0)
+    for k in range(120):
+        Tk = T @ se3_exp(xi * k * 0.02)
+        a, b = fa.update(Tk, k * 0.02), fb.update(Tk, k * 0.02)
+    assert np.linalg.norm(a[:3, 3] - Tk[:3, 3]) < 1e-4
+    assert np.linalg.norm(b[:3, 3] - Tk[:3, 3]) > 5e-4
+
+
+def test_filter_gates_outliers_and_resets():
+    f = SE3Filter(0.5, 0.0, max_jump_m=0.05, reset_after=3)
+    T = make_transform(None, [0, 0, 1.0])
+    f.update(T, 0.0)
+    far = make_transform(None, [0.5, 0, 1.0])
+    np.testing.assert_allclose(f.update(far, 0.03), T)  # gated
+    np.testing.assert_allclose(f.update(far, 0.06), T)
+    np.testing.assert_allclose(f.update(far, 0.09), far)  # third: accept the jump
+    np.testing.assert_allclose(f.update(T, 5.0), T)  # long gap: re-initialize
+    with pytest.raises(InputError):
+        f.update(np.eye(3), 6.0)
+    with pytest.raises(InputError):
+        SE3Filter(0.0)
