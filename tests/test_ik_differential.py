@@ -131,8 +131,10 @@ def test_bad_input(iiwa):
         ik.differential_step(iiwa, q, tw, 0.0)
     with pytest.raises(InputError, match="q"):
         ik.differential_step(iiwa, np.zeros(6), tw, 0.01)
-    with pytest.raises(InputError, match="q.*outside"):
-        ik.differential_step(iiwa, np.full(7, 3.1), tw, 0.01)
+    # a measured q slightly outside the limits is not an error: nothing moves further out
+    q_out = iiwa.q_upper + 0.01
+    qd = ik.differential_step(iiwa, q_out, np.array([0.1, 0.1, 0.1, 0.5, 0.5, 0.5]), 0.01)
+    assert np.all(qd <= 1e-15)
     with pytest.raises(InputError, match="qd_max"):
         ik.differential_step(iiwa, q, tw, 0.01, qd_max=np.zeros(7))
     with pytest.raises(InputError, match="damping"):

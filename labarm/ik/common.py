@@ -56,7 +56,7 @@ class IKOptions:
     Other methods:
         pinv_cutoff [1e-9]: singular values at or below it are dropped by "pinv".
         sdls_gamma_max [π/4]: Buss & Kim's maximum joint change per iteration.
-        adaptive_sigma [0.04], adaptive_lambda [0.08]: "adaptive" damps with
+        adaptive_sigma [0.02], adaptive_lambda [0.02]: "adaptive" damps with
             λ² = λ_min² + λ_max²(1 − (σ_min/σ₀)²) only when σ_min < σ₀, with λ_min =
             ``adaptive_lambda_min`` [1e-4].
     Null space (redundancy resolution, never disturbing the primary task):
@@ -82,8 +82,8 @@ class IKOptions:
     min_progress: float = 0.05
     pinv_cutoff: float = 1e-9
     sdls_gamma_max: float = math.pi / 4
-    adaptive_sigma: float = 0.04
-    adaptive_lambda: float = 0.08
+    adaptive_sigma: float = 0.02
+    adaptive_lambda: float = 0.02
     adaptive_lambda_min: float = 1e-4
     q_rest: object = None
     nullspace_gain: float = 0.0

@@ -15,7 +15,7 @@ from labarm._validate import as_float_array, check_finite
 from labarm.errors import InputError
 from labarm.robot import RobotModel
 from labarm.ik import _kernels as K
-from labarm.ik.common import check_seed, model_constants
+from labarm.ik.common import check_seed, check_vector, model_constants
 
 __all__ = ["differential_step", "differential_step_info", "DifferentialInfo"]
 
@@ -49,7 +49,7 @@ def differential_step_info(robot: RobotModel, q, twist, dt_s: float, *, damping:
     """:func:`differential_step` with its diagnostics."""
     c = model_constants(robot)
     n = c.lo.shape[0]
-    q = check_seed("q", q, c, n, (n,))
+    q = check_vector("q", q, n)  # may lie slightly outside the limits (a simulator's soft limits)
     tw = check_finite("twist", as_float_array("twist", twist))
     if tw.shape != (6,):
         raise InputError(f"twist: expected shape (6,) = (v, ω), got {tw.shape}")
@@ -87,7 +87,8 @@ def differential_step(robot: RobotModel, q, twist, dt_s: float, *, damping: floa
     in base-aligned axes at the end effector (the "point" Jacobian convention).
 
     Args:
-        robot, q: the arm and its configuration (n,) within the limits.
+        robot, q: the arm and its measured configuration (n,). A q outside the limits (a
+            simulator's soft limits) is accepted: no joint then moves further out.
         twist: desired (v, ω) of the end effector.
         dt_s: the control period; no joint leaves [q_lower + margin, q_upper − margin] within it
             (a joint already inside the margin may not move further toward its limit).
