@@ -14,7 +14,8 @@ Distances are exact signed distances (negative = penetration depth) between a ca
 primitive: for a capsule with segment p(t) = a + t(b − a), t ∈ [0, 1], and radius r,
 d = min_t sdf(p(t)) − r. The signed distance function of a convex set is convex, so the
 minimum over t is found in closed form for spheres and half-spaces and by golden-section
-search (40 iterations, segment-length × 1e-8 accuracy) for boxes and cylinders.
+search (34 iterations, segment-length × 1e-7 accuracy) after a Lipschitz test that
+skips the search for primitives provably farther than what matters for boxes and cylinders.
 Self-collision uses the closed-form segment–segment distance (Ericson, *Real-Time Collision
 Detection* §5.1.9) between capsules on links that are not adjacent.
 
@@ -259,7 +260,7 @@ def _pack_scene(obs: Sequence) -> tuple:
 # ------------------------------------------------------------------------------------------
 
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
-_GS_ITERS = 40
+_GS_ITERS = 34
 
 
 @njit(cache=True, inline="always")
@@ -286,8 +287,11 @@ def _point_sdf(kind, T_inv, par, px, py, pz):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _seg_prim(kind, T_inv, par, ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
-    """Signed distance from segment a–b to a primitive (capsule radius not subtracted)."""
+def _seg_prim(kind, T_inv, par, ax, ay, az, bx, by, bz, thr):  # pragma: no cover - compiled
+    """Signed distance from segment a–b to a primitive (capsule radius not subtracted).
+
+    Exact when the result is ≤ ``thr``; when the distance is provably above ``thr`` the
+    search may stop early and return any sampled value (which is then also > ``thr``)."""
     ux = bx - ax
     uy = by - ay
     uz = bz - az
@@ -308,6 +312,16 @@ def _seg_prim(kind, T_inv, par, ax, ay, az, bx, by, bz):  # pragma: no cover - c
         da = par[0] * ax + par[1] * ay + par[2] * az - par[3]
         db = par[0] * bx + par[1] * by + par[2] * bz - par[3]
         return min(da, db)
+    fa = _point_sdf(kind, T_inv, par, ax, ay, az)
+    fb = _point_sdf(kind, T_inv, par, bx, by, bz)
+    fm = _point_sdf(kind, T_inv, par, ax + 0.5 * ux, ay + 0.5 * uy, az + 0.5 * uz)
+    # the sdf is 1-Lipschitz in space, so along the segment (length L) the minimum between
+    # two samples t_a < t_b is ≥ (f_a + f_b − L (t_b − t_a)) / 2
+    L = math.sqrt(ux * ux + uy * uy + uz * uz)
+    lb = min(fa + fm, fm + fb) * 0.5 - 0.25 * L
+    best = min(fa, min(fb, fm))
+    if lb > thr:
+        return best
     # convex sdf along the segment: golden-section search on t in [0, 1]
     lo = 0.0
     hi = 1.0
@@ -329,10 +343,7 @@ def _seg_prim(kind, T_inv, par, ax, ay, az, bx, by, bz):  # pragma: no cover - c
             f1 = f2
             t2 = lo + g * (hi - lo)
             f2 = _point_sdf(kind, T_inv, par, ax + t2 * ux, ay + t2 * uy, az + t2 * uz)
-    best = min(f1, f2)
-    fa = _point_sdf(kind, T_inv, par, ax, ay, az)
-    fb = _point_sdf(kind, T_inv, par, bx, by, bz)
-    return min(best, min(fa, fb))
+    return min(best, min(f1, f2))
 
 
 @njit(cache=True)
@@ -422,7 +433,8 @@ def _kernel(F, cf, ca, cb, cr, env_mask, kind, T_inv, par, bc, br, pairs, margin
                     lb = math.sqrt(ex * ex + ey * ey + ez * ez) - hr[c] - br[o]
                     if lb >= best or (early and lb > margin):
                         continue
-                d = _seg_prim(kind[o], T_inv[o], par[o], A[c, 0], A[c, 1], A[c, 2], B[c, 0], B[c, 1], B[c, 2]) - cr[c]
+                thr = (margin if early else best) + cr[c]
+                d = _seg_prim(kind[o], T_inv[o], par[o], A[c, 0], A[c, 1], A[c, 2], B[c, 0], B[c, 1], B[c, 2], thr) - cr[c]
                 if d < best:
                     best = d
                     if early and best <= margin:
@@ -459,7 +471,7 @@ def capsule_primitive_distance(a, b, radius: float, primitive) -> float:
     if not isinstance(primitive, _PRIMITIVES):
         raise InputError(f"primitive: expected Sphere, Box, Cylinder or HalfSpace, got {type(primitive).__name__}")
     kind, T_inv, par = _prim_arrays(primitive)
-    return float(_seg_prim(kind, T_inv, par, a[0], a[1], a[2], b[0], b[1], b[2])) - float(radius)
+    return float(_seg_prim(kind, T_inv, par, a[0], a[1], a[2], b[0], b[1], b[2], np.inf)) - float(radius)
 
 
 def segment_segment_distance(p1, q1, p2, q2) -> float:

@@ -38,6 +38,7 @@ import numpy as np
 from labarm.collision import CollisionChecker
 from labarm.errors import InputError
 from labarm.planning.problem import PlanResult, PlanStatus, resolve_goals
+from labarm.planning.shortcut import perturb as perturb_path
 from labarm.planning.shortcut import shortcut as shortcut_path
 from labarm.planning.space import JointSpace, path_length
 from labarm.planning.validity import MotionValidator
@@ -59,6 +60,14 @@ class RRTStarOptions:
     informed: informed sampling and pruning once a solution exists [True].
     shortcut: shorten every improved solution [True].
     shortcut_time_s: time for each shortening [0.05]; the final one gets up to 3× this.
+    optimize_time_s: local optimization (:func:`~labarm.planning.shortcut.perturb`) of each
+        improved solution [0.1].
+    optimize_fraction: share of the remaining time spent optimizing the incumbent locally,
+        interleaved with tree growth in slices of ``optimize_time_s`` [0.5].
+    partial_extend: when a new edge is blocked, keep its longest valid part among 1/2 … 1/32
+        of it (narrow passages) [True].
+    local_sigma_rad: a tree 4× smaller than the other samples half of the time around its
+        own nodes with this standard deviation (balanced bidirectional growth) [0.3].
     optimality_tol: stop when cost ≤ (1 + tol) × straight-line distance to the nearest goal [0.005].
     stop_on_first: return right after the first (shortened) solution [False].
     max_iterations: iteration cap (None: only the time budget) [None].
@@ -75,6 +84,10 @@ class RRTStarOptions:
     informed: bool = True
     shortcut: bool = True
     shortcut_time_s: float = 0.05
+    optimize_time_s: float = 0.1
+    optimize_fraction: float = 0.5
+    partial_extend: bool = True
+    local_sigma_rad: float = 0.3
     optimality_tol: float = 0.005
     stop_on_first: bool = False
     max_iterations: int | None = None
@@ -82,12 +95,16 @@ class RRTStarOptions:
     n_ik: int = 8
 
     def __post_init__(self) -> None:
-        for name in ("range_rad", "resolution_rad", "gamma_factor", "shortcut_time_s"):
+        for name in ("range_rad", "resolution_rad", "gamma_factor", "shortcut_time_s", "local_sigma_rad"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"{name}: expected a positive number, got {v!r}")
         if not (isinstance(self.k_max, int) and self.k_max >= 1):
             raise InputError(f"k_max: expected an integer ≥ 1, got {self.k_max!r}")
+        if not (0.0 <= self.optimize_fraction <= 1.0):
+            raise InputError(f"optimize_fraction: expected a fraction in [0, 1], got {self.optimize_fraction!r}")
+        if not (self.optimize_time_s >= 0):
+            raise InputError(f"optimize_time_s: expected ≥ 0 s, got {self.optimize_time_s!r}")
         if not (self.optimality_tol >= 0):
             raise InputError(f"optimality_tol: expected ≥ 0, got {self.optimality_tol!r}")
         if self.max_iterations is not None and not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
@@ -250,6 +267,11 @@ def plan_rrt_star(
             sc = shortcut_path(path, mv, rng, time_budget_s=min(opt.shortcut_time_s, max(0.0, deadline - time.perf_counter())))
             if path_length(sc) < c:
                 path, c = sc, path_length(sc)
+        if opt.optimize_time_s > 0 and len(path) > 2 and c < best_cost:
+            left = max(0.0, deadline - time.perf_counter())
+            pp = perturb_path(path, mv, rng, time_budget_s=min(opt.optimize_time_s, left))
+            if path_length(pp) < c:
+                path, c = pp, path_length(pp)
         if c < best_cost - 1e-9:
             if best_path is None:
                 t_first = t_found
@@ -279,6 +301,10 @@ def plan_rrt_star(
     eta = opt.range_rad
     sample_buf = np.empty((0, n))
     connect_to_goal_states = Tg is None
+    opt_spent = 0.0
+    opt_stalled = False
+    t_solved = time.perf_counter()
+    n_best = 0
     while True:
         if time.perf_counter() >= deadline or (opt.max_iterations is not None and it >= opt.max_iterations):
             break
@@ -286,6 +312,21 @@ def plan_rrt_star(
             break
         if Ts.size + (Tg.size if Tg else 0) >= opt.max_nodes:
             break
+        if best_path is not None and opt.optimize_fraction > 0 and opt.optimize_time_s > 0 and len(best_path) > 2:
+            now = time.perf_counter()
+            if opt_spent < opt.optimize_fraction * (now - t_solved) and not opt_stalled:
+                sl = min(opt.optimize_time_s, deadline - now)
+                pp = perturb_path(best_path, mv, rng, time_budget_s=sl)
+                opt_spent += time.perf_counter() - now
+                c = path_length(pp)
+                if c < best_cost - 1e-6:
+                    best_path, best_cost = pp, c
+                    history.append((time.perf_counter() - t0, c))
+                    if progress is not None:
+                        progress(time.perf_counter() - t0, c)
+                else:
+                    opt_stalled = True  # wait for a new incumbent from the trees
+                continue
         it += 1
         if len(sample_buf) == 0:
             if opt.informed and best_path is not None:
@@ -297,11 +338,20 @@ def plan_rrt_star(
                 sample_buf[mask] = G[rng.integers(len(G), size=int(mask.sum()))]
             if len(sample_buf) == 0:
                 continue
+        if len(history) != n_best:
+            n_best = len(history)
+            opt_stalled = False
+            if n_best == 1:
+                t_solved = time.perf_counter()
         x_rand, sample_buf = sample_buf[0], sample_buf[1:]
         if Tg is not None and it % 2 == 0:
             Ta, Tb, a_is_start = Tg, Ts, False
         else:
             Ta, Tb, a_is_start = Ts, Tg, True
+        if Tb is not None and Ta.size * 4 < Tb.size and rng.random() < 0.5:
+            # a tree stuck in a narrow region (a goal inside a window) grows locally:
+            # sample around one of its own nodes
+            x_rand = np.clip(Ta.X[int(rng.integers(Ta.size))] + opt.local_sigma_rad * rng.normal(size=n), space.lower, space.upper)
         d = Ta.dist(x_rand)
         i_near = int(np.argmin(d))
         if d[i_near] < 1e-9:
@@ -341,7 +391,18 @@ def plan_rrt_star(
                 parent = int(near[lo + int(np.argmax(valid[sl]))])
                 break
         if parent < 0:
-            continue
+            if not opt.partial_extend:
+                continue
+            x_near = Ta.X[i_near]
+            x_part = _partial(mv, x_near, x_new, 4 * opt.resolution_rad)
+            if x_part is None:
+                continue
+            x_new = x_part
+            parent = i_near
+            dn = Ta.dist(x_new)
+            near = np.array([i_near])
+            checked = np.ones(1, bool)
+            valid = np.ones(1, bool)
         j_new = Ta.add(x_new, parent, float(dn[parent]))
         c_new = Ta.cost[j_new]
         # rewire near nodes that x_new reaches more cheaply
@@ -395,6 +456,21 @@ def plan_rrt_star(
     return result(PlanStatus.APPROXIMATE, Ts.branch(k), f"no exact path within {budget:.3g} s; the returned path ends {dg[k]:.3f} rad from the nearest goal", **stats)
 
 
+_PARTIAL_FRACTIONS = np.array([0.5, 0.25, 0.125, 0.0625, 0.03125])
+
+
+def _partial(mv: MotionValidator, a: np.ndarray, b: np.ndarray, min_len: float):
+    """The farthest of a + f (b − a), f ∈ {1/2, …, 1/32}, reachable from a by a valid
+    motion (checked in one batch), or None (also when shorter than ``min_len``)."""
+    L = float(np.linalg.norm(b - a))
+    f = _PARTIAL_FRACTIONS[_PARTIAL_FRACTIONS * L >= min_len]
+    if f.size == 0:
+        return None
+    C = a + f[:, None] * (b - a)
+    ok = mv.check_motions(np.broadcast_to(a, C.shape), C, assume_ends_valid=False)
+    return C[int(np.argmax(ok))] if ok.any() else None
+
+
 def _is_ancestor(T: _Tree, i: int, j: int) -> bool:
     """Is node i an ancestor of node j (rewiring i under j would make a cycle)?"""
     while j >= 0:
@@ -431,6 +507,9 @@ def _connect(Tb: _Tree, x: np.ndarray, mv: MotionValidator, eta: float, gamma: f
             return None
         step = Tb.X[cur] + (eta / gap) * (x - Tb.X[cur])
         if not mv.check_motion(Tb.X[cur], step):
+            part = _partial(mv, Tb.X[cur], step, 4 * mv.resolution_rad)
+            if part is not None:
+                Tb.add(part, cur, float(np.linalg.norm(part - Tb.X[cur])))
             return None
         cur = Tb.add(step, cur, eta)
     return None

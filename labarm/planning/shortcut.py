@@ -14,7 +14,7 @@ import numpy as np
 from labarm.errors import InputError
 from labarm.planning.validity import MotionValidator
 
-__all__ = ["shortcut", "reduce_vertices"]
+__all__ = ["shortcut", "reduce_vertices", "perturb"]
 
 
 def _clean(P: np.ndarray, tol: float = 1e-9) -> np.ndarray:
@@ -118,3 +118,59 @@ def shortcut(
         stale = 0
     P = reduce_vertices(P, validator)
     return P
+
+
+def perturb(
+    path,
+    validator: MotionValidator,
+    rng: np.random.Generator,
+    time_budget_s: float = 0.05,
+    sigma_rad: float = 0.1,
+    batch: int = 16,
+    subdivide: bool = True,
+) -> np.ndarray:
+    """Local length optimization: interior waypoints are moved to random nearby positions
+    (Gaussian, std ``sigma_rad`` adapted by success: ×1.5 after an accepted move, ×0.7
+    after a rejected round) and a move is kept when it shortens the path and both new
+    segments are valid (``batch`` candidates per round, the most promising four checked in
+    one batch). With ``subdivide`` the longest segment is split at its midpoint whenever
+    the step size has collapsed, which lets the path bend around an obstacle; redundant
+    waypoints are removed at the end. Returns a path no longer than the input, same ends.
+    """
+    P = _clean(np.asarray(path, float))
+    if len(P) <= 2:
+        return P.copy()
+    deadline = time.perf_counter() + float(time_budget_s)
+    sigma = float(sigma_rad)
+    n = P.shape[1]
+    while time.perf_counter() < deadline:
+        if len(P) <= 2:
+            break
+        k = int(rng.integers(1, len(P) - 1))
+        a, c, b = P[k - 1], P[k], P[k + 1]
+        cand = c + sigma * rng.normal(size=(batch, n))
+        old = np.linalg.norm(c - a) + np.linalg.norm(b - c)
+        new = np.linalg.norm(cand - a, axis=1) + np.linalg.norm(b - cand, axis=1)
+        gain = old - new
+        order = np.argsort(-gain)[:4]
+        order = order[gain[order] > 1e-7]
+        accepted = False
+        if order.size:
+            C = cand[order]
+            inside = validator.robot.within_limits(C)
+            C, order = C[inside], order[inside]
+            if order.size:
+                ok = validator.check_motions(np.concatenate([np.broadcast_to(a, C.shape), C]), np.concatenate([C, np.broadcast_to(b, C.shape)]))
+                ok = ok[: len(C)] & ok[len(C):]
+                if ok.any():
+                    P = P.copy()
+                    P[k] = C[int(np.argmax(ok))]
+                    accepted = True
+        sigma = min(sigma * 1.5, 1.0) if accepted else sigma * 0.7
+        if sigma < 1e-3:
+            if subdivide and len(P) < 24:
+                seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+                j = int(np.argmax(seg))
+                P = np.concatenate([P[: j + 1], 0.5 * (P[j] + P[j + 1])[None], P[j + 1:]])
+            sigma = float(sigma_rad)
+    return reduce_vertices(P, validator)

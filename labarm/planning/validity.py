@@ -9,11 +9,13 @@ A motion (straight segment in joint space) is checked in one of two ways:
 * ``"certified"`` (default): conservative advancement. The clearance c at a configuration
   bounds how far the robot may move: no point of a link moves by more than
   δ(Δq) = Σ_i R_i |Δq_i|, with R_i the largest distance from joint axis i to the capsules it
-  carries (:meth:`displacement_bounds`), and distances between links change by no more than
-  δ either (measured in the lower link's frame). A sub-segment around a configuration is
-  therefore collision-free as long as δ stays below c − margin; segments are bisected until
-  each piece is certified this way or shorter than ``resolution_rad`` with both ends valid.
-  Far from obstacles a 1-rad edge is certified with a handful of clearance queries.
+  carries (:func:`displacement_bounds`), and distances between links change by no more than
+  δ either (measured in the lower link's frame). A piece [s₀, s₁] of the segment is
+  therefore collision-free when the clearances at its two ends sum to at least δ over the
+  piece; pieces are bisected until each is certified. A piece still uncertified when
+  shorter than ``resolution_rad``/256 grazes an obstacle and the motion is rejected
+  (conservative). So an accepted motion is collision-free everywhere, not only at samples;
+  far from obstacles a 1-rad edge takes a handful of clearance queries.
 """
 
 from __future__ import annotations
@@ -83,6 +85,7 @@ class MotionValidator:
         self.resolution_rad = float(resolution_rad)
         self.mode = mode
         self.R = displacement_bounds(checker)
+        self._floor = self.resolution_rad / 256.0
         self.n_motions = 0
 
     # -- states ---------------------------------------------------------------------------
@@ -172,7 +175,9 @@ class MotionValidator:
                 break
             # certified if the balls around both ends cover the interval
             span = (s1 - s0) * wlen[e]
-            done = (np.maximum(c0, 0) + np.maximum(c1, 0) >= span) | ((s1 - s0) * L[e] <= res)
+            done = np.maximum(c0, 0) + np.maximum(c1, 0) >= span
+            # a piece that cannot be certified even when tiny grazes an obstacle: reject
+            ok[np.unique(e[~done & ((s1 - s0) * L[e] <= self._floor)])] = False
             keep = ~done & ok[e]
             e, s0, s1, c0, c1 = e[keep], s0[keep], s1[keep], c0[keep], c1[keep]
             if e.size == 0:
