@@ -432,7 +432,8 @@ def pose_error_report(T_actual, T_desired) -> dict:
     Keys: ``samples``; ``axes`` and ``units`` of the per-axis lists; ``max_error`` and
     ``rmse`` per axis (m, rad); ``mean_error`` (signed bias); ``table5_mm_deg`` (the same
     two rows in mm and deg, as the paper prints them); ``position_rmse_m`` (eq. rmsepos);
-    ``position_max_error_m`` (largest ‖Δp‖); ``orientation_rmse_rad`` (eq. m4, fixed);
+    ``position_max_error_m`` (largest ‖Δp‖); ``position_mean_error_m`` (mean ‖Δp‖, the
+    paper's "pose estimation error" of the vision table); ``orientation_rmse_rad`` (eq. m4, fixed);
     ``rotation_angle_rmse_rad`` / ``rotation_angle_max_rad`` (geodesic angle of R̂ᵀR, no
     Euler convention involved).
     """
@@ -441,6 +442,7 @@ def pose_error_report(T_actual, T_desired) -> dict:
     rmse = np.sqrt(np.mean(e**2, axis=0))
     mx = np.abs(e).max(axis=0)
     ang = lie.rotation_distance(Td[:, :3, :3], Ta[:, :3, :3])
+    dist = np.linalg.norm(Ta[:, :3, 3] - Td[:, :3, 3], axis=1)
     scale = np.array([1e3, 1e3, 1e3, 180 / np.pi, 180 / np.pi, 180 / np.pi])
     return {
         "samples": int(Ta.shape[0]),
@@ -451,7 +453,8 @@ def pose_error_report(T_actual, T_desired) -> dict:
         "mean_error": e.mean(axis=0).tolist(),
         "table5_mm_deg": {"units": ["mm", "mm", "mm", "deg", "deg", "deg"], "max_error": (mx * scale).tolist(), "rmse": (rmse * scale).tolist()},
         "position_rmse_m": position_rmse(Ta[:, :3, 3], Td[:, :3, 3]),
-        "position_max_error_m": float(np.linalg.norm(Ta[:, :3, 3] - Td[:, :3, 3], axis=1).max()),
+        "position_max_error_m": float(dist.max()),
+        "position_mean_error_m": float(dist.mean()),
         "orientation_rmse_rad": orientation_rmse(*rmse[3:]),
         "rotation_angle_rmse_rad": float(np.sqrt(np.mean(ang**2))),
         "rotation_angle_max_rad": float(ang.max()),

@@ -483,8 +483,8 @@ def radial_profile(samples: WorkspaceSamples, bin_m: float = 0.05, singular_cond
         sel = k == b
         rows.append(
             {
-                "r_from_m": float(b * h),
-                "r_to_m": float((b + 1) * h),
+                "r_from_m": round(float(b * h), 9),
+                "r_to_m": round(float((b + 1) * h), 9),
                 "samples": int(sel.sum()),
                 "manipulability_pos_median": float(np.median(samples.manipulability_pos[sel])),
                 "manipulability_6d_median": float(np.median(samples.manipulability_6d[sel])),

@@ -178,6 +178,7 @@ def test_pose_errors_by_hand():
     np.testing.assert_allclose(r["table5_mm_deg"]["max_error"][3], math.degrees(0.02), atol=1e-9)
     assert r["position_rmse_m"] == pytest.approx(math.sqrt((1 + 5 + 0 + 13) * 1e-6 / 4), rel=1e-12)
     assert r["position_max_error_m"] == pytest.approx(math.sqrt(13) * 1e-3, rel=1e-12)
+    assert r["position_mean_error_m"] == pytest.approx((1 + math.sqrt(5) + 0 + math.sqrt(13)) * 1e-3 / 4, rel=1e-12)
     assert r["orientation_rmse_rad"] == pytest.approx(math.sqrt((rmse[3] ** 2 + rmse[5] ** 2) / 3), rel=1e-12)
     rel = np.swapaxes(T_des[:, :3, :3], 1, 2) @ T_act[:, :3, :3]
     angles = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
