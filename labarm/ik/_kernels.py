@@ -28,6 +28,36 @@ N_PARAMS = 18
 
 
 @njit(cache=True, nogil=True)
+def rigid_ok(T, atol):  # pragma: no cover - compiled
+    """True when T (4, 4) is finite, R orthonormal within atol, det R > 0, last row 0 0 0 1
+    (the fast path of :func:`labarm._validate.check_rigid`, which builds the message)."""
+    for a in range(4):
+        for b in range(4):
+            if not math.isfinite(T[a, b]):
+                return False
+    if abs(T[3, 0]) > atol or abs(T[3, 1]) > atol or abs(T[3, 2]) > atol or abs(T[3, 3] - 1.0) > atol:
+        return False
+    for a in range(3):
+        for b in range(3):
+            s = T[0, a] * T[0, b] + T[1, a] * T[1, b] + T[2, a] * T[2, b]
+            if abs(s - (1.0 if a == b else 0.0)) > atol:
+                return False
+    det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1]) - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
+           + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
+    return det > 0.0
+
+
+@njit(cache=True, nogil=True)
+def q_ok(q, lo, hi, tol):  # pragma: no cover - compiled
+    """True when every q_i is finite and within [lo_i − tol, hi_i + tol]."""
+    for j in range(q.shape[0]):
+        x = q[j]
+        if not math.isfinite(x) or x < lo[j] - tol or x > hi[j] + tol:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def fk_point(q, v, w, M, T, J):  # pragma: no cover - compiled
     """T (4, 4) ← pose of the end effector at q (n,); J (6, n) ← point Jacobian (ṗ, ω).
 

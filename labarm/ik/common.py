@@ -97,8 +97,33 @@ _POSITIVE = ("tol_position_m", "tol_rotation_rad", "max_step_rad", "time_budget_
 _NONNEG = ("damping_gain", "pinv_cutoff", "adaptive_lambda", "adaptive_lambda_min", "nullspace_gain", "limit_gain")
 
 
+_DEFAULT: IKOptions | None = None
+
+
 def make_options(options: dict) -> IKOptions:
     """Validated :class:`IKOptions` from keyword options; unknown names raise `InputError`."""
+    global _DEFAULT
+    if not options:
+        if _DEFAULT is None:
+            _DEFAULT = _make_options({})
+        return _DEFAULT
+    # options of plain scalars (the common case) are validated once and cached
+    if all(type(v) in _SCALARS for v in options.values()):
+        key = tuple(sorted((k, type(v).__name__, v) for k, v in options.items()))
+        o = _OPTION_CACHE.get(key)
+        if o is None:
+            o = _make_options(options)
+            if len(_OPTION_CACHE) < 256:
+                _OPTION_CACHE[key] = o
+        return o
+    return _make_options(options)
+
+
+_SCALARS = {int, float, str, bool, type(None)}
+_OPTION_CACHE: dict = {}
+
+
+def _make_options(options: dict) -> IKOptions:
     unknown = set(options) - _FIELDS
     if unknown:
         raise InputError(f"options: unknown {sorted(unknown)}; allowed: {sorted(_FIELDS)}")
@@ -182,6 +207,10 @@ def model_constants(model: RobotModel) -> ModelConstants:
 
 def check_target(name: str, T) -> np.ndarray:
     """A single rigid transform (4, 4), finite, as a contiguous float64 array."""
+    if isinstance(T, np.ndarray) and T.shape == (4, 4) and T.dtype == np.float64:
+        T = np.ascontiguousarray(T)
+        if K.rigid_ok(T, 1e-6):  # fast path (~1 µs); the slow path below words the error
+            return T
     with np.errstate(over="ignore", invalid="ignore"):  # huge entries: a clear InputError, no warning
         T = check_rigid(name, T)
     if T.shape != (4, 4):
@@ -191,6 +220,9 @@ def check_target(name: str, T) -> np.ndarray:
 
 def check_seed(name: str, q, c: ModelConstants, n: int, shape: tuple[int, ...]) -> np.ndarray:
     """A joint vector (or stack) of exactly ``shape``, finite and within the limits."""
+    if isinstance(q, np.ndarray) and q.shape == shape and q.ndim == 1 and q.dtype == np.float64:
+        if K.q_ok(q, c.lo, c.hi, 0.0):  # fast path; the slow path below words the error
+            return np.ascontiguousarray(q)
     q = check_q(name, q, n)
     if q.shape != shape:
         raise InputError(f"{name}: expected shape {shape}, got {q.shape}")
