@@ -281,7 +281,11 @@ class PBVSServo:
         r = self.robot
         qd_s, _ = smooth_joint_velocity(qd_des, self.qd_prev, self.qdd_prev, dt_s, c.smoothing_s, c.qdd_fraction * r.qdd_max)
         qd = limit_joint_velocity(r, q, qd_s, self.qd_prev, dt_s, c.qd_fraction, c.qdd_fraction, c.joint_margin_rad)
-        q_next = np.clip(q + qd * dt_s, self.robot.q_lower + 0.5 * c.joint_margin_rad, self.robot.q_upper - 0.5 * c.joint_margin_rad)
+        # keep-out band inside the limits; a joint already inside the band is not pushed out
+        # in one jump (that would fake a velocity), it just may not go further in
+        lo = np.minimum(q, self.robot.q_lower + 0.5 * c.joint_margin_rad)
+        hi = np.maximum(q, self.robot.q_upper - 0.5 * c.joint_margin_rad)
+        q_next = np.clip(q + qd * dt_s, lo, hi)
         qd = (q_next - q) / dt_s
         self.qdd_prev = (qd - self.qd_prev) / dt_s
         self.qd_prev = qd

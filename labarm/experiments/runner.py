@@ -346,16 +346,19 @@ def run_demo(
         checker = CollisionChecker(model, scene_from_scenario(scn))
         rng = np.random.default_rng(cfg.seed)
         w0 = time.perf_counter()
-        plan = plan_rrt_star(model, checker, np.array(sim.q, float), T_goal, time_budget_s=cfg.plan_budget_s, rng=rng)
+        q_now = np.array(sim.q, float)
+        goal_q, goal_info = approach_goal(model, checker, T_goal, q_now, rng)
+        plan = plan_rrt_star(model, checker, q_now, T_goal if goal_q is None else goal_q, time_budget_s=cfg.plan_budget_s, rng=rng)
         plan_wall = time.perf_counter() - w0
-        rec = {"status": plan.status.value, "reason": plan.reason, "waypoints": int(len(plan.path)), "length_rad": float(getattr(plan, "length_rad", float("nan"))), "wall_s": plan_wall}
+        rec = {"status": plan.status.value, "reason": plan.reason, "waypoints": int(len(plan.path)), "length_rad": float(getattr(plan, "length_rad", float("nan"))), "wall_s": plan_wall, **goal_info}
         result.phases["plan"] = rec
         log({"kind": "phase", "phase": "plan", "event": "end", "t": sim.time_s, **rec, "path": plan.path})
         if not plan.status.solved:
             result.reason = f"RRT* did not reach the stand-off pose: {plan.status.value} ({plan.reason})"
             return result
         say("plan", f"RRT*: {plan.status.value}, {len(plan.path)} waypoints, {rec['length_rad']:.2f} rad in {plan_wall:.2f} s")
-        traj = time_parameterize(model, plan.path, dt_s=cfg.control_dt_s)
+        traj, scale = smooth_timing(model, plan.path, cfg.control_dt_s, time_parameterize)
+        say("approach", f"quintic timing at {scale:g} of the joint limits: {traj.duration_s:.1f} s")
         log({"kind": "phase", "phase": "approach", "event": "start", "t": sim.time_s, "duration_s": float(traj.duration_s)})
         tr = follow_trajectory(robot, traj, cfg.control_dt_s, recorder=log, phase="approach", progress=lambda p, t, i: say("approach", f"t = {t:4.1f}/{i['of_s']:.1f} s"))
         if tr.status != "completed":
@@ -397,8 +400,10 @@ def run_demo(
         t_motion0 = t_track0 + cfg.settle_s
         T_world_obj_start = np.array(sim.T_world_obj(cfg.target), float)
         if cfg.motion_axis is not None and cfg.travel_m > 0:
-            motion, t_motion_end = book_motion(T_world_obj_start, t_motion0, cfg.motion_axis, cfg.speed_m_s, cfg.travel_m)
+            # LabSim calls a motion with the time since set_motion (now = t_track0)
+            motion, t_end_rel = book_motion(T_world_obj_start, cfg.settle_s, cfg.motion_axis, cfg.speed_m_s, cfg.travel_m)
             sim.set_motion(cfg.target, motion)
+            t_motion_end = t_track0 + t_end_rel
         else:
             motion, t_motion_end = None, t_motion0
         track_s = (t_motion_end - t_track0) + cfg.settle_s
@@ -450,6 +455,53 @@ def run_demo(
         except Exception:
             pass
         log.close()
+
+
+def approach_goal(model, checker, T_goal, q_start, rng, n_seeds: int = 24):
+    """The goal configuration for the stand-off pose: DLS IK from ``q_start`` and random
+    seeds around it; among the collision-free solutions, the one farthest from the joint
+    limits (normalised), ties broken by closeness to ``q_start`` — tracking starts there and
+    needs room to move. (None, info) when no seed converges (the planner's own IK then tries)."""
+    from labarm import ik
+
+    n = model.dof
+    span = model.q_upper - model.q_lower
+    best, best_score, n_ok = None, -np.inf, 0
+    seeds = [np.array(q_start, float)] + [model.clip(q_start + rng.normal(0.0, 0.6, n)) for _ in range(n_seeds - 1)]
+    for q0 in seeds:
+        r = ik.solve(model, T_goal, q0=q0, method="dls", rng=rng)
+        if not r.success or not bool(checker.is_valid(r.q)):
+            continue
+        n_ok += 1
+        margin = float(np.min(np.minimum(r.q - model.q_lower, model.q_upper - r.q) / span))
+        score = margin - 0.02 * float(np.linalg.norm(r.q - q_start))
+        if score > best_score:
+            best, best_score = r.q.copy(), score
+    info = {"goal_ik_seeds": len(seeds), "goal_ik_solutions": n_ok}
+    if best is not None:
+        info["goal_q"] = best
+        info["goal_min_limit_margin"] = float(np.min(np.minimum(best - model.q_lower, model.q_upper - best) / span))
+    return best, info
+
+
+def smooth_timing(model, path, dt_s: float, time_parameterize, margin: float = 0.7):
+    """(trajectory, scale): quintic timing of ``path`` at the largest fraction of the joint
+    limits whose paper-definition jerk and snap (successive differences at ``dt_s``, see
+    :mod:`labarm.metrics`) stay below ``margin`` × the paper's table for every joint."""
+    from labarm import metrics
+
+    pv = metrics.PAPER_VALUES["joint_motion"]
+    jerk_max = np.radians(pv["jerk"]) * margin
+    snap_max = np.radians(pv["snap"]) * margin
+    traj = None
+    for scale in (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.13, 0.1, 0.075, 0.055, 0.04):
+        traj = time_parameterize(model, path, dt_s=dt_s, method="quintic", scale=scale)
+        if len(traj.t) < 8:
+            return traj, scale
+        mm = metrics.joint_motion_metrics(traj.t, traj.q, qd=traj.qd, qdd=traj.qdd)
+        if np.all(mm["jerk"] < jerk_max) and np.all(mm["snap"] < snap_max):
+            return traj, scale
+    return traj, scale
 
 
 def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario):
@@ -514,7 +566,7 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
         zs.append(float(truth.T_base_obj()[2, 3]))
     zs = np.array(zs)
     lift = float(zs.min() - z_before) if len(zs) else 0.0
-    held_s = float(sim.time_s) - t_h0 if lift >= 0.05 else 0.0
+    held_s = round(float(np.count_nonzero(zs - z_before >= 0.05)) * dt, 6)
     drift = float(np.ptp(zs)) if len(zs) else float("nan")
     ok = lift >= 0.05 and drift < 0.01
     return {"status": "completed" if ok else "failed", "reason": "" if ok else (f"book lifted only {lift * 100:.1f} cm" if lift < 0.05 else f"book slipped {drift * 1000:.0f} mm while held"),
