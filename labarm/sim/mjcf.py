@@ -362,7 +362,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
                     f'<body name="robot_finger_{side}" pos="0 0 0" gravcomp="1">'
                     f'<joint name="{jn}" type="slide" axis="0 {sgn:.0f} 0" limited="true" range="0 {HAND_E_STROKE_M / 2:.6g}" damping="2" armature="0.01"/>'
                     f'<inertial pos="0 {sgn * 0.01:.4g} {FINGER_PAD_Z_M:.6g}" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>'
-                    f'<geom name="robot_finger_{side}_pad" type="box" size="{_f(np.array(pad) / 2)}" pos="0 {sgn * pad[1] / 2:.6g} {FINGER_PAD_Z_M:.6g}" rgba="0.25 0.25 0.27 1" {_ROBOT} friction="1.5 0.03 0.001" condim="4" solref="0.004 1"/>'
+                    f'<geom name="robot_finger_{side}_pad" type="box" size="{_f(np.array(pad) / 2)}" pos="0 {sgn * pad[1] / 2:.6g} {FINGER_PAD_Z_M:.6g}" rgba="0.25 0.25 0.27 1" {_ROBOT} friction="1.5 0.03 0.001" condim="4" solref="0.004 1" solimp="0.97 0.995 0.0005"/>'
                     f'<geom name="robot_finger_{side}_base" type="box" size="0.012 0.006 0.008" pos="0 {sgn * (pad[1] + 0.006):.6g} {HAND_E_BODY_Z_M - 0.004:.6g}" rgba="0.3 0.3 0.32 1" {_VIS}/>'
                     "</body>"
                 )

@@ -1,0 +1,331 @@
+"""Scenario files: the default scene's geometry, the loader's errors, motions, textures."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.optimize import least_squares
+
+from labarm import lie
+from labarm.errors import ScenarioError
+from labarm.robots import HAND_E_STROKE_M
+from labarm.scenario import (
+    DEFAULT_SCENARIO_PATH,
+    Circular,
+    Linear,
+    Pose,
+    RandomWalk,
+    default_scenario,
+    load_scenario,
+    look_at,
+    motion_pose,
+    scenario_from_dict,
+)
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return default_scenario()
+
+
+@pytest.fixture(scope="module")
+def raw():
+    return tomllib.loads(DEFAULT_SCENARIO_PATH.read_text())
+
+
+# -- the default scene ----------------------------------------------------------------------
+
+
+def test_default_scene_contents(sc):
+    assert sc.object_names == ("book", "reagent_bottle", "microplate")
+    assert sc.camera_names == ("scene", "wrist")
+    book = sc.object("book")
+    w, h, t = book.size
+    assert (w, h) == (0.15, 0.21) and t < HAND_E_STROKE_M and book.mass_kg <= 0.5
+    bottle = sc.object("reagent_bottle")
+    assert 2 * bottle.size[0] < HAND_E_STROKE_M  # graspable across its diameter
+    names = [p.name for p in sc.primitives()]
+    assert {"pedestal", "bench", "shelf_board_low", "book"} <= set(names)
+
+
+def test_book_stands_on_bench_facing_robot(sc):
+    T = sc.object("book").T_world_obj
+    b = sc.bench
+    # bottom edge of the cover (y = −h/2) rests on the bench top
+    assert T[2, 3] - 0.105 == pytest.approx(b.height, abs=1e-9)
+    # z out of the cover points toward the robot base axis, y up, x right as the robot sees it
+    to_base = sc.T_world_base[:3, 3] - T[:3, 3]
+    assert T[:3, 2] @ to_base / np.linalg.norm(to_base) > 0.95
+    np.testing.assert_allclose(T[:3, 1], [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(T[:3, 0], [0, -1, 0], atol=1e-12)
+    # nothing overhead: no obstacle within 0.35 m above the book's top edge
+    top = T[:3, 3] + T[:3, 1] * 0.105
+    for p in sc.primitives(include_objects=False):
+        if p.name.startswith("shelf") or p.name == "flask":
+            c = p.T_world[:3, 3]
+            assert np.hypot(*(c[:2] - top[:2])) > 0.3
+
+
+def test_scene_camera_is_d435_like(sc):
+    c = sc.camera("scene")
+    assert (c.width, c.height, c.fx, c.fy) == (640, 480, 615.0, 615.0)
+    assert c.fov_deg[1] == pytest.approx(42.6, abs=0.2)
+    assert (c.depth_min_m, c.depth_max_m) == (0.1, 10.0)
+    # the cover centre projects inside the image
+    p = lie.inverse(c.pose.matrix) @ np.append(sc.object("book").T_world_obj[:3, 3], 1.0)
+    u, v = (c.K @ p[:3])[:2] / p[2]
+    assert p[2] > 0 and 0 < u < 640 and 0 < v < 480
+
+
+def _ik_margin(robot, T_base_tcp, seed_deg):
+    def res(q):
+        T = robot.fk(q)
+        return np.concatenate([T_base_tcp[:3, 3] - T[:3, 3], lie.so3_log(T_base_tcp[:3, :3] @ T[:3, :3].T)])
+
+    s = least_squares(res, np.radians(seed_deg), bounds=(robot.q_lower, robot.q_upper), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert np.abs(s.fun).max() < 1e-7
+    return math.degrees(np.min(np.minimum(s.x - robot.q_lower, robot.q_upper - s.x)))
+
+
+def test_book_face_and_top_grasp_reachable_away_from_limits(sc, iiwa_hand_e):
+    """The demo's poses: TCP facing the cover from 15 cm, and 10 cm above the top edge pointing
+    down with the fingers across the thickness — both ≥ 20° inside every joint limit (the
+    optimum over the redundancy is 23° face-on, elbow A4 near −97°, and 39° from the top)."""
+    T_base_obj = lie.inverse(sc.T_world_base) @ sc.object("book").T_world_obj
+    R_face = T_base_obj[:3, :3] @ lie.rot_x(math.pi) @ lie.rot_z(math.pi)  # z into the cover
+    T_face = lie.make_transform(R_face, T_base_obj[:3, 3] + 0.15 * T_base_obj[:3, 2])
+    np.testing.assert_allclose(T_face[:3, 2], -T_base_obj[:3, 2], atol=1e-12)
+    assert _ik_margin(iiwa_hand_e, T_face, [0, 87, 0, -96, 0, -93, 0]) >= 20.0
+    top = T_base_obj[:3, 3] + 0.105 * T_base_obj[:3, 1] - 0.015 * T_base_obj[:3, 2]
+    R_down = np.column_stack([[0, 1, 0], [1, 0, 0], [0, 0, -1]])  # fingers close along world x = thickness
+    assert _ik_margin(iiwa_hand_e, lie.make_transform(R_down, top + [0, 0, 0.10]), [0, 69, 0, -30, 0, 81, 0]) >= 20.0
+
+
+def test_primitives_base_frame(sc):
+    world = sc.primitives()
+    base = sc.primitives(frame="base")
+    for a, b in zip(world, base):
+        np.testing.assert_allclose(sc.T_world_base @ b.T_world, a.T_world, atol=1e-12)
+    with pytest.raises(ScenarioError, match="frame"):
+        sc.primitives(frame="camera")
+
+
+# -- round trip and errors ------------------------------------------------------------------
+
+
+def test_yaml_equals_toml(tmp_path, raw, sc):
+    import yaml
+
+    p = tmp_path / "scene.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    y = load_scenario(p)
+    assert y.object_names == sc.object_names
+    for a, b in zip(y.objects, sc.objects):
+        np.testing.assert_allclose(a.T_world_obj, b.T_world_obj, atol=1e-12)
+        assert a.size == b.size and a.mass_kg == b.mass_kg
+    np.testing.assert_allclose(y.camera("scene").pose.matrix, sc.camera("scene").pose.matrix, atol=1e-12)
+    assert y.robot.home_q == pytest.approx(sc.robot.home_q)
+
+
+def _set(path, value):
+    def f(d):
+        cur = d
+        for k in path[:-1]:
+            cur = cur[k]
+        cur[path[-1]] = value
+        return d
+
+    return f
+
+
+def _delete(path):
+    def f(d):
+        cur = d
+        for k in path[:-1]:
+            cur = cur[k]
+        del cur[path[-1]]
+        return d
+
+    return f
+
+
+BAD = [
+    (_set(("colour",), 1), "colour: unknown key"),
+    (_set(("objects", 0, "colr"), [1, 0, 0, 1]), r"objects\[0\]\.colr: unknown key"),
+    (_set(("objects", 0, "size"), [0.15, -0.21, 0.03]), r"objects\[0\]\.size: .*> 0"),
+    (_set(("objects", 1, "size"), [0.02, 0.1, 0.3]), r"objects\[1\]\.size: expected a list of 2"),
+    (_set(("objects", 0, "texture"), "no/such/cover.png"), r"objects\[0\]\.texture: texture file .* does not exist"),
+    (_set(("objects", 0, "texture"), "builtin:nope"), r"objects\[0\]\.texture: unknown built-in texture 'nope'"),
+    (_set(("objects", 0, "shape"), "cone"), r"objects\[0\]\.shape: 'cone' is not allowed"),
+    (_set(("objects", 0, "mass_kg"), 0), r"objects\[0\]\.mass_kg: must be > 0"),
+    (_set(("objects", 0, "rgba"), [1, 2, 0, 1]), r"objects\[0\]\.rgba: .*\[0, 1\]"),
+    (_set(("objects", 0, "quat_wxyz"), [1, 0, 0, 0]), r"objects\[0\]: give at most one orientation"),
+    (_set(("objects", 1, "name"), "book"), r"objects\[1\]\.name: duplicate name 'book'"),
+    (_set(("objects", 0, "motion"), {"type": "zigzag"}), r"objects\[0\]\.motion\.type: 'zigzag'"),
+    (_set(("objects", 0, "motion"), {"type": "circular", "radius_m": 0.05}), r"objects\[0\]\.motion\.period_s: required"),
+    (_delete(("objects", 0, "xyz")), r"objects\[0\]\.xyz: required"),
+    (_set(("obstacles", 0, "size"), [0.3, 0.0, 0.6]), r"obstacles\[0\]\.size: .*> 0"),
+    (_set(("cameras", 0, "fx"), -615.0), r"cameras\[0\]\.fx: must be > 0"),
+    (_set(("cameras", 0, "mount"), "ceiling"), r"cameras\[0\]\.mount: 'ceiling'"),
+    (_set(("cameras", 0, "look_at"), [0.15, -0.40, 2.0]), r"cameras\[0\]: look_at: the viewing direction is parallel"),
+    (_set(("cameras", 0, "depth_max_m"), 0.05), r"cameras\[0\]\.depth_max_m: must exceed"),
+    (_set(("cameras", 1, "look_at"), [0, 0, 1]), r"cameras\[1\]: .*at most one orientation|cameras\[1\]\.look_at: unknown key"),
+    (_set(("robot", "pedestal", "size"), [0.8, "wide", 0.45]), r"robot\.pedestal\.size: expected a list of 3 finite numbers"),
+    (_set(("robot", "home_q_deg"), []), r"robot\.home_q_deg"),
+    (_set(("physics", "timestep_s"), 0.05), r"physics\.timestep_s: .*too coarse"),
+    (_set(("bench", "height"), -0.8), r"bench\.height: must be > 0"),
+    (_set(("lights",), {"name": "x"}), r"lights: expected a list of tables"),
+]
+
+
+@pytest.mark.parametrize("mutate, message", BAD, ids=[m for _, m in BAD])
+def test_bad_scenarios_name_the_field(raw, mutate, message, tmp_path):
+    d = mutate(copy.deepcopy(raw))
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict(d, base_dir=tmp_path)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ScenarioError, match="no such file"):
+        load_scenario(tmp_path / "missing.toml")
+    p = tmp_path / "x.json"
+    p.write_text("{}")
+    with pytest.raises(ScenarioError, match="expected .toml, .yaml or .yml"):
+        load_scenario(p)
+    p = tmp_path / "broken.toml"
+    p.write_text("name = 'a\n[[objects]\n")
+    with pytest.raises(ScenarioError, match="broken.toml: TOML syntax error"):
+        load_scenario(p)
+    p = tmp_path / "broken.yaml"
+    p.write_text("objects: [ {name: a\n")
+    with pytest.raises(ScenarioError, match="YAML syntax error"):
+        load_scenario(p)
+    p = tmp_path / "neg.yaml"
+    p.write_text("objects:\n  - {name: a, shape: box, size: [0.1, 0.1, -0.01], xyz: [0, 0, 1]}\n")
+    with pytest.raises(ScenarioError, match=r"neg.yaml: objects\[0\]\.size"):
+        load_scenario(p)
+
+
+def test_texture_file_relative_to_scenario(tmp_path):
+    import cv2
+
+    img = np.zeros((20, 30, 3), np.uint8)
+    img[:, :15] = (255, 0, 0)  # left half blue in BGR → RGB (0, 0, 255)
+    (tmp_path / "tex").mkdir()
+    cv2.imwrite(str(tmp_path / "tex" / "a.png"), img)
+    p = tmp_path / "s.toml"
+    p.write_text('[[objects]]\nname = "card"\nsize = [0.1, 0.07, 0.002]\nxyz = [0.5, 0.0, 1.0]\ntexture = "tex/a.png"\n')
+    s = load_scenario(p)
+    rgb = s.object("card").texture.image()
+    assert rgb.shape == (20, 30, 3) and tuple(rgb[0, 0]) == (0, 0, 255) and tuple(rgb[0, 20]) == (0, 0, 0)
+
+
+def test_array_texture_and_minimal_scenario():
+    arr = np.full((8, 8), 200, np.uint8)
+    s = scenario_from_dict({"objects": [{"name": "tile", "size": [0.1, 0.1, 0.01], "xyz": [0.6, 0, 0.9], "texture": arr}]})
+    assert s.object("tile").texture.image().shape == (8, 8, 3)
+    with pytest.raises(ScenarioError, match="uint8"):
+        scenario_from_dict({"objects": [{"name": "t", "size": [0.1, 0.1, 0.01], "xyz": [0, 0, 1], "texture": arr.astype(float)}]})
+
+
+# -- poses and motions ------------------------------------------------------------------------
+
+angles = st.floats(-math.pi, math.pi, allow_nan=False)
+coords = st.floats(-2, 2, allow_nan=False)
+
+
+@given(st.tuples(coords, coords, coords), st.tuples(angles, angles, angles))
+def test_pose_matches_lie(xyz, rpy):
+    T = Pose.from_xyz_rpy(xyz, rpy).matrix
+    np.testing.assert_allclose(T[:3, :3], lie.matrix_from_rpy(np.array(rpy)), atol=1e-12)
+    np.testing.assert_allclose(Pose.from_matrix(T).matrix, T, atol=1e-12)
+
+
+@given(st.tuples(coords, coords, coords), st.tuples(coords, coords, coords))
+def test_look_at_optical_frame(eye, target):
+    eye, target = np.array(eye), np.array(target)
+    d = target - eye
+    if np.linalg.norm(d) < 1e-3 or np.linalg.norm(np.cross(d / np.linalg.norm(d), [0, 0, 1])) < 1e-3:
+        with pytest.raises(ScenarioError):
+            look_at(eye, target)
+        return
+    T = look_at(eye, target)
+    R = T[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    np.testing.assert_allclose(R[:, 2], d / np.linalg.norm(d), atol=1e-12)
+    assert R[2, 1] <= 1e-12  # image y (down) never points up
+    assert abs(R[2, 0]) < 1e-12  # image x is horizontal
+
+
+def test_linear_motion():
+    m = Linear((0.0, 0.02, -0.01), duration_s=2.0)
+    T0 = default_scenario().object("book").T_world_obj
+    np.testing.assert_allclose(motion_pose(m, T0, 1.0)[:3, 3] - T0[:3, 3], [0, 0.02, -0.01], atol=1e-15)
+    np.testing.assert_allclose(motion_pose(m, T0, 5.0)[:3, 3] - T0[:3, 3], [0, 0.04, -0.02], atol=1e-15)
+    bf = Linear((0.1, 0, 0), duration_s=1.0, back_and_forth=True)
+    assert bf.offset(1.5)[0][0] == pytest.approx(0.05) and bf.offset(2.0)[0][0] == pytest.approx(0.0)
+
+
+@given(st.floats(0, 20), st.floats(0.01, 0.2), st.floats(0.5, 10))
+def test_circular_motion_on_circle(t, radius, period):
+    m = Circular(radius_m=radius, period_s=period, axis=(1.0, 0.0, 0.0))
+    dp, R = m.offset(t)
+    centre = np.array([0.0, -radius, 0.0])  # u = axis × z = −y; centre at −r·u... see offset
+    u = np.cross([1.0, 0, 0], [0, 0, 1.0])
+    centre = -radius * u
+    assert np.linalg.norm(dp - centre) == pytest.approx(radius, abs=1e-12)
+    assert abs(dp[0]) < 1e-15  # stays in the plane normal to the axis
+    np.testing.assert_allclose(m.offset(t + period)[0], dp, atol=1e-9)
+    np.testing.assert_allclose(m.offset(0.0)[0], 0.0, atol=1e-15)
+
+
+def test_random_walk_bounded_deterministic_continuous():
+    a, b = RandomWalk(speed_mps=0.05, bound_m=0.04, seed=3), RandomWalk(speed_mps=0.05, bound_m=0.04, seed=3)
+    c = RandomWalk(speed_mps=0.05, bound_m=0.04, rng=np.random.default_rng(4))
+    ts = np.linspace(0, 60, 3001)
+    pa = np.array([a.offset(t)[0] for t in ts])
+    pb = np.array([b.offset(t)[0] for t in ts])
+    pc = np.array([c.offset(t)[0] for t in ts])
+    np.testing.assert_array_equal(pa, pb)
+    assert np.abs(pa - pc).max() > 1e-3
+    assert np.abs(pa).max() <= 0.04 + 1e-12
+    assert np.all(pa[:, 0] == 0)  # axes mask (0, 1, 1)
+    step = np.linalg.norm(np.diff(pa, axis=0), axis=1).max() / (ts[1] - ts[0])
+    assert step < 1.0  # continuous (piecewise linear), no jumps
+    assert np.std(pa[:, 1]) > 1e-3  # it does move
+
+
+def test_callable_motion_is_absolute():
+    T = np.eye(4)
+    assert motion_pose(lambda t: lie.make_transform(None, np.array([t, 0, 0])), T, 0.3)[0, 3] == 0.3
+    with pytest.raises(ScenarioError, match="motion"):
+        motion_pose("left", T, 0.0)
+
+
+# -- textures -----------------------------------------------------------------------------------
+
+
+def test_builtin_textures_deterministic_and_feature_rich():
+    import cv2
+
+    from labarm.data import BUILTIN_TEXTURES, builtin_texture
+
+    from labarm.data import _book_cover
+
+    cover = builtin_texture("book_cover")
+    assert cover.shape == (700, 500, 3) and cover.dtype == np.uint8
+    np.testing.assert_array_equal(_book_cover(), cover)  # regenerated identically
+    assert cover.shape[0] / cover.shape[1] == pytest.approx(0.21 / 0.15)
+    kps = cv2.SIFT_create().detect(cv2.cvtColor(cover, cv2.COLOR_RGB2GRAY), None)
+    assert len(kps) > 800
+    for name in BUILTIN_TEXTURES:
+        assert builtin_texture(name).ndim == 3
+    with pytest.raises(ScenarioError, match="available"):
+        builtin_texture("moon")
