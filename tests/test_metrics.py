@@ -342,3 +342,16 @@ def test_paper_values_match_the_paper_source():
     assert "0.63 cm" in src and v["pose_estimation_error_m"] == pytest.approx(0.0063)
     for k in ("vc", "ap", "jerk", "snap"):
         assert len(pv["joint_motion"][k]) == 7
+
+
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=30), st.integers(0, 1000))
+def test_any_non_increasing_step_is_rejected(steps, where):
+    """t built from random steps: accepted iff every step is > 0."""
+    steps = np.array(steps)
+    k = where % len(steps)
+    steps[k] = min(steps[k], 0.0)  # at least one step ≤ 0
+    t = np.cumsum(np.r_[0.0, steps])
+    with pytest.raises(InputError, match="strictly increasing"):
+        M.joint_motion_metrics(t, np.sin(np.arange(t.size)))
+    t_ok = np.cumsum(np.r_[0.0, np.abs(steps) + 1e-3])
+    assert len(M.joint_motion_metrics(t_ok, np.sin(np.arange(t.size)))["vc"]) == 1
