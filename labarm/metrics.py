@@ -204,11 +204,20 @@ def _fd_stencils(t: np.ndarray, orders: int, window: int = FD_WINDOW):
     return idx, np.linalg.solve(V, rhs), h
 
 
-def _differentiate(t: np.ndarray, x: np.ndarray, orders: int) -> list[np.ndarray]:
-    """[x⁽¹⁾, …, x⁽ᵒʳᵈᵉʳˢ⁾] of x (M, n), each from one stencil applied to x itself."""
-    idx, w, h = _fd_stencils(t, orders)
-    xs = x[idx]  # (M, W, n)
-    return [np.einsum("ki,kin->kn", w[:, :, m], xs) / h[:, None] ** m for m in range(1, orders + 1)]
+def _differentiate(t: np.ndarray, x: np.ndarray, orders: int, chunk: int = 20_000) -> list[np.ndarray]:
+    """[x⁽¹⁾, …, x⁽ᵒʳᵈᵉʳˢ⁾] of x (M, n), each from one stencil applied to x itself; the
+    stencils are built ``chunk`` samples at a time (memory ~3 kB per sample in flight)."""
+    M = t.shape[0]
+    out = [np.empty_like(x) for _ in range(orders)]
+    for a in range(0, M, chunk):
+        b = min(M, a + chunk)
+        lo, hi = max(0, a - FD_WINDOW), min(M, b + FD_WINDOW)  # neighbours the stencils may use
+        idx, w, h = _fd_stencils(t[lo:hi], orders)
+        sel = slice(a - lo, b - lo)
+        xs = x[lo:hi][idx[sel]]  # (b − a, W, n)
+        for m in range(1, orders + 1):
+            out[m - 1][a:b] = np.einsum("ki,kin->kn", w[sel, :, m], xs) / h[sel, None] ** m
+    return out
 
 
 def derivatives(t, q, order: int = 4, qd=None, qdd=None) -> list[np.ndarray]:

@@ -355,3 +355,13 @@ def test_any_non_increasing_step_is_rejected(steps, where):
         M.joint_motion_metrics(t, np.sin(np.arange(t.size)))
     t_ok = np.cumsum(np.r_[0.0, np.abs(steps) + 1e-3])
     assert len(M.joint_motion_metrics(t_ok, np.sin(np.arange(t.size)))["vc"]) == 1
+
+
+def test_chunked_stencils_equal_one_pass(rng):
+    t = np.cumsum(np.r_[0.0, 0.01 * (1 + rng.uniform(-0.3, 0.3, 3000))])
+    q = np.stack([np.sin(t), np.cos(2 * t)], 1)
+    one = M._differentiate(t, q, 4, chunk=10**6)
+    many = M._differentiate(t, q, 4, chunk=97)
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(one[0][:, 1], -2 * np.sin(2 * t), atol=1e-8)

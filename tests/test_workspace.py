@@ -145,6 +145,30 @@ def test_srs_wrist_volume_limits():
     assert 1.8 < v < shell
 
 
+def test_wrist_set_matches_the_srs_description(iiwa, rng):
+    """The shape srs_wrist_volume integrates, checked on FK samples: at distance r from the
+    shoulder the wrist reaches polar angles up to min(π, 120° + α(r)) from the vertical, and
+    every azimuth."""
+    q = iiwa.random_q(rng, 200_000)
+    p, _ = ws.point_kinematics(iiwa, q, "wrist")
+    d = p - [0, 0, 0.36]
+    r = np.linalg.norm(d, axis=1)
+    theta = np.arccos(np.clip(d[:, 2] / r, -1, 1))
+    phi = np.arctan2(d[:, 1], d[:, 0])
+
+    def theta_max(rr):
+        alpha = np.arccos(np.clip((A_UPPER**2 + rr**2 - B_FORE**2) / (2 * A_UPPER * rr), -1, 1))
+        return np.minimum(np.pi, math.radians(120) + alpha)
+
+    edges = np.linspace(R_MIN, R_MAX, 9)
+    for r0, r1 in zip(edges[:-1], edges[1:]):
+        sel = (r >= r0) & (r < r1)
+        assert theta[sel].max() <= theta_max(r0) + 1e-9
+        assert theta[sel].max() >= theta_max(r1) - 0.03
+        assert theta[sel].min() < 0.1
+        assert np.all(np.histogram(phi[sel], bins=36, range=(-np.pi, np.pi))[0] > 0)
+
+
 def test_volume_converges_to_the_exact_wrist_volume(iiwa):
     """Monte Carlo voxel volume of the wrist point vs the exact SRS integral (1.884 m³)."""
     exact = ws.srs_wrist_volume(A_UPPER, B_FORE, float(iiwa.q_upper[1]), float(iiwa.q_upper[3]))
