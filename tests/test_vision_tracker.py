@@ -152,3 +152,13 @@ def test_filter_gates_outliers_and_resets():
         f.update(np.eye(3), 6.0)
     with pytest.raises(InputError):
         SE3Filter(0.0)
+
+
+def test_lost_retry_every_skips_detection(setup):
+    gen, est, _, frames = setup
+    tr = PlanarTracker(est, lost_retry_every=3)
+    bg = gen._background()
+    empty = gen.frame("astro", present=False, static=(bg[0], bg[1], []))
+    reasons = [tr.update(empty.rgb, empty.depth_m, k * 0.03).reason for k in range(6)]
+    scheduled = ["scheduled" in r for r in reasons]
+    assert scheduled == [False, True, True, False, True, True]

@@ -61,14 +61,15 @@ class _Target:
     def __init__(self, est: PlanarPoseEstimator, filt: SE3Filter | None):
         self.est = est
         self.filter = filt
+        self.lost_for = 0  # consecutive frames without a detection
         self.reset()
 
     def reset(self) -> None:
+        """Drop the track (points); the lost-frame count survives."""
         self.tmpl_px = None  # (N, 2) template pixels
         self.img_px = None  # (N, 2) float32 image pixels in the previous frame
         self.n0 = 0
         self.since_detect = 0
-        self.lost_for = 0
 
 
 class PlanarTracker:
@@ -97,6 +98,7 @@ class PlanarTracker:
         """Forget all tracks and filters."""
         for t in self.targets:
             t.reset()
+            t.lost_for = 0
             if t.filter is not None:
                 t.filter.reset()
         self._prev_gray = None
@@ -135,7 +137,10 @@ class PlanarTracker:
         for i, tg in enumerate(self.targets):
             forced = o.redetect_every and tg.since_detect >= o.redetect_every
             if tg.tmpl_px is not None and prev is not None and not forced:
-                r = self._track(tg, prev, gray, depth, t0)
+                try:
+                    r = self._track(tg, prev, gray, depth, t0)
+                except (cv2.error, np.linalg.LinAlgError, InputError) as exc:
+                    r = self._fail(tg, f"tracking failed: {type(exc).__name__}: {exc}", t0, t_s, "track")
                 if r.found:
                     out[i] = r
                     continue
@@ -143,11 +148,15 @@ class PlanarTracker:
             need_detect.append(i)
         if need_detect:
             retry = [i for i in need_detect if self.targets[i].lost_for % o.lost_retry_every == 0]
-            results = self._detect([self.targets[i] for i in retry], gray, depth, t0) if retry else []
+            try:
+                results = self._detect([self.targets[i] for i in retry], gray, depth, t0) if retry else []
+            except (cv2.error, np.linalg.LinAlgError, InputError) as exc:
+                results = [self._fail(self.targets[i], f"detection failed: {type(exc).__name__}: {exc}", t0, t_s) for i in retry]
             for i, r in zip(retry, results):
                 out[i] = r
             for i in need_detect:
                 if out[i] is None:
+                    self.targets[i].lost_for += 1
                     out[i] = self._fail(self.targets[i], "lost; re-detection scheduled", t0, t_s)
         final = []
         for tg, r in zip(self.targets, out):
