@@ -434,7 +434,7 @@ class LabSim:
         """(rgb, depth) as :meth:`render`."""
         return self.render(camera)
 
-    def render_view(self, width: int = 640, height: int = 480, lookat=(0.5, 0.0, 0.9), distance: float = 2.4, azimuth: float = 210.0, elevation: float = -25.0) -> np.ndarray:
+    def render_view(self, width: int = 640, height: int = 480, lookat=(0.45, 0.0, 0.9), distance: float = 2.6, azimuth: float = 45.0, elevation: float = -20.0) -> np.ndarray:
         """An overview picture from a free camera (for reports and videos)."""
         r = self._renderer(width, height)
         cam = mujoco.MjvCamera()
