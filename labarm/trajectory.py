@@ -5,9 +5,12 @@ Methods (all start and end at rest and respect |q̇| ≤ qd_max, |q̈| ≤ qdd_m
 |q⃛| ≤ qddd_max of the :class:`~labarm.robot.RobotModel` times ``scale``):
 
 * ``"ruckig"`` (default): one time-optimal jerk-limited profile per path segment, from rest
-  to rest, computed by Ruckig with *phase synchronization*, so every joint moves in
-  proportion and the arm stays exactly on the straight joint-space segment the planner
-  checked. Waypoints are passed exactly (at rest).
+  to rest: Ruckig times the arc length s along the segment's unit direction u with the
+  joint limits projected on it (|u_i| ṡ ≤ v_i, |u_i| s̈ ≤ a_i, |u_i| s⃛ ≤ j_i), so every
+  joint moves in proportion and the arm stays exactly on the straight joint-space segment
+  the planner checked. (Ruckig's own phase synchronization silently falls back to time
+  synchronization — curved motion — when the joints' limit ratios differ, as the iiwa's
+  do.) Waypoints are passed exactly (at rest).
 * ``"quintic"``: a minimum-jerk quintic s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ per segment, its duration
   the smallest for which the peaks 1.875 Δ/T, 5.774 Δ/T² and 60 Δ/T³ meet the limits.
   Also exactly on the segments; smooth up to jerk within a segment.
@@ -104,6 +107,10 @@ def _eval_segment(kind: str, data, tau: float) -> np.ndarray:
         return np.stack([qa + s * D, ds * D, dds * D])
     if kind == "hold":
         return np.stack([data, np.zeros_like(data), np.zeros_like(data)])
+    if kind == "line":  # 1-DoF profile s(t) along the unit direction u from qa
+        tr, qa, u = data
+        p, v, a = tr.at_time(tau)
+        return np.stack([qa + p[0] * u, v[0] * u, a[0] * u])
     p, v, a = data.at_time(tau)
     return np.stack([np.asarray(p), np.asarray(v), np.asarray(a)])
 
@@ -225,12 +232,17 @@ def _ruckig_path(P, dt, vmax, amax, jmax, blend, checker, tol, robot):
         for k in range(K - 1):
             va, vb = alpha[k] * V[k], alpha[k + 1] * V[k + 1]
             moving = np.any(va != 0) or np.any(vb != 0)
-            tr = _ruckig_segment(n, dt, P[k], P[k + 1], va, vb, vmax, amax, jmax, phase=not moving)
-            if tr is None:  # infeasible boundary velocities: stop at both ends of this segment
+            tr = _ruckig_segment(n, dt, P[k], P[k + 1], va, vb, vmax, amax, jmax, phase=False) if moving else None
+            if moving and tr is None:  # infeasible boundary velocities: stop at both ends
                 bad[k] = bad[k + 1] = True
-                tr = _ruckig_segment(n, dt, P[k], P[k + 1], np.zeros(n), np.zeros(n), vmax, amax, jmax, phase=True)
-            T = float(tr.duration)
-            segs.append((t0, T, "ruckig", tr))
+            if tr is None:
+                line = _line_segment(dt, P[k], P[k + 1], vmax, amax, jmax)
+                T = float(line[0].duration)
+                segs.append((t0, T, "line", line))
+                moving = False
+            else:
+                T = float(tr.duration)
+                segs.append((t0, T, "ruckig", tr))
             if moving:
                 tt = np.arange(0.0, T + 1e-12, dt)
                 qs = np.array([tr.at_time(x)[0] for x in tt])
@@ -249,6 +261,24 @@ def _ruckig_path(P, dt, vmax, amax, jmax, blend, checker, tol, robot):
         alpha[alpha < 0.02] = 0.0
     # last resort: rest at every waypoint (always feasible, exactly on the path)
     return _ruckig_path(P, dt, vmax, amax, jmax, False, None, tol, robot)
+
+
+def _line_segment(dt, qa, qb, vmax, amax, jmax):
+    """Rest-to-rest time-optimal motion along the straight segment qa → qb: a 1-DoF Ruckig
+    profile of the arc length s ∈ [0, L] with the tightest joint limits projected on the
+    direction u (|u_i| ṡ ≤ v_i, …), so every joint stays exactly on the line."""
+    d = qb - qa
+    L = float(np.linalg.norm(d))
+    u = d / L
+    au = np.abs(u)
+    with np.errstate(divide="ignore"):
+        vs = float(np.min(np.where(au > 0, vmax / au, np.inf)))
+        as_ = float(np.min(np.where(au > 0, amax / au, np.inf)))
+        js = float(np.min(np.where(au > 0, jmax / au, np.inf)))
+    tr = _ruckig_segment(1, dt, [0.0], [L], [0.0], [0.0], [vs], [as_], [js], phase=False)
+    if tr is None:  # pragma: no cover - rest-to-rest with positive limits is always feasible
+        raise InputError("trajectory: Ruckig could not time a rest-to-rest segment")
+    return tr, qa.copy(), u
 
 
 def _blend_velocities(P, vmax, amax):

@@ -1,0 +1,139 @@
+"""Trajectory timing: limits, rest, waypoints, analytic durations, finite differences."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labarm.collision import CollisionChecker, Scene, Sphere
+from labarm.errors import InputError
+from labarm.trajectory import check_trajectory, time_parameterize
+
+METHODS = ("ruckig", "quintic", "blend")
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from labarm.robots import iiwa14
+
+    return iiwa14("hand_e")
+
+
+def _path(robot, seed, k=4):
+    rng = np.random.default_rng(seed)
+    q = robot.random_q(rng, k) * 0.6
+    return q
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_limits_rest_and_waypoints(robot, method):
+    for seed in range(3):
+        P = _path(robot, seed)
+        tr = time_parameterize(robot, P, dt_s=0.004, method=method)
+        c = check_trajectory(tr, robot, P)
+        assert c.ok, c.reason
+        assert c.velocity_ratio <= 1 + 1e-6 and c.acceleration_ratio <= 1 + 1e-6 and c.jerk_ratio <= 1 + 1e-6
+        assert c.starts_and_ends_at_rest
+        # the limits are actually used (time-optimal methods saturate something)
+        if method != "quintic":
+            assert max(c.velocity_ratio, c.acceleration_ratio, c.jerk_ratio) > 0.99
+        q_wp, qd_wp, _ = tr.sample(tr.waypoint_times_s)
+        np.testing.assert_allclose(q_wp, P, atol=1e-9)
+        if method in ("ruckig", "quintic"):
+            np.testing.assert_allclose(qd_wp, 0.0, atol=1e-9)  # rest at each waypoint
+            assert c.max_path_deviation_rad < 1e-9  # stays on the checked segments
+        else:
+            assert c.max_path_deviation_rad <= 0.05 + 1e-9
+        np.testing.assert_allclose(np.diff(tr.t), tr.dt_s, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_derivatives_match_finite_differences(robot, method):
+    P = _path(robot, 7)
+    dt = 0.002
+    tr = time_parameterize(robot, P, dt_s=dt, method=method)
+    qd_fd = np.gradient(tr.q, dt, axis=0)
+    qdd_fd = np.gradient(tr.qd, dt, axis=0)
+    vmax = robot.qd_max.max()
+    amax = robot.qdd_max.max()
+    assert np.abs(qd_fd[1:-1] - tr.qd[1:-1]).max() < 1e-2 * vmax
+    assert np.abs(qdd_fd[1:-1] - tr.qdd[1:-1]).max() < 5e-2 * amax
+    # sample() at grid times reproduces the stored arrays
+    q, qd, qdd = tr.sample(tr.t[::17])
+    np.testing.assert_allclose(q, tr.q[::17], atol=1e-12)
+    np.testing.assert_allclose(qd, tr.qd[::17], atol=1e-12)
+
+
+def test_single_joint_durations_match_closed_forms(robot):
+    n = robot.dof
+    dt = 0.001
+    for D in (0.05, 0.4, 2.0):
+        P = np.zeros((2, n))
+        P[1, 0] = D
+        v, a, j = robot.qd_max[0], robot.qdd_max[0], robot.qddd_max[0]
+        # time-optimal rest-to-rest with jerk limit (Ruckig's profile families):
+        if D >= v * (v / a + a / j):  # reaches v and a
+            T_opt = D / v + v / a + a / j
+        elif D >= 2 * a**3 / j**2:  # reaches a, not v: solve D = v_p (v_p/a + a/j) for v_p
+            v_p = (-a * a / j + math.sqrt((a * a / j) ** 2 + 4 * a * D)) / 2
+            T_opt = 2 * (v_p / a + a / j)
+        else:  # pure jerk profile
+            T_opt = 4 * (D / (2 * j)) ** (1 / 3)
+        tr = time_parameterize(robot, P, dt_s=dt, method="ruckig")
+        assert tr.duration_s == pytest.approx(T_opt, abs=dt + 1e-9)
+        T_q = max(1.875 * D / v, math.sqrt(10 / math.sqrt(3) * D / a), (60 * D / j) ** (1 / 3))
+        tq = time_parameterize(robot, P, dt_s=dt, method="quintic")
+        assert tq.duration_s == pytest.approx(T_q, abs=dt + 1e-9)
+        assert tr.duration_s <= tq.duration_s + 1e-9  # the time-optimal profile is never slower
+
+
+def test_blend_is_faster_and_collision_checked(robot):
+    ch = CollisionChecker(robot, Scene((Sphere((0.55, 0.0, 0.45), 0.2),)))
+    from labarm.planning import MotionValidator, plan_rrt_star
+
+    q0, q1 = np.array([0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0]), np.array([-0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
+    P = plan_rrt_star(robot, ch, q0, q1, time_budget_s=0.4, rng=np.random.default_rng(0)).path
+    assert len(P) >= 3 and MotionValidator(ch).check_path(P)
+    assert check_trajectory(time_parameterize(robot, P), robot, P, checker=ch).collision_free
+    stop = time_parameterize(robot, P, method="ruckig")
+    blend = time_parameterize(robot, P, method="blend", checker=ch, tolerance_rad=0.05)
+    cb = check_trajectory(blend, robot, P, checker=ch)
+    assert cb.ok and cb.collision_free, cb.reason
+    assert blend.duration_s < stop.duration_s
+    q_wp, qd_wp, _ = blend.sample(blend.waypoint_times_s[1:-1])
+    assert np.linalg.norm(qd_wp, axis=1).max() > 0.05  # it does not stop at (every) corner
+
+
+def test_check_trajectory_reports_violations(robot):
+    P = _path(robot, 3)
+    tr = time_parameterize(robot, P, method="ruckig", scale=1.0)
+    import dataclasses
+
+    tight = dataclasses.replace(robot, qd_max=robot.qd_max * 0.5)
+    c = check_trajectory(tr, tight, P)
+    assert not c.ok and "velocity" in c.reason and c.velocity_ratio > 1.5
+    ch = CollisionChecker(robot, Scene((Sphere(robot.fk(tr.q[len(tr.q) // 2])[:3, 3], 0.05),)))
+    c2 = check_trajectory(tr, robot, P, checker=ch)
+    assert c2.collision_free is False and c2.first_collision_s is not None and "collision" in c2.reason
+
+
+def test_scale_single_waypoint_and_bad_input(robot):
+    P = _path(robot, 4)
+    full = time_parameterize(robot, P, method="ruckig")
+    half = time_parameterize(robot, P, method="ruckig", scale=0.5)
+    assert half.duration_s > 1.5 * full.duration_s
+    assert check_trajectory(half, robot, P).velocity_ratio <= 0.5 + 1e-6
+    one = time_parameterize(robot, P[:1])
+    assert one.duration_s == 0.0 and one.q.shape == (1, robot.dof)
+    with pytest.raises(InputError, match="method"):
+        time_parameterize(robot, P, method="spline")
+    with pytest.raises(InputError, match="dt_s"):
+        time_parameterize(robot, P, dt_s=0)
+    with pytest.raises(InputError, match="scale"):
+        time_parameterize(robot, P, scale=1.5)
+    with pytest.raises(InputError, match="path"):
+        time_parameterize(robot, np.zeros((3, 6)))
+    with pytest.raises(InputError, match="NaN"):
+        time_parameterize(robot, np.full((3, 7), np.nan))
