@@ -277,3 +277,27 @@ def test_any_rigid_target_gives_a_finite_result(iiwa, x, y, z, w):
     assert np.all(np.isfinite(res.q)) and iiwa.within_limits(res.q)
     assert res.reason in ik.REASONS
     assert np.isfinite(res.position_error_m) and np.isfinite(res.rotation_error_rad)
+
+
+def test_limit_clamping_helps_targets_at_the_limits(iiwa):
+    """Targets whose configuration has a joint at its limit: removing the blocked joint from J
+    (active-set clamping) needs fewer iterations and restarts than clipping alone."""
+    rng = np.random.default_rng(21)
+    Q = iiwa.random_q(rng, 40)
+    j = rng.integers(0, 7, 40)
+    Q[np.arange(40), j] = np.where(rng.random(40) < 0.5, iiwa.q_lower[j], iiwa.q_upper[j])
+    T = fk(iiwa, Q)
+    a = ik.solve_batch(iiwa, T, time_budget_s=math.inf)
+    b = ik.solve_batch(iiwa, T, time_budget_s=math.inf, limit_clamping=False)
+    assert a.success.all()
+    assert a.iterations.sum() < b.iterations.sum()
+    assert iiwa.within_limits(a.q).all()
+
+
+def test_cpu_budget_clock(iiwa):
+    T = iiwa.fk(np.zeros(7))
+    T[0, 3] = 2.0
+    r = ik.solve(iiwa, T, time_budget_s=1e-7, budget_clock="cpu", max_iterations=10**6, restarts=10**6)
+    assert r.reason == "time_budget"
+    with pytest.raises(InputError, match="budget_clock"):
+        ik.solve(iiwa, T, budget_clock="gpu")

@@ -44,6 +44,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed for targets and random seeds (default 0)")
     p.add_argument("--time-budget-ms", type=float, default=5.0, help="per-solve time budget for every solver (default 5 ms, TRAC-IK's default)")
     p.add_argument("--clik-n", type=int, default=2000, help="pinocchio's Python CLIK loop runs on the first min(n, CLIK_N) targets (default 2000; it takes ~30 ms a target)")
+    p.add_argument("--budget-clock", choices=("wall", "cpu"), default="wall", help="labarm's time budget on wall-clock (default, as TRAC-IK) or thread CPU time (immune to preemption on a loaded machine)")
     p.add_argument("--no-reference", action="store_true", help="skip TRAC-IK and pinocchio even when installed")
     p.add_argument("--no-batch", action="store_true", help="skip the batched-throughput runs")
     p.add_argument("--singular", type=int, default=0, metavar="K", help="also solve K targets near each singularity class and compare smoothness (default 0: off)")
@@ -88,25 +89,28 @@ def _summary(name: str, ok: np.ndarray, times_s: np.ndarray, extra: dict | None 
     return d
 
 
-def bench_labarm(robot, T, seeds, method: str, budget_s: float, batch: bool) -> dict:
+def bench_labarm(robot, T, seeds, method: str, budget_s: float, batch: bool, clock: str = "wall") -> dict:
     n = len(T)
     Q = np.empty((n, robot.dof))
     times = np.empty(n)
     iters = np.empty(n)
+    reasons = np.empty(n, dtype=object)
     step = max(1, n // 5)
     for i in range(n):
         t0 = time.perf_counter()
-        r = ik.solve(robot, T[i], q0=seeds[i], method=method, time_budget_s=budget_s)
+        r = ik.solve(robot, T[i], q0=seeds[i], method=method, time_budget_s=budget_s, budget_clock=clock)
         times[i] = time.perf_counter() - t0
         Q[i] = r.q
         iters[i] = r.iterations
+        reasons[i] = r.reason
         if (i + 1) % step == 0:
             _progress(f"  labarm {method}: {i + 1}/{n}")
     ok = strict_check(robot, T, Q, np.ones(n, bool))
-    extra = {"median_iterations": float(np.median(iters)), "mean_iterations": float(np.mean(iters))}
+    fail_reasons = {str(k): int(v) for k, v in zip(*np.unique(reasons[~ok].astype(str), return_counts=True))} if np.any(~ok) else {}
+    extra = {"median_iterations": float(np.median(iters)), "mean_iterations": float(np.mean(iters)), "failure_reasons": fail_reasons}
     if batch:
         t0 = time.perf_counter()
-        b = ik.solve_batch(robot, T, q0=seeds, method=method, time_budget_s=budget_s)
+        b = ik.solve_batch(robot, T, q0=seeds, method=method, time_budget_s=budget_s, budget_clock=clock)
         dt = time.perf_counter() - t0
         okb = strict_check(robot, T, b.q, np.ones(n, bool))
         extra.update({"batch_solves_per_s": n / dt, "batch_success_rate": float(np.mean(okb))})
@@ -291,7 +295,7 @@ def singular_suite(robot, methods, k: int, rng: np.random.Generator, budget_s: f
 
 
 def run_benchmark(n: int = 1000, methods=ik.METHODS, seed_mode: str = "mid", seed: int = 0, time_budget_s: float = 0.005,
-                  reference: bool = True, batch: bool = True, singular: int = 0, clik_n: int = 2000) -> dict:
+                  reference: bool = True, batch: bool = True, singular: int = 0, clik_n: int = 2000, budget_clock: str = "wall") -> dict:
     robot = iiwa14()
     rng = np.random.default_rng(seed)
     _, T = make_targets(robot, n, rng)
@@ -303,7 +307,7 @@ def run_benchmark(n: int = 1000, methods=ik.METHODS, seed_mode: str = "mid", see
     rows = []
     for m in methods:
         _progress(f"labarm {m} on {n} targets …")
-        rows.append(bench_labarm(robot, T, seeds, m, time_budget_s, batch))
+        rows.append(bench_labarm(robot, T, seeds, m, time_budget_s, batch, budget_clock))
     if reference:
         for eps in (1e-5, 1e-6):
             _progress(f"TRAC-IK ε={eps:g} on {n} targets …")
@@ -316,7 +320,8 @@ def run_benchmark(n: int = 1000, methods=ik.METHODS, seed_mode: str = "mid", see
         if r is not None:
             rows.append(r)
     out = {
-        "robot": robot.name, "n": n, "seed_mode": seed_mode, "seed": seed, "time_budget_s": time_budget_s,
+        "robot": robot.name, "n": n, "seed_mode": seed_mode, "seed": seed, "time_budget_s": time_budget_s, "budget_clock": budget_clock,
+        "load_average": list(os.getloadavg()), "cpu_count": os.cpu_count(),
         "check": {"position_m": STRICT_POS_M, "rotation_rad": STRICT_ROT_RAD, "fk": "labarm.kinematics.fk (independent of the IK kernel)"},
         "results": rows,
     }
@@ -336,13 +341,15 @@ def run_benchmark(n: int = 1000, methods=ik.METHODS, seed_mode: str = "mid", see
 
 
 def _table(out: dict) -> str:
-    lines = [f"IK on {out['n']} random {out['robot']} targets, seed {out['seed_mode']}, budget {out['time_budget_s'] * 1e3:.1f} ms; "
+    lines = [f"IK on {out['n']} random {out['robot']} targets, seed {out['seed_mode']}, budget {out['time_budget_s'] * 1e3:.1f} ms ({out['budget_clock']} clock for labarm), "
+             f"load average {out['load_average'][0]:.1f} on {out['cpu_count']} cores; "
              f"success = within limits and FK error ≤ {STRICT_POS_M:g} m / {STRICT_ROT_RAD:g} rad",
              f"{'solver':30s} {'success %':>10s} {'fail':>5s} {'median ms':>10s} {'mean ms':>8s} {'p95 ms':>8s} {'iters':>6s} {'batch/s':>8s}"]
     for r in out["results"]:
         it = f"{r['median_iterations']:6.0f}" if "median_iterations" in r else f"{'':>6s}"
         bs = f"{r['batch_solves_per_s']:8.0f}" if r.get("batch_solves_per_s") else f"{'':>8s}"
-        lines.append(f"{r['solver']:30s} {100 * r['success_rate']:10.2f} {r['failures']:5d} {r['median_ms']:10.3f} {r['mean_ms']:8.3f} {r['p95_ms']:8.3f} {it} {bs}")
+        fr = ", ".join(f"{k} {v}" for k, v in r.get("failure_reasons", {}).items())
+        lines.append(f"{r['solver']:30s} {100 * r['success_rate']:10.2f} {r['failures']:5d} {r['median_ms']:10.3f} {r['mean_ms']:8.3f} {r['p95_ms']:8.3f} {it} {bs}  {fr}")
     g = out.get("goals")
     if g:
         lines.append("")
@@ -374,7 +381,7 @@ def run(args) -> int:
 
         raise InputError(f"--time-budget-ms: expected > 0, got {args.time_budget_ms}")
     out = run_benchmark(args.n, methods, args.seed_mode, args.seed, args.time_budget_ms / 1e3,
-                        reference=not args.no_reference, batch=not args.no_batch, singular=args.singular, clik_n=args.clik_n)
+                        reference=not args.no_reference, batch=not args.no_batch, singular=args.singular, clik_n=args.clik_n, budget_clock=args.budget_clock)
     if args.json:
         print(json.dumps(out, indent=2))
     else:

@@ -24,7 +24,8 @@ CONVERGED, LOCAL_MINIMUM, TIME_BUDGET, MAX_ITERATIONS = 0, 1, 2, 3
 P_TOL_POS, P_TOL_ROT, P_MAX_STEP, P_DAMP_GAIN, P_DAMP_CONST, P_DAMP_MODE = 0, 1, 2, 3, 4, 5
 P_PINV_CUTOFF, P_SDLS_GAMMA, P_AD_SIGMA, P_AD_LAMBDA, P_NS_GAIN, P_LIM_GAIN = 6, 7, 8, 9, 10, 11
 P_STALL_WINDOW, P_MIN_PROGRESS, P_TIME_BUDGET, P_USE_REST, P_AD_LMIN, P_POLISH = 12, 13, 14, 15, 16, 17
-N_PARAMS = 18
+P_CLAMP, P_CLOCK = 18, 19
+N_PARAMS = 20
 
 
 @njit(cache=True, nogil=True)
@@ -469,10 +470,35 @@ def secondary(q, q_rest, use_rest, rest_gain, mid, half_range, limit_gain, z):  
 
 
 @njit(cache=True)
-def _now():  # pragma: no cover - compiled
-    with objmode(t="float64"):
-        t = time.perf_counter()
+def _now(cpu):  # pragma: no cover - compiled
+    """Wall-clock (perf_counter) or this thread's CPU time (thread_time), s."""
+    if cpu:
+        with objmode(t="float64"):
+            t = time.thread_time()
+    else:
+        with objmode(t="float64"):
+            t = time.perf_counter()
     return t
+
+
+@njit(cache=True, nogil=True)
+def _method_step(method, J, e, en, prm, dq):  # pragma: no cover - compiled
+    if method == DLS:
+        if prm[P_DAMP_MODE] == 0.0:
+            # paper: α = gain·|e| + constant; inside the polish radius the constant is dropped
+            # so the last steps are (nearly) undamped Newton steps
+            alpha = prm[P_DAMP_GAIN] * en + (prm[P_DAMP_CONST] if en > prm[P_POLISH] else 1e-9)
+        else:
+            alpha = prm[P_DAMP_CONST]
+        dls_dq(J, e, alpha, dq)
+    elif method == PINV:
+        _svd_damped(J, e, 0.0, prm[P_PINV_CUTOFF], dq)
+    elif method == TRANSPOSE:
+        transpose_dq(J, e, dq)
+    elif method == SDLS:
+        sdls_dq(J, e, prm[P_SDLS_GAMMA], dq)
+    else:
+        adaptive_dq(J, e, prm[P_AD_SIGMA], prm[P_AD_LAMBDA], prm[P_AD_LMIN], dq)
 
 
 @njit(cache=True)
@@ -505,8 +531,11 @@ def solve_one(q0, Tt, v, w, M, lo, hi, mid, half_range, q_rest, method, prm, max
     budget = prm[P_TIME_BUDGET]
     use_ns = prm[P_NS_GAIN] > 0.0 or prm[P_LIM_GAIN] > 0.0
     use_rest = prm[P_USE_REST] > 0.0
+    clamp_active = prm[P_CLAMP] > 0.0
+    cpu_clock = prm[P_CLOCK] > 0.0
+    Jw = np.empty((6, n))
     timed = math.isfinite(budget)
-    deadline = _now() + budget if timed else 0.0
+    deadline = _now(cpu_clock) + budget if timed else 0.0
     hist = np.empty(max(window, 1))
     best = np.inf
     best_p = np.inf
@@ -546,7 +575,7 @@ def solve_one(q0, Tt, v, w, M, lo, hi, mid, half_range, q_rest, method, prm, max
         if it >= max_iter:
             status = MAX_ITERATIONS
             break
-        if timed and (it & 7) == 7 and _now() > deadline:
+        if timed and (it & 7) == 7 and _now(cpu_clock) > deadline:
             status = TIME_BUDGET
             break
         # local minimum: too little progress over the last `window` iterations
@@ -562,28 +591,31 @@ def solve_one(q0, Tt, v, w, M, lo, hi, mid, half_range, q_rest, method, prm, max
                 k = 0
                 continue
             hist[k % window] = en
-        # step
-        if method == DLS:
-            if prm[P_DAMP_MODE] == 0.0:
-                # paper: α = gain·|e| + constant; inside the polish radius the constant is
-                # dropped so the last steps are (nearly) undamped Newton steps
-                alpha = prm[P_DAMP_GAIN] * en + (prm[P_DAMP_CONST] if en > prm[P_POLISH] else 1e-9)
-            else:
-                alpha = prm[P_DAMP_CONST]
-            dls_dq(J, e, alpha, dq)
-        elif method == PINV:
-            _svd_damped(J, e, 0.0, prm[P_PINV_CUTOFF], dq)
-        elif method == TRANSPOSE:
-            transpose_dq(J, e, dq)
-        elif method == SDLS:
-            sdls_dq(J, e, prm[P_SDLS_GAMMA], dq)
-        else:
-            adaptive_dq(J, e, prm[P_AD_SIGMA], prm[P_AD_LAMBDA], prm[P_AD_LMIN], dq)
-        if use_ns:
-            secondary(q, q_rest, use_rest, prm[P_NS_GAIN], mid, half_range, prm[P_LIM_GAIN], z)
-            null_project(J, z, nz)
+        # step; joints at a limit that the step would push further out are taken out of J
+        # and the step recomputed (active-set clamping), so the others take up the task
+        if clamp_active:
             for j in range(n):
-                dq[j] += nz[j]
+                for r in range(6):
+                    Jw[r, j] = J[r, j]
+        for rep in range(3):
+            _method_step(method, Jw if clamp_active else J, e, en, prm, dq)
+            if use_ns:
+                secondary(q, q_rest, use_rest, prm[P_NS_GAIN], mid, half_range, prm[P_LIM_GAIN], z)
+                null_project(Jw if clamp_active else J, z, nz)
+                for j in range(n):
+                    dq[j] += nz[j]
+            if not clamp_active:
+                break
+            blocked = False
+            for j in range(n):
+                if (q[j] <= lo[j] and dq[j] < 0.0) or (q[j] >= hi[j] and dq[j] > 0.0):
+                    if Jw[0, j] != 0.0 or Jw[3, j] != 0.0 or Jw[1, j] != 0.0 or Jw[2, j] != 0.0 or Jw[4, j] != 0.0 or Jw[5, j] != 0.0:
+                        blocked = True
+                        for r in range(6):
+                            Jw[r, j] = 0.0
+                    dq[j] = 0.0
+            if not blocked:
+                break
         # eq. 49–50
         mx = 0.0
         for j in range(n):

@@ -40,9 +40,13 @@ class IKOptions:
         restarts [200]: maximum number of random restarts.
         time_budget_s [0.005]: wall-clock budget per target (TRAC-IK's default timeout);
             ``math.inf`` disables it.
+        budget_clock ["wall"]: "wall" (perf_counter, what a caller waits) or "cpu" (this
+            thread's CPU time: a solve preempted by the OS on a loaded machine is not charged).
         max_iterations [2000]: iterations over all restarts.
     Step (eq. 48–50):
         max_step_rad [5° = 0.0873]: the threshold T of β_h = T / max(T, max|Δθ_i|).
+        limit_clamping [True]: a joint at a limit that the step pushes further out is removed
+            from J and the step recomputed (up to 3 passes), instead of only clipping θ.
     Damping (DLS, eq. 44 and the damping paragraph of §4):
         damping ["paper"]: "paper" → α = damping_gain · |e| + damping_constant each iteration
             (proportional to the size of the desired change plus a small constant); "fixed" →
@@ -72,7 +76,9 @@ class IKOptions:
     tol_rotation_rad: float = 1e-5
     max_iterations: int = 2000
     time_budget_s: float = 0.005
+    budget_clock: str = "wall"
     max_step_rad: float = math.radians(5.0)
+    limit_clamping: bool = True
     damping: str = "paper"
     damping_gain: float = 1.0
     damping_constant: float | None = None
@@ -140,6 +146,10 @@ def _make_options(options: dict) -> IKOptions:
         x = getattr(o, name)
         if not isinstance(x, (int, np.integer)) or isinstance(x, bool) or x < 0:
             raise InputError(f"{name}: expected an integer ≥ 0, got {x!r}")
+    if o.budget_clock not in ("wall", "cpu"):
+        raise InputError(f"budget_clock: expected 'wall' or 'cpu', got {o.budget_clock!r}")
+    if not isinstance(o.limit_clamping, bool):
+        raise InputError(f"limit_clamping: expected True or False, got {o.limit_clamping!r}")
     if o.damping not in DAMPING_MODES:
         raise InputError(f"damping: expected one of {DAMPING_MODES}, got {o.damping!r}")
     if o.damping_constant is not None:
@@ -265,4 +275,6 @@ def param_vector(o: IKOptions, c: ModelConstants, use_rest: bool) -> np.ndarray:
     p[K.P_USE_REST] = 1.0 if use_rest else 0.0
     p[K.P_AD_LMIN] = o.adaptive_lambda_min
     p[K.P_POLISH] = -1.0 if o.polish_below is None else o.polish_below
+    p[K.P_CLAMP] = 1.0 if o.limit_clamping else 0.0
+    p[K.P_CLOCK] = 1.0 if o.budget_clock == "cpu" else 0.0
     return p
