@@ -216,24 +216,29 @@ class LabSim:
             if not math.isfinite(w):
                 raise InputError(f"gripper_width_m: expected a finite width in m, got {gripper_width_m}")
             self._width_ref = float(np.clip(w, 0.0, r.tool_stroke_m))
-        if not self._motions and not self._has_gripper:
-            mujoco.mj_step(self.model, d, k)
+        m = self.model
+        if self._has_gripper:
+            target = self._width_ref / 2
+            cur = d.ctrl[self._fact]
+            step = FINGER_SPEED_MAX_M_S * self.physics_dt_s
+        gripper_moving = self._has_gripper and bool(np.any(np.abs(cur - target) > 1e-12))
+        if not self._motions and not gripper_moving:
+            mujoco.mj_step(m, d, k)  # one C call for the whole period
             return
         for _ in range(k):
-            if self._has_gripper:
+            if gripper_moving:
                 cur = d.ctrl[self._fact]
-                step = FINGER_SPEED_MAX_M_S * self.physics_dt_s
-                d.ctrl[self._fact] = cur + np.clip(self._width_ref / 2 - cur, -step, step)
+                d.ctrl[self._fact] = cur + np.clip(target - cur, -step, step)
             if self._motions:
                 self._update_mocaps(d.time + self.physics_dt_s)
-            mujoco.mj_step(self.model, d)
+            mujoco.mj_step(m, d)
 
     def _update_mocaps(self, t_s: float) -> None:
         for name, (motion, T0, t0) in self._motions.items():
             T = motion_pose(motion, T0, t_s - t0)
             mid = self._mocap[name]
             self.data.mocap_pos[mid] = T[:3, 3]
-            self.data.mocap_quat[mid] = lie.quat_from_matrix(T[:3, :3])
+            mujoco.mju_mat2Quat(self.data.mocap_quat[mid], np.ascontiguousarray(T[:3, :3]).ravel())
 
     # -- ground truth -------------------------------------------------------------------------
     @property
