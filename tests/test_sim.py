@@ -28,12 +28,17 @@ def sim():
 
 
 def _ik(robot, T_base_tcp, seed):
+    """Test-local IK (scipy Levenberg–Marquardt on the PoE pose error), independent of labarm.ik."""
+
     def res(q):
         T = robot.fk(q)
-        return np.concatenate([T_base_tcp[:3, 3] - T[:3, 3], lie.so3_log(T_base_tcp[:3, :3] @ T[:3, :3].T)])
+        e = np.concatenate([T_base_tcp[:3, 3] - T[:3, 3], lie.so3_log(T_base_tcp[:3, :3] @ T[:3, :3].T)])
+        return np.concatenate([e, 1e-6 * (q - seed)])  # the small pull selects the branch near the seed
 
-    s = least_squares(res, seed, bounds=(robot.q_lower, robot.q_upper), xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    assert np.abs(s.fun).max() < 1e-8
+    seed = np.asarray(seed, float)
+    s = least_squares(res, seed, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=4000)
+    assert np.abs(s.fun[:6]).max() < 1e-8
+    assert robot.within_limits(s.x)
     return s.x
 
 
@@ -379,3 +384,36 @@ def test_backend_choice():
     assert choose_gl_backend({"MUJOCO_GL": "osmesa"}) == "osmesa"
     assert choose_gl_backend({"DISPLAY": ":0"}) is None
     assert choose_gl_backend({}) in ("egl", "osmesa", None)
+
+
+def _ik_chain(robot, R, points, q):
+    """IK along a Cartesian path, each solve seeded with the previous one (one branch)."""
+    for p in points:
+        q = _ik(robot, lie.make_transform(R, p), q)
+    return q
+
+
+def test_hand_e_lifts_the_book_from_its_top_edge():
+    """The demo's grasp: from above onto the standing book's top edge, fingers across its
+    30 mm thickness; the book comes off the bench with the hand and stays level."""
+    s = LabSim(default_scenario().replace(cameras=()))
+    r = s.robot
+    T_base_obj = lie.inverse(s.T_world_base) @ s.T_world_obj("book")
+    top = T_base_obj[:3, 3] + 0.105 * T_base_obj[:3, 1] - 0.015 * T_base_obj[:3, 2]  # middle of the top edge
+    R = np.column_stack([[0, 1, 0], [1, 0, 0], [0, 0, -1]])  # z down, fingers close along world x
+    q_pre = _ik(r, lie.make_transform(R, top + [0, 0, 0.10]), np.radians([0, 69, 0, -30, 0, 81, 0]))
+    down = [top + [0, 0, z] for z in np.linspace(0.10, -0.025, 12)[1:]]
+    q_grasp = _ik_chain(r, R, down, q_pre)
+    q_lift = _ik_chain(r, R, [top + [0, 0, z] for z in np.linspace(-0.025, 0.05, 8)[1:]], q_grasp)
+    s.reset(q_pre, gripper_width_m=HAND_E_STROKE_M)
+    z0 = s.T_world_obj("book")[2, 3]
+    R0 = s.T_world_obj("book")[:3, :3]
+    _min_jerk(s, q_pre, q_grasp, 1.5, HAND_E_STROKE_M)
+    assert s.robot_contacts() == []  # fingers straddle the book without touching it
+    s.step(q_grasp, gripper_width_m=0.0, duration_s=0.6)
+    assert s.gripper_width_m == pytest.approx(0.030, abs=1.5e-3)
+    _min_jerk(s, q_grasp, q_lift, 1.5)
+    s.step(q_lift, duration_s=1.0)
+    T = s.T_world_obj("book")
+    assert T[2, 3] - z0 == pytest.approx(0.075, abs=4e-3)
+    assert math.degrees(lie.rotation_angle(R0.T @ T[:3, :3])) < 2.0
