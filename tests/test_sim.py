@@ -417,3 +417,21 @@ def test_hand_e_lifts_the_book_from_its_top_edge():
     T = s.T_world_obj("book")
     assert T[2, 3] - z0 == pytest.approx(0.075, abs=4e-3)
     assert math.degrees(lie.rotation_angle(R0.T @ T[:3, :3])) < 2.0
+
+
+def test_shipped_tracking_scenario_moves_the_book_on_a_circle():
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, load_scenario
+
+    sc = load_scenario(DEFAULT_SCENARIO_PATH.parent / "tracking.yaml")
+    s = LabSim(sc.replace(cameras=()))
+    p0 = s.T_world_obj("book")[:3, 3].copy()
+    pts = []
+    for _ in range(6):
+        s.step(duration_s=1.0)
+        pts.append(s.T_world_obj("book")[:3, 3] - p0)
+    pts = np.array(pts)
+    centre = np.array([0.0, 0.04, 0.0])  # Circular about world x starts at offset 0, centre at r·(y)
+    assert np.abs(pts[:, 0]).max() < 2e-3
+    np.testing.assert_allclose(np.linalg.norm(pts - centre, axis=1), 0.04, atol=3e-3)
+    assert pts[2, 2] < -0.02  # going down on the way round (bench is 5.5 cm below: no contact)
+    assert not any("bench" in c.geom1 + c.geom2 for c in s.contacts())
