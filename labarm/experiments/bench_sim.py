@@ -173,8 +173,9 @@ def _table(res: dict) -> str:
         ("demo", f"1 sim-s: 500 steps + {b['frames_per_sim_s']} RGB-D frames", f"{b['wall_s_per_sim_s']:.2f} wall-s (physics {b['physics_wall_s']:.2f}, render {b['render_wall_s']:.2f})", f"RTF {b['realtime_factor']:.2f}"),
         ("demo", "RGB-D frames/sim-s at real time", f"{b['max_fps_at_realtime']:.1f}", ""),
     ]
-    widths = [max(len(x[i]) for x in rows + [("part", "what", "figure", "ratio")]) for i in range(4)]
-    lines = ["  ".join(s.ljust(wd) for s, wd in zip(("part", "what", "figure", "ratio vs anchor"), widths)), "  ".join("-" * wd for wd in widths)]
+    head = ("part", "what", "figure", "ratio vs anchor")
+    widths = [max(len(x[i]) for x in rows + [head]) for i in range(4)]
+    lines = ["  ".join(s.ljust(wd) for s, wd in zip(head, widths)), "  ".join("-" * wd for wd in widths)]
     lines += ["  ".join(s.ljust(wd) for s, wd in zip(row, widths)) for row in rows]
     lines.append(f"(MuJoCo {res['mujoco']}, GL backend {res['gl_backend']}, camera {res['camera']!r}, world built in {res['build_s']:.2f} s; medians)")
     return "\n".join(lines)
