@@ -118,7 +118,9 @@ def follow_trajectory(
     t0 = robot.read().t_s
     k_end = int(math.ceil(T_dur / control_dt_s - 1e-9))
     errors: list = []
-    q, qd = robot.read().q, np.zeros(n)
+    st = robot.read()
+    q, qd = st.q, np.zeros(n)
+    _safe_record(recorder, {"kind": "control", "phase": phase, "t": st.t_s, "q_cmd": np.asarray(trajectory.sample(0.0)[0], float).reshape(n), "qd_cmd": np.zeros(n), "q": st.q, "qd": st.qd}, errors)
     try:
         for k in range(1, k_end + 1):
             tk = min(k * control_dt_s, T_dur)

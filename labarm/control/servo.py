@@ -31,6 +31,7 @@ from labarm.errors import InputError
 from labarm.robot import RobotModel
 
 __all__ = [
+    "ReachLimit",
     "ServoConfig",
     "ServoStep",
     "PBVSServo",
@@ -58,6 +59,9 @@ class ServoConfig:
     damping: DLS damping passed to the differential step (None: the solver's default).
     reference_hz: natural frequency of the critically damped second-order filter that turns
         the target stream into a C¹ reference (0 = use the target directly).
+    reach_fraction: clamp the desired tool pose into this fraction of the arm's reach
+        (:class:`ReachLimit`; None = off): a target out of reach is followed to the
+        boundary, where the arm comes to rest instead of straining at the singularity.
     smoothing_s: time constant of the jerk-limited first-order filter on q̇ (0 = off).
     """
 
@@ -75,6 +79,7 @@ class ServoConfig:
     damping: float | None = None
     smoothing_s: float = 0.03
     reference_hz: float = 2.0
+    reach_fraction: float | None = 0.95
 
     def __post_init__(self) -> None:
         for name in ("kp_lin_1_s", "kp_ang_1_s", "v_max_m_s", "w_max_rad_s", "a_max_m_s2", "alpha_max_rad_s2"):
@@ -91,6 +96,8 @@ class ServoConfig:
             raise InputError(f"ServoConfig.smoothing_s: expected >= 0, got {self.smoothing_s}")
         if not (math.isfinite(self.reference_hz) and self.reference_hz >= 0):
             raise InputError(f"ServoConfig.reference_hz: expected >= 0, got {self.reference_hz}")
+        if self.reach_fraction is not None and not 0.5 < self.reach_fraction <= 1.0:
+            raise InputError(f"ServoConfig.reach_fraction: expected None or 0.5 < fraction <= 1, got {self.reach_fraction}")
         if not self.nullspace_gain >= 0:
             raise InputError(f"ServoConfig.nullspace_gain: expected >= 0, got {self.nullspace_gain}")
 
@@ -104,6 +111,58 @@ class ServoStep:
     q_next: np.ndarray
     twist: np.ndarray
     error: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class ReachLimit:
+    """Reachable set of a spherical-wrist arm (S-R-S like the iiwa, or any arm whose wrist
+    centre lies on the tool axis): the wrist centre p_w = p_tcp − d_w·z_tcp must stay within
+    r_max of the shoulder point p_s (fixed in the base frame: it lies on joint 1's axis).
+
+    Attributes: shoulder_m (3,), wrist_offset_m d_w, reach_m r_max (shoulder → wrist, arm
+    straight), fraction (of r_max allowed)."""
+
+    shoulder_m: np.ndarray
+    wrist_offset_m: float
+    reach_m: float
+    fraction: float = 0.97
+
+    @classmethod
+    def from_robot(cls, robot: RobotModel, fraction: float = 0.97) -> "ReachLimit | None":
+        """From the home geometry: shoulder = joint 2 origin, elbow = joint 4, wrist = joint 6
+        (needs ≥ 6 joints, joint 2 on joint 1's axis and the wrist on the tool axis; None otherwise)."""
+        if robot.dof < 6:
+            return None
+        P = robot.M_joints[:, :3, 3]
+        S1 = robot.screw_axes[0]
+        w1, v1 = S1[3:], S1[:3]
+        if np.linalg.norm(w1) < 0.5:
+            return None
+        # distance of joint 2's origin from joint 1's axis (point on axis: w × v for a unit w)
+        a1 = np.cross(w1, v1)
+        if np.linalg.norm(np.cross(P[1] - a1, w1)) > 1e-6:
+            return None
+        M = robot.M
+        z = M[:3, 2]
+        d = M[:3, 3] - P[5]
+        d_w = float(d @ z)
+        if np.linalg.norm(d - d_w * z) > 1e-6 or d_w <= 0:
+            return None
+        reach = float(np.linalg.norm(P[3] - P[1]) + np.linalg.norm(P[5] - P[3]))
+        return cls(P[1].copy(), d_w, reach, fraction)
+
+    def clamp(self, T_base_tcp) -> tuple[np.ndarray, bool]:
+        """(T (4, 4), clamped): the pose translated (orientation kept) so its wrist centre is
+        within fraction·r_max of the shoulder; ``clamped`` tells whether it had to move."""
+        T = np.array(T_base_tcp, float)
+        p_w = T[:3, 3] - self.wrist_offset_m * T[:3, 2]
+        r = p_w - self.shoulder_m
+        nr = float(np.linalg.norm(r))
+        lim = self.fraction * self.reach_m
+        if nr <= lim:
+            return T, False
+        T[:3, 3] += r * (lim / nr - 1.0)
+        return T, True
 
 
 def point_twist(twist_obj, p_obj, p_point) -> np.ndarray:
@@ -234,6 +293,9 @@ class PBVSServo:
         self.config = config or ServoConfig()
         self._step_fn = step_fn
         self.q_rest: np.ndarray | None = None
+        c = self.config
+        self.reach = None if c.reach_fraction is None else ReachLimit.from_robot(robot, c.reach_fraction)
+        self.reach_clamped = False
         self.reset()
 
     @property
@@ -308,6 +370,11 @@ class PBVSServo:
         T_base_obj, twist_obj = self._reference(T_base_obj, twist_obj, dt_s)
         T_des = self.desired_tcp(T_base_obj)
         ff = point_twist(twist_obj, np.asarray(T_base_obj)[:3, 3], T_des[:3, 3]) if c.feedforward else np.zeros(6)
+        self.reach_clamped = False
+        if self.reach is not None:
+            T_des, self.reach_clamped = self.reach.clamp(T_des)
+            if self.reach_clamped:
+                ff = np.zeros(6)  # the boundary point does not move with the target
         V, e = pbvs_twist(T_base_tcp, T_des, ff, c.kp_lin_1_s, c.kp_ang_1_s)
         V = saturate_twist(float(np.clip(weight, 0.0, 1.0)) * V, c.v_max_m_s, c.w_max_rad_s)
         # Cartesian rate limit

@@ -252,7 +252,7 @@ def compute_metrics(events: list[dict]) -> dict:
         "run": {"status": res["status"] if res else "incomplete (no result record: the run was killed)", "reason": res.get("reason") if res else "", "phase_reached": res.get("phase") if res else (events[-1].get("phase") if events else None),
                 "wall_s": res.get("wall_s") if res else None, "sim_s": res.get("sim_s") if res else (events[-1].get("t") if events else None), "events": len(events), "scenario": meta.get("scenario")},
         "approach": _approach_section(events),
-        "motion_approach": _safe(_motion_section, ctl, ("approach",), "q_cmd", "qd_cmd"),
+        "motion_approach": _safe(_motion_section, ctl, ("approach", "settle"), "q_cmd", "qd_cmd"),
         "motion_tracking": _safe(_motion_section, ctl, ("track",), "q_cmd", "qd_cmd"),
         "motion_all_measured": _safe(_motion_section, ctl, ("approach", "settle", "track", "grasp", "lift", "hold"), "q", None),
         "tracking": _safe(_tracking_section, events, kinds, meta) if meta else {"unavailable": "no meta record"},

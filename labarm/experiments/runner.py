@@ -71,6 +71,7 @@ class DemoConfig:
     occlusion_s: (start, end) times relative to the start of tracking during which the wrist
         camera is covered; None = never.
     grasp: run the grasp phase.
+    track_s: length of the tracking phase [s]; None = until ``settle_s`` after the motion ends.
     """
 
     target: str = "book"
@@ -94,6 +95,7 @@ class DemoConfig:
     drop_rate: float = 0.0
     occlusion_s: tuple[float, float] | None = None
     grasp: bool = True
+    track_s: float | None = None
     servo: ServoConfig = field(default_factory=ServoConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
@@ -111,6 +113,8 @@ class DemoConfig:
             raise InputError(f"DemoConfig.drop_rate: expected 0 <= rate < 1, got {self.drop_rate}")
         if self.occlusion_s is not None and not (len(self.occlusion_s) == 2 and self.occlusion_s[0] < self.occlusion_s[1]):
             raise InputError(f"DemoConfig.occlusion_s: expected (start, end) with start < end, got {self.occlusion_s}")
+        if self.track_s is not None and not (math.isfinite(self.track_s) and self.track_s > 0):
+            raise InputError(f"DemoConfig.track_s: expected None or a finite number > 0, got {self.track_s!r}")
         if self.motion_axis is not None and not np.linalg.norm(self.motion_axis) > 0:
             raise InputError(f"DemoConfig.motion_axis: expected a non-zero 3-vector or None, got {self.motion_axis}")
 
@@ -283,7 +287,6 @@ def run_demo(
         from labarm.collision import CollisionChecker, scene_from_scenario
         from labarm.planning import plan_rrt_star
         from labarm.sim import LabSim
-        from labarm.trajectory import time_parameterize
 
         say("setup", f"building the MuJoCo world of scenario {scn.name!r}")
         sim = LabSim(scn)
@@ -357,8 +360,8 @@ def run_demo(
             result.reason = f"RRT* did not reach the stand-off pose: {plan.status.value} ({plan.reason})"
             return result
         say("plan", f"RRT*: {plan.status.value}, {len(plan.path)} waypoints, {rec['length_rad']:.2f} rad in {plan_wall:.2f} s")
-        traj, scale = smooth_timing(model, plan.path, cfg.control_dt_s, time_parameterize)
-        say("approach", f"quintic timing at {scale:g} of the joint limits: {traj.duration_s:.1f} s")
+        traj = smooth_timing(model, plan.path, cfg.control_dt_s)
+        say("approach", f"rest-to-rest 9th-order timing through {len(traj.segment_s) + 1} waypoints: {traj.duration_s:.1f} s")
         log({"kind": "phase", "phase": "approach", "event": "start", "t": sim.time_s, "duration_s": float(traj.duration_s)})
         tr = follow_trajectory(robot, traj, cfg.control_dt_s, recorder=log, phase="approach", progress=lambda p, t, i: say("approach", f"t = {t:4.1f}/{i['of_s']:.1f} s"))
         if tr.status != "completed":
@@ -406,7 +409,7 @@ def run_demo(
             t_motion_end = t_track0 + t_end_rel
         else:
             motion, t_motion_end = None, t_motion0
-        track_s = (t_motion_end - t_track0) + cfg.settle_s
+        track_s = (t_motion_end - t_track0) + cfg.settle_s if cfg.track_s is None else float(cfg.track_s)
         log({"kind": "phase", "phase": "track", "event": "start", "t": t_track0, "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "speed_m_s": cfg.speed_m_s, "travel_m": cfg.travel_m})
         say("track", f"wrist camera PBVS for {track_s:.1f} s of simulated time; the {cfg.target} moves at {cfg.speed_m_s * 100:.0f} cm/s")
         filt = TargetFilter()
@@ -484,24 +487,78 @@ def approach_goal(model, checker, T_goal, q_start, rng, n_seeds: int = 24):
     return best, info
 
 
-def smooth_timing(model, path, dt_s: float, time_parameterize, margin: float = 0.7):
-    """(trajectory, scale): quintic timing of ``path`` at the largest fraction of the joint
-    limits whose paper-definition jerk and snap (successive differences at ``dt_s``, see
-    :mod:`labarm.metrics`) stay below ``margin`` × the paper's table for every joint."""
+# max |dᵏs/dτᵏ| on [0, 1] of the 9th-order rest-to-rest blend s(τ) = 126τ⁵ − 420τ⁶ + 540τ⁷ − 315τ⁸ + 70τ⁹
+# (zero velocity, acceleration, jerk and snap at both ends), k = 1..5
+_S9 = np.array([0, 0, 0, 0, 0, 126.0, -420.0, 540.0, -315.0, 70.0])
+_S9_MAX = (2.4609375, 9.371976, 78.75, 622.5327, 15120.0)
+
+
+@dataclass(frozen=True, eq=False)
+class RestToRest:
+    """Joint trajectory through waypoints, each segment a straight joint-space line timed by
+    the 9th-order blend (starts and ends at rest with zero acceleration, jerk and snap, so
+    the snap is continuous everywhere, also across waypoints). Sampled every ``dt_s``.
+
+    Attributes: t (M,), q, qd, qdd (M, n), duration_s, segment_s (K − 1,)."""
+
+    waypoints: np.ndarray
+    segment_s: np.ndarray
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    def sample(self, t_s: float):
+        """(q, qd, qdd) at time ``t_s`` (clamped to [0, duration])."""
+        from numpy.polynomial import polynomial as P
+
+        t_s = min(max(float(t_s), 0.0), self.duration_s)
+        edges = np.concatenate([[0.0], np.cumsum(self.segment_s)])
+        i = int(min(np.searchsorted(edges, t_s, side="right") - 1, len(self.segment_s) - 1))
+        T = float(self.segment_s[i])
+        tau = (t_s - edges[i]) / T
+        D = self.waypoints[i + 1] - self.waypoints[i]
+        s0 = P.polyval(tau, _S9)
+        s1 = P.polyval(tau, P.polyder(_S9, 1)) / T
+        s2 = P.polyval(tau, P.polyder(_S9, 2)) / T ** 2
+        return self.waypoints[i] + D * s0, D * s1, D * s2
+
+
+def smooth_timing(model, path, dt_s: float, scale: float = 1.0, margin: float = 0.7) -> RestToRest:
+    """Time a (K, n) joint path so that every joint respects ``scale`` × its velocity,
+    acceleration and jerk limits and the paper-definition jerk and snap (max differences of
+    successive samples at ``dt_s``, :mod:`labarm.metrics`) stay below ``margin`` × the
+    paper's table: per segment of displacement D_j the duration is the largest of
+    c₁D/v, √(c₂D/a), ∛(c₃D/j), (c₄D·dt/J_paper)^¼, (c₅D·dt/S_paper)^⅕ over the joints
+    (c_k = max |s⁽ᵏ⁾| of the blend; max |Δx| ≤ max |ẋ|·dt bounds the sample differences)."""
     from labarm import metrics
 
+    P_ = np.asarray(path, float)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(P_, axis=0), axis=1) > 1e-12])
+    P_ = P_[keep]
     pv = metrics.PAPER_VALUES["joint_motion"]
-    jerk_max = np.radians(pv["jerk"]) * margin
-    snap_max = np.radians(pv["snap"]) * margin
-    traj = None
-    for scale in (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.13, 0.1, 0.075, 0.055, 0.04):
-        traj = time_parameterize(model, path, dt_s=dt_s, method="quintic", scale=scale)
-        if len(traj.t) < 8:
-            return traj, scale
-        mm = metrics.joint_motion_metrics(traj.t, traj.q, qd=traj.qd, qdd=traj.qdd)
-        if np.all(mm["jerk"] < jerk_max) and np.all(mm["snap"] < snap_max):
-            return traj, scale
-    return traj, scale
+    J = np.radians(pv["jerk"]) * margin
+    S = np.radians(pv["snap"]) * margin
+    v, a, j = (scale * x for x in (model.qd_max, model.qdd_max, model.qddd_max))
+    c1, c2, c3, c4, c5 = _S9_MAX
+    segs = []
+    for qa, qb in zip(P_[:-1], P_[1:]):
+        D = np.abs(qb - qa)
+        T = np.max(np.stack([c1 * D / v, np.sqrt(c2 * D / a), np.cbrt(c3 * D / j), (c4 * D * dt_s / J) ** 0.25, (c5 * D * dt_s / S) ** 0.2]))
+        segs.append(max(float(np.ceil(T / dt_s) * dt_s), dt_s))
+    segs = np.array(segs)
+    if len(segs) == 0:
+        t = np.array([0.0])
+        return RestToRest(P_, segs, t, P_[:1].copy(), np.zeros((1, model.dof)), np.zeros((1, model.dof)))
+    t = np.arange(0.0, segs.sum() + 0.5 * dt_s, dt_s)
+    tr = RestToRest(P_, segs, t, np.zeros((len(t), model.dof)), np.zeros((len(t), model.dof)), np.zeros((len(t), model.dof)))
+    for k, tk in enumerate(t):
+        tr.q[k], tr.qd[k], tr.qdd[k] = tr.sample(tk)
+    return tr
 
 
 def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario):
@@ -538,7 +595,7 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     T_above_front = T_bo @ lie.make_transform(R_obj_grasp, np.array([0.0, h / 2 + 0.10, cfg.standoff_m * 0.8]))
     T_pre = at(h / 2 + 0.08, -thick / 2)
     T_grasp = at(h / 2 - cfg.grasp_depth_m, -thick / 2)
-    servo = PBVSServo(model, np.eye(4), dataclasses.replace(cfg.servo, feedforward=True, reference_hz=0.0, v_max_m_s=0.3))
+    servo = PBVSServo(model, np.eye(4), dataclasses.replace(cfg.servo, feedforward=True, reference_hz=0.0, v_max_m_s=0.3, reach_fraction=None))
     servo.reset(qd0=lr.qd_cmd, q_rest=lr.q_cmd)
     q = np.array(lr.q_cmd, float)
     robot.set_gripper(float(model.tool_stroke_m or 0.05))
@@ -597,7 +654,8 @@ class _Video:
                 return np.zeros((H, 320, 3), np.uint8)
             return cv2.resize(im, (int(round(im.shape[1] * H / im.shape[0])), H), interpolation=cv2.INTER_AREA)
         img = np.concatenate([fit(left), fit(right)], axis=1)
-        cv2.putText(img, text, (8, H - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.rectangle(img, (0, 0), (img.shape[1], 18), (0, 0, 0), -1)
+        cv2.putText(img, text + "   thick axes: estimate, thin: ground truth", (6, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
         cv2.imwrite(str(self.dir / f"{self.k:05d}.jpg"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
         self.k += 1
 
@@ -628,7 +686,10 @@ class _Video:
             self.last_scene = self._annotate_scene(rgb, None, self.cfg.scene_camera)
             self.last_scene_t = t
             label = "approach (RRT*)" if phase == "approach" else "grasp and lift"
-            self._write(None, self.last_scene, f"t={t:5.2f}s {label}")
+            wrist = None
+            if phase == "grasp":  # the wrist view (no estimate: the cover faces away now)
+                wrist, _ = self.sim.render(self.cfg.wrist_camera, depth=False)
+            self._write(wrist, self.last_scene, f"t={t:5.2f}s {label}")
 
     def wrap(self, src, mount, model, robot):
         video = self

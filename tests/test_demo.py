@@ -1,0 +1,169 @@
+"""End-to-end demo in the MuJoCo world (short runs at half camera resolution).
+
+Every assertion is on ground truth from the simulator (which the controller never sees) or
+on the files the run leaves behind.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from labarm.errors import ScenarioError  # noqa: E402
+from labarm.experiments.log import read_log  # noqa: E402
+from labarm.experiments.report import write_report  # noqa: E402
+from labarm.experiments.runner import DemoConfig, book_motion, run_demo  # noqa: E402
+
+QUICK = dict(render_scale=0.5, video=False, plan_budget_s=1.0)
+
+
+def _limits_ok(events):
+    meta = next(e for e in events if e["kind"] == "meta")
+    lo, hi, vmax = (np.array(meta[k]) for k in ("q_lower", "q_upper", "qd_max"))
+    ctl = [e for e in events if e["kind"] == "control"]
+    q = np.array([e["q_cmd"] for e in ctl])
+    qd = np.array([e["qd_cmd"] for e in ctl])
+    qm = np.array([e["q"] for e in ctl])
+    assert np.all(q >= lo) and np.all(q <= hi)
+    assert np.all(qm >= lo - 1e-3) and np.all(qm <= hi + 1e-3)  # measured joints too
+    assert np.all(np.abs(qd) <= vmax * (1 + 1e-9))
+    return q, qd, ctl
+
+
+def test_book_motion_profile():
+    T0 = np.eye(4)
+    f, t_end = book_motion(T0, 1.0, (0, 1, 0), 0.05, 0.08, ramp_s=0.5)
+    assert f(0.0)[1, 3] == 0.0 and f(1.0)[1, 3] == 0.0
+    t = np.linspace(0, t_end + 1, 4001)
+    y = np.array([f(ti)[1, 3] for ti in t])
+    v = np.gradient(y, t)
+    assert y.max() == pytest.approx(0.08, abs=1e-9) and y.min() == pytest.approx(-0.08, abs=1e-9)
+    assert abs(y[-1]) < 1e-12 and np.abs(v).max() == pytest.approx(0.05, rel=0.01)
+    assert t_end == pytest.approx(1.0 + 4 * 0.08 / 0.05 + 3 * 0.5, abs=1e-9)
+
+
+def test_demo_end_to_end_meets_the_goals(tmp_path):
+    res = run_demo(None, tmp_path, DemoConfig(**QUICK, travel_m=0.05))
+    assert res.status == "completed", res.reason
+    m = write_report(tmp_path, video=False)
+    g = m["goals"]
+    for key in ("approach_position_mm", "approach_rotation_deg", "tracking_rmse_mm", "tracking_accuracy_pct", "lift_cm", "held_s", "jerk_below_paper", "snap_below_paper"):
+        assert g[key]["pass"], (key, g[key])
+    assert m["tracking"]["target_travel_m"] > 0.09  # the book really moved ±5 cm
+    ev = read_log(tmp_path / "log.jsonl")
+    _limits_ok(ev)
+    for f in ("log.jsonl", "metrics.json", "tables.md", "report.html", "joints.png", "path.png", "pose_error.png"):
+        assert (tmp_path / f).is_file(), f
+    assert "| JERK paper (deg/s³) | 0.39 |" in (tmp_path / "tables.md").read_text()
+
+
+def test_occlusion_one_second_holds_then_reacquires(tmp_path):
+    cfg = DemoConfig(**QUICK, travel_m=0.03, occlusion_s=(1.5, 2.5), grasp=False, track_s=5.0)
+    res = run_demo(None, tmp_path, cfg)
+    assert res.status == "completed", res.reason
+    tr = res.phases["track"]
+    states = [s for _, s, _ in tr["transitions"]]
+    assert states == ["tracking", "holding", "tracking"]
+    t_track0 = next(e["t"] for e in read_log(tmp_path / "log.jsonl", ("phase",)) if e["phase"] == "track" and e["event"] == "start")
+    t_hold, t_back = tr["transitions"][1][0] - t_track0, tr["transitions"][2][0] - t_track0
+    assert 1.5 < t_hold <= 1.5 + 0.3 + 0.1 and 2.5 <= t_back < 2.5 + 0.4
+    ev = read_log(tmp_path / "log.jsonl")
+    q, qd, ctl = _limits_ok(ev)
+    track = [e for e in ctl if e["phase"] == "track"]
+    t = np.array([e["t"] for e in track]) - t_track0
+    v = np.array([e["qd_cmd"] for e in track])
+    assert np.abs(v[(t > t_hold + 0.6) & (t < 2.5)]).max() < 1e-9  # came to rest and held
+    m = write_report(tmp_path, video=False)
+    assert m["vision"]["recall"] > 0.95 and m["vision"]["precision"] == 1.0
+    assert m["tracking"]["position_rmse_all_m"] < 0.01
+
+
+def test_dropped_frames(tmp_path):
+    cfg = DemoConfig(**QUICK, travel_m=0.03, drop_rate=0.3, grasp=False, track_s=4.5)
+    res = run_demo(None, tmp_path, cfg)
+    assert res.status == "completed", res.reason
+    tr = res.phases["track"]
+    assert tr["dropped"] >= 10 and tr["accepted"] == tr["frames"]
+    _limits_ok(read_log(tmp_path / "log.jsonl"))
+    m = write_report(tmp_path, video=False)
+    assert m["tracking"]["position_rmse_moving_m"] < 0.006
+    assert m["vision"]["tracking_accuracy"] >= 0.99
+
+
+def test_target_out_of_reach_stops_smoothly(tmp_path):
+    # the book slides 0.6 m away at 10 cm/s (0.5 s ramps): the run ends as it reaches the far end,
+    # 0.45 m beyond what the stretched arm can face from 15 cm
+    cfg = DemoConfig(**QUICK, motion_axis=(1.0, 0.0, 0.0), travel_m=0.6, speed_m_s=0.1, settle_s=0.5, grasp=False, track_s=7.0)
+    res = run_demo(None, tmp_path, cfg)
+    assert res.status == "completed", res.reason
+    ev = read_log(tmp_path / "log.jsonl")
+    q, qd, ctl = _limits_ok(ev)
+    meta = next(e for e in ev if e["kind"] == "meta")
+    lo, hi = np.array(meta["q_lower"]), np.array(meta["q_upper"])
+    track = [e for e in ctl if e["phase"] == "track"]
+    qt = np.array([e["q_cmd"] for e in track])
+    assert np.min(np.minimum(qt - lo, hi - qt)) > math.radians(0.9)  # never at a limit
+    truth = [e for e in ev if e["kind"] == "truth" and e["phase"] == "track"]
+    T_des = np.array([e["T_base_obj"] for e in truth]) @ np.array(meta["T_obj_tcp_track"])
+    T_tcp = np.array([e["T_base_tcp"] for e in truth])
+    err = np.linalg.norm(T_des[:, :3, 3] - T_tcp[:, :3, 3], axis=1)
+    assert err[-1] > 0.2  # out of reach indeed: the tool could not follow
+    v = np.array([e["qd_cmd"] for e in track])
+    # at the boundary the arm only slides slowly with the boundary point nearest the target
+    # (instead of straining at the singularity): an order of magnitude below its following speed
+    assert np.abs(v[-200:]).max() < 0.2 < np.abs(v).max()
+    qdd = np.diff(v, axis=0) / 0.01
+    assert np.all(np.abs(qdd) <= np.array(meta["qdd_max"]) * (1 + 1e-6))  # and smoothly
+
+
+def test_malformed_scenario_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[[objects]]\nname = "book"\nshape = "box"\nsize = [0.15, -0.21, 0.03]\nxyz = [0.8, 0, 0.9]\n')
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.size"):
+        run_demo(bad, tmp_path / "out", DemoConfig(**QUICK))
+    ev = read_log(tmp_path / "out" / "log.jsonl")
+    assert ev[-1]["kind"] == "result" and ev[-1]["status"] == "failed" and "size" in ev[-1]["reason"]
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    p = subprocess.run([sys.executable, "-m", "labarm.experiments.cli", "demo", "--scenario", str(bad), "--out", str(tmp_path / "cli")], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 2 and "objects[0].size" in p.stderr and "Traceback" not in p.stderr
+    assert (tmp_path / "cli" / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_run_keeps_its_record(tmp_path, sig):
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "labarm.experiments.cli", "demo", "--quick", "--no-video", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        for line in proc.stderr:
+            if "track" in line and "t =" in line:  # one simulated second into the tracking phase
+                break
+        proc.send_signal(sig)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    ev = read_log(out / "log.jsonl")
+    kinds = {e["kind"] for e in ev}
+    assert {"meta", "phase", "control", "truth", "frame"} <= kinds
+    assert any(e["kind"] == "phase" and e["phase"] == "approach" and e["event"] == "end" for e in ev)
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["run"]["status"] == "interrupted" and m["approach"]["goal_position_error_m"] < 1e-4
+        assert "goal" in stdout  # the summary table still printed
+    else:
+        m = write_report(out, video=False)  # a killed run: the report is made afterwards from the log
+        assert m["run"]["status"].startswith("incomplete")
+        assert m["approach"]["goal_position_error_m"] < 1e-4
+        assert m["tracking"].get("unavailable") or m["tracking"]["samples"] > 0
