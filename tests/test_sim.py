@@ -83,6 +83,9 @@ def test_other_models_build_consistently(rng):
             s.reset(q)
             np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), atol=1e-9)
         assert s.gripper_width_m == 0.0
+        q_hold = s.q
+        s.step(q_hold, duration_s=0.2)  # no gripper: the whole period in one mj_step call
+        assert s.time_s == pytest.approx(0.2) and np.abs(s.q - q_hold).max() < 5e-3
 
 
 # -- cameras: depth, projection, texture orientation --------------------------------------------
@@ -435,3 +438,42 @@ def test_shipped_tracking_scenario_moves_the_book_on_a_circle():
     np.testing.assert_allclose(np.linalg.norm(pts - centre, axis=1), 0.04, atol=3e-3)
     assert pts[2, 2] < -0.02  # going down on the way round (bench is 5.5 cm below: no contact)
     assert not any("bench" in c.geom1 + c.geom2 for c in s.contacts())
+
+
+def test_sift_finds_the_book_in_the_scene_camera(sim):
+    """OpenCV as the oracle: SIFT + FLANN + RANSAC homography from the cover texture to the
+    rendered scene image puts the cover corners within 1.5 px of their ground-truth projection."""
+    import cv2
+
+    sim.reset()
+    rgb, depth = sim.render("scene")
+    tex = sim.object_texture("book")
+    sift = cv2.SIFT_create()
+    k1, d1 = sift.detectAndCompute(cv2.cvtColor(tex, cv2.COLOR_RGB2GRAY), None)
+    k2, d2 = sift.detectAndCompute(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), None)
+    pairs = cv2.FlannBasedMatcher(dict(algorithm=1, trees=5), dict(checks=64)).knnMatch(d1, d2, k=2)
+    good = [m for m, n in (p for p in pairs if len(p) == 2) if m.distance < 0.75 * n.distance]
+    assert len(good) >= 25
+    src = np.float32([k1[m.queryIdx].pt for m in good])
+    dst = np.float32([k2[m.trainIdx].pt for m in good])
+    H, inl = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, 2.0)
+    assert H is not None and inl.sum() >= 20
+    h_px, w_px = tex.shape[:2]
+    quad = cv2.perspectiveTransform(np.float32([[-0.5, -0.5], [w_px - 0.5, -0.5], [w_px - 0.5, h_px - 0.5], [-0.5, h_px - 0.5]])[None], H)[0]
+    w, h = sim.object_face_size("book")
+    corners = np.array([[-w / 2, h / 2, 0], [w / 2, h / 2, 0], [w / 2, -h / 2, 0], [-w / 2, -h / 2, 0]])
+    pc = lie.transform_points(lie.inverse(sim.T_world_cam("scene")) @ sim.T_world_obj("book"), corners)
+    uv = (sim.intrinsics("scene").K @ pc.T).T
+    uv = uv[:, :2] / uv[:, 2:]
+    assert np.linalg.norm(quad - uv, axis=1).max() < 1.5
+    # and the depth under the cover centre is the cover's distance
+    c = lie.transform_points(lie.inverse(sim.T_world_cam("scene")) @ sim.T_world_obj("book"), np.zeros(3))
+    u, v = np.round((sim.intrinsics("scene").K @ c)[:2] / c[2]).astype(int)
+    assert depth[v, u] == pytest.approx(c[2], abs=3e-3)
+
+
+def test_overview_picture(sim):
+    img = sim.render_view(320, 240)
+    assert img.shape == (240, 320, 3) and img.std() > 10
+    with pytest.raises(InputError, match="offscreen"):
+        sim.render_view(4000, 3000)

@@ -128,25 +128,26 @@ def measure(scenario=None, camera: str = "scene", frames: int = 30, steps: int =
     say(f"demo budget: 1 simulated second, 500 Hz control, {fps:g} frames/s")
     ctrl_dt = 0.002
     n_ctrl = int(round(1.0 / ctrl_dt))
-    every = max(1, int(round(1.0 / (fps * ctrl_dt))))
 
     def demo_second():
         sim.reset()
         t_phys = t_rend = 0.0
+        frames_done = 0
         for i in range(n_ctrl):
             a = time.perf_counter()
             sim.step(q, duration_s=ctrl_dt)
             b = time.perf_counter()
             t_phys += b - a
-            if i % every == 0:
+            if i * ctrl_dt >= frames_done / fps - 1e-9:  # frames at t = 0, 1/fps, 2/fps, … < 1 s
                 sim.render(camera)
+                frames_done += 1
                 t_rend += time.perf_counter() - b
-        return t_phys, t_rend
+        return t_phys, t_rend, frames_done
 
     runs = [demo_second() for _ in range(repeats)]
     t_phys = statistics.median(x[0] for x in runs)
     t_rend = statistics.median(x[1] for x in runs)
-    n_frames = len(range(0, n_ctrl, every))
+    n_frames = runs[0][2]
     out["demo_budget"] = {
         "frames_per_sim_s": n_frames,
         "wall_s_per_sim_s": t_phys + t_rend,

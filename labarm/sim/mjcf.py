@@ -77,6 +77,7 @@ _ENV = 'contype="1" conaffinity="3"'
 _ROBOT = 'contype="2" conaffinity="1"'
 _VIS = 'contype="0" conaffinity="0"'
 FACE_SKIN_M = 0.0008  # thickness of the textured skin on an object's face
+OVERVIEW_MAX = (1280, 960)  # largest free-camera picture (offscreen buffer size)
 
 
 def _f(x) -> str:
@@ -373,8 +374,8 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
     tree = "".join(tree_open) + "".join(flange) + "</body>" + "</body>" * (n + 1)
     world.append(tree)
 
-    max_w = max([c.width for c in sc.cameras] + [640])
-    max_h = max([c.height for c in sc.cameras] + [480])
+    max_w = max([c.width for c in sc.cameras] + [OVERVIEW_MAX[0]])
+    max_h = max([c.height for c in sc.cameras] + [OVERVIEW_MAX[1]])
     znear_m = min([c.depth_min_m for c in sc.cameras] + [0.05]) * 0.5
     extent = 3.0
     xml = f"""<mujoco model={quoteattr('labarm_' + sc.name)}>

@@ -440,7 +440,11 @@ class LabSim:
         return self.render(camera)
 
     def render_view(self, width: int = 640, height: int = 480, lookat=(0.45, 0.0, 0.9), distance: float = 2.6, azimuth: float = 45.0, elevation: float = -20.0) -> np.ndarray:
-        """An overview picture from a free camera (for reports and videos)."""
+        """An overview picture (H, W, 3) uint8 from a free camera (for reports and videos);
+        angles in degrees, MuJoCo's convention (azimuth about z, elevation < 0 looks down)."""
+        mw, mh = int(self.model.vis.global_.offwidth), int(self.model.vis.global_.offheight)
+        if not (0 < width <= mw and 0 < height <= mh):
+            raise InputError(f"width, height: expected 1…{mw} × 1…{mh} px (the offscreen buffer), got {width} × {height}")
         r = self._renderer(width, height)
         cam = mujoco.MjvCamera()
         cam.lookat[:] = lookat
