@@ -477,3 +477,24 @@ def test_overview_picture(sim):
     assert img.shape == (240, 320, 3) and img.std() > 10
     with pytest.raises(InputError, match="offscreen"):
         sim.render_view(4000, 3000)
+
+
+def test_hand_e_lifts_the_reagent_bottle():
+    """From above across the 45 mm diameter at the cap end; lifted 10 cm."""
+    s = LabSim(default_scenario().replace(cameras=()))
+    r = s.robot
+    T_base_obj = lie.inverse(s.T_world_base) @ s.T_world_obj("reagent_bottle")
+    top = T_base_obj[:3, 3] - 0.0225 * T_base_obj[:3, 2] + 0.06 * T_base_obj[:3, 1]  # axis at the top face
+    R = np.column_stack([[-1, 0, 0], [0, 1, 0], [0, 0, -1]])
+    q_pre = _ik(r, lie.make_transform(R, top + [0, 0, 0.10]), np.radians([0, 60, 0, -50, 0, 70, 0]))
+    q_grasp = _ik_chain(r, R, [top + [0, 0, z] for z in np.linspace(0.10, -0.02, 12)[1:]], q_pre)
+    q_lift = _ik_chain(r, R, [top + [0, 0, z] for z in np.linspace(-0.02, 0.08, 8)[1:]], q_grasp)
+    s.reset(q_pre, gripper_width_m=HAND_E_STROKE_M)
+    z0 = s.T_world_obj("reagent_bottle")[2, 3]
+    _min_jerk(s, q_pre, q_grasp, 1.5, HAND_E_STROKE_M)
+    assert s.robot_contacts() == []
+    s.step(q_grasp, gripper_width_m=0.0, duration_s=0.6)
+    assert s.gripper_width_m == pytest.approx(0.045, abs=1.5e-3)
+    _min_jerk(s, q_grasp, q_lift, 1.5)
+    s.step(q_lift, duration_s=1.0)
+    assert s.T_world_obj("reagent_bottle")[2, 3] - z0 == pytest.approx(0.10, abs=4e-3)
