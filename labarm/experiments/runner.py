@@ -291,6 +291,9 @@ def run_demo(
         say("setup", f"building the MuJoCo world of scenario {scn.name!r}")
         sim = LabSim(scn)
         sim.reset()
+        user_motion = obj.motion  # a scenario's own scripted motion runs during tracking only
+        if user_motion is not None:
+            sim.set_motion(cfg.target, None)  # the scene's hand holds the object still until then
         model = sim.robot
         truth = _Truth(sim, cfg.target, log, phase)
 
@@ -402,21 +405,38 @@ def run_demo(
             src = video.wrap(src, mount, model, robot)
         t_motion0 = t_track0 + cfg.settle_s
         T_world_obj_start = np.array(sim.T_world_obj(cfg.target), float)
-        if cfg.motion_axis is not None and cfg.travel_m > 0:
-            # LabSim calls a motion with the time since set_motion (now = t_track0)
-            motion, t_end_rel = book_motion(T_world_obj_start, cfg.settle_s, cfg.motion_axis, cfg.speed_m_s, cfg.travel_m)
-            sim.set_motion(cfg.target, motion)
-            t_motion_end = t_track0 + t_end_rel
+        stop = None
+        if user_motion is not None:
+            # the scenario's motion (offsets from here, from now), stopped settle_s before the end
+            track_s = (12.0 + 2 * cfg.settle_s) if cfg.track_s is None else float(cfg.track_s)
+            t_motion0 = t_track0
+            t_motion_end = t_track0 + max(track_s - cfg.settle_s, 0.0)
+            sim.set_motion(cfg.target, user_motion)
+            motion_on = [True]
+
+            def stop(t_s: float, state: str) -> bool:
+                if motion_on[0] and t_s >= t_motion_end:
+                    sim.set_motion(cfg.target, None)  # the hand stops and holds the object
+                    motion_on[0] = False
+                return False
         else:
-            motion, t_motion_end = None, t_motion0
-        track_s = (t_motion_end - t_track0) + cfg.settle_s if cfg.track_s is None else float(cfg.track_s)
-        log({"kind": "phase", "phase": "track", "event": "start", "t": t_track0, "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "speed_m_s": cfg.speed_m_s, "travel_m": cfg.travel_m})
-        say("track", f"wrist camera PBVS for {track_s:.1f} s of simulated time; the {cfg.target} moves at {cfg.speed_m_s * 100:.0f} cm/s")
+            if cfg.motion_axis is not None and cfg.travel_m > 0:
+                # LabSim calls a motion with the time since set_motion (now = t_track0)
+                motion, t_end_rel = book_motion(T_world_obj_start, cfg.settle_s, cfg.motion_axis, cfg.speed_m_s, cfg.travel_m)
+                sim.set_motion(cfg.target, motion)
+                t_motion_end = t_track0 + t_end_rel
+            else:
+                t_motion_end = t_motion0
+            track_s = (t_motion_end - t_track0) + cfg.settle_s if cfg.track_s is None else float(cfg.track_s)
+        log({"kind": "phase", "phase": "track", "event": "start", "t": t_track0, "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "speed_m_s": cfg.speed_m_s if user_motion is None else None,
+             "travel_m": cfg.travel_m if user_motion is None else None, "motion": "scenario: " + type(user_motion).__name__ if user_motion is not None else "book_motion"})
+        how = f"the scenario's {type(user_motion).__name__} motion" if user_motion is not None else f"the {cfg.target} moves at {cfg.speed_m_s * 100:.0f} cm/s"
+        say("track", f"wrist camera PBVS for {track_s:.1f} s of simulated time; {how}")
         filt = TargetFilter()
         wd = Watchdog(cfg.watchdog)
         servo = PBVSServo(model, T_obj_tcp, cfg.servo)
         loop_cfg = LoopConfig(control_dt_s=cfg.control_dt_s, camera_period_s=1.0 / cfg.camera_fps)
-        lr = run_servo(robot, cam, mount, src, servo, track_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=q_goal, recorder=log, phase="track",
+        lr = run_servo(robot, cam, mount, src, servo, track_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=q_goal, recorder=log, phase="track", stop=stop,
                        progress=lambda p, t, i: say("track", f"t = {t:4.1f}/{track_s:.1f} s  {i['state']:9s} frames {i['frames']}, poses {i['accepted']}"))
         rec = {"status": lr.status, "reason": lr.reason, "frames": lr.n_frames, "dropped": lr.n_dropped, "found": lr.n_found, "accepted": lr.n_accepted, "errors": list(lr.errors), "transitions": [list(x) for x in lr.transitions],
                "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "wall_s": lr.wall_s}
