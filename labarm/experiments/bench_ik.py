@@ -249,7 +249,7 @@ def _smoothness(trace_q: np.ndarray, max_step: float):
     return float(np.abs(dq).max()), ratio, rev
 
 
-def singular_suite(robot, methods, k: int, rng: np.random.Generator, budget_s: float) -> list[dict]:
+def singular_suite(robot, methods, k: int, rng: np.random.Generator, budget_s: float, clock: str = "wall") -> list[dict]:
     """Targets next to each singularity class, seeds = the answer + N(0, 0.3 rad) clipped: the
     local behaviour near the singular set. Smoothness over the first attempt of every solve
     (see :func:`_smoothness`) and the share of iterations where |e| increased (oscillation)."""
@@ -265,7 +265,7 @@ def singular_suite(robot, methods, k: int, rng: np.random.Generator, budget_s: f
             sols, its, times, dmax, ratio, rev, inc, rs = [], [], [], [], [], [], [], []
             for i in range(k):
                 t0 = time.perf_counter()
-                res = ik.solve(robot, T[i], q0=seeds[i], method=method, trace=True, time_budget_s=budget_s)
+                res = ik.solve(robot, T[i], q0=seeds[i], method=method, trace=True, time_budget_s=budget_s, budget_clock=clock)
                 times.append(time.perf_counter() - t0)
                 sols.append(res.q)
                 its.append(res.iterations)
@@ -336,7 +336,7 @@ def run_benchmark(n: int = 1000, methods=ik.METHODS, seed_mode: str = "mid", see
             "batch_solves_per_s": dls.get("batch_solves_per_s"), "batch_goal": 5000,
         }
     if singular > 0:
-        out["near_singular"] = singular_suite(robot, [m for m in methods], singular, np.random.default_rng(seed + 1), time_budget_s)
+        out["near_singular"] = singular_suite(robot, [m for m in methods], singular, np.random.default_rng(seed + 1), time_budget_s, budget_clock)
     return out
 
 
