@@ -207,8 +207,10 @@ def test_camera_poses(sim, rng):
         sim.reset(q)
         np.testing.assert_allclose(sim.T_world_cam("wrist"), sim.T_world_flange() @ sim.T_flange_cam("wrist"), atol=1e-9)
     sim.reset()
-    # the wrist camera looks along the TCP z axis
-    np.testing.assert_allclose(sim.T_world_cam("wrist")[:3, 2], sim.T_world_tcp()[:3, 2], atol=1e-9)
+    # the wrist camera looks along the TCP z axis, toed in 10° toward it
+    z_cam, T_tcp = sim.T_world_cam("wrist")[:3, 2], sim.T_world_tcp()
+    assert math.degrees(math.acos(z_cam @ T_tcp[:3, 2])) == pytest.approx(10.0, abs=1e-6)
+    assert z_cam @ T_tcp[:3, 0] < 0  # tilted toward the TCP axis (the camera sits at +x)
     with pytest.raises(InputError, match="mounted on the world"):
         sim.T_flange_cam("scene")
     with pytest.raises(InputError, match=r"cameras: \['scene', 'wrist'\]"):
@@ -233,8 +235,21 @@ def test_wrist_camera_sees_cover_not_fingers(sim):
     c = lie.transform_points(lie.inverse(sim.T_world_cam("wrist")) @ sim.T_world_obj("book"), np.zeros(3))
     u, v = ((sim.intrinsics("wrist").K @ c)[:2] / c[2]).round().astype(int)
     assert depth[v, u] == pytest.approx(c[2], abs=2e-3)
-    # no finger in view: every pixel closer than the cover lies on nothing but the cover's depth
-    assert np.count_nonzero((depth > 0) & (depth < 0.1)) == 0
+    # no part of the robot in view: rays through a grid of pixels hit no robot geom first
+    K_inv = np.linalg.inv(sim.intrinsics("wrist").K)
+    T = sim.T_world_cam("wrist")
+    hits = set()
+    gid = np.zeros(1, np.int32)
+    for width in (HAND_E_STROKE_M, 0.0):  # fingers open and closed
+        sim.step(q, gripper_width_m=width, duration_s=0.5)
+        T = sim.T_world_cam("wrist")
+        for u in range(0, 640, 10):
+            for v in range(0, 480, 10):
+                d = T[:3, :3] @ (K_inv @ [u, v, 1.0])
+                if mujoco.mj_ray(sim.model, sim.data, T[:3, 3], d / np.linalg.norm(d), None, 1, -1, gid) >= 0:
+                    hits.add(mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, int(gid[0])) or "")
+    assert hits and not [h for h in hits if h.startswith("robot_") or h.startswith("hand_e")], hits
+    assert "obj_book_face" in hits
     sim.reset()
 
 
