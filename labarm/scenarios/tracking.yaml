@@ -24,7 +24,7 @@ objects:
     motion: {type: circular, radius_m: 0.04, period_s: 12.0, axis: [1.0, 0.0, 0.0]}
 cameras:
   - {name: scene, mount: world, xyz: [0.15, -0.40, 1.30], look_at: [0.78, 0.0, 0.93], fx: 615.0, fy: 615.0}
-  - {name: wrist, mount: flange, xyz: [0.07, 0.0, 0.115], rpy_deg: [0.0, -10.0, 0.0], fx: 380.0, fy: 380.0, depth_min_m: 0.07, depth_max_m: 4.0, body_size: [0.04, 0.03, 0.02]}
+  - {name: wrist, mount: flange, xyz: [0.07, 0.0, 0.115], rpy_deg: [0.0, -10.0, 0.0], fx: 340.0, fy: 340.0, depth_min_m: 0.07, depth_max_m: 4.0, body_size: [0.04, 0.03, 0.02]}
 lights:
   - {name: sun, directional: true, dir: [0.3, 0.2, -1.0], diffuse: [0.55, 0.55, 0.55], ambient: [0.25, 0.25, 0.25]}
   - {name: ceiling, pos: [0.6, 0.0, 2.6], dir: [0.0, 0.0, -1.0], diffuse: [0.45, 0.45, 0.45]}
