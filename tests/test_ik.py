@@ -58,7 +58,7 @@ def test_solution_checked_with_pinocchio(iiwa, targets):
     T_l7_flange[2, 3] = 0.045
     _, T = targets
     for Tt in T[:20]:
-        res = ik.solve(iiwa, Tt)
+        res = ik.solve(iiwa, Tt, time_budget_s=math.inf)
         assert res.success
         pin.framesForwardKinematics(m, d, res.q)
         Tp = d.oMf[fid].homogeneous @ T_l7_flange
@@ -172,7 +172,7 @@ def test_batch_matches_single(iiwa, targets):
     b2 = ik.solve_batch(iiwa, T, q0=Q)
     assert np.all(b2.iterations == 0) and np.all(b2.success)
     # one seed for all
-    b3 = ik.solve_batch(iiwa, T[:5], q0=np.zeros(7))
+    b3 = ik.solve_batch(iiwa, T[:5], q0=np.zeros(7), time_budget_s=math.inf)
     assert b3.success.all()
     assert len(ik.solve_batch(iiwa, T[:0])) == 0
 

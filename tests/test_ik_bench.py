@@ -11,7 +11,9 @@ from labarm.experiments import bench_ik, cli
 
 
 def test_bench_json_short_run(capsys):
-    rc = cli.main(["bench", "ik", "--n", "12", "--methods", "dls,pinv", "--clik-n", "2", "--json"])
+    # a generous CPU-time budget: a loaded CI machine must not turn this into a timing test
+    rc = cli.main(["bench", "ik", "--n", "12", "--methods", "dls,pinv", "--clik-n", "2", "--json",
+                   "--time-budget-ms", "1000", "--budget-clock", "cpu"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)  # nothing but JSON on stdout (KDL's warning silenced)
     rows = {r["solver"]: r for r in out["results"]}
