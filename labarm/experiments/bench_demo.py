@@ -2,8 +2,10 @@
 
     labarm bench demo [--seeds 3] [--out DIR] [--quick] [--video] [--json]
 
-Each seed is a full run (its own folder DIR/seed-K with log, metrics and report); the
-planner's random seed changes and so do the RRT* path and everything after it. Printed:
+Each seed is a full run (its own folder DIR/seed-K with log, metrics and report). Seed 0 is
+the default scene; every other seed moves the book on the bench (uniform ±3 cm along the
+bench edge and ±2 cm in depth, standing turned by ±10° about the vertical) and seeds the
+planner, so the RRT* path, the stand-off posture and everything after them change. Printed:
 every goal per seed, the median, and how many seeds pass.
 """
 
@@ -27,6 +29,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the per-seed goals as JSON on stdout")
 
 
+def perturbed_scenario(seed: int, target: str = "book"):
+    """The default scenario with the target moved/turned as described above (seed 0: unchanged)."""
+    import numpy as np
+
+    from labarm import lie
+    from labarm.scenario import Pose, default_scenario
+
+    scn = default_scenario()
+    if seed == 0:
+        return scn
+    rng = np.random.default_rng(10_000 + seed)
+    obj = scn.object(target)
+    T = obj.pose.matrix.copy()
+    yaw = rng.uniform(-np.radians(10), np.radians(10))
+    T[:3, :3] = lie.rot_z(yaw) @ T[:3, :3]
+    T[:3, 3] += [rng.uniform(-0.02, 0.02), rng.uniform(-0.03, 0.03), 0.0]
+    return scn.with_object(target, pose=Pose.from_matrix(T))
+
+
 def run(args: argparse.Namespace) -> int:
     from labarm.errors import InputError
     from labarm.experiments.report import GOALS, write_report
@@ -45,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         def say(phase, msg, seed=seed):
             print(f"[{time.perf_counter() - t0:6.1f} s] seed {seed} {phase:9s} {msg}", file=sys.stderr, flush=True)
 
-        res = run_demo(None, out, DemoConfig(**kw), progress=say)
+        res = run_demo(perturbed_scenario(seed), out, DemoConfig(**kw), progress=say)
         m = write_report(out, video=args.video)
         per_seed.append({"seed": seed, "status": res.status, "reason": res.reason, "goals": m["goals"], "wall_s": res.wall_s})
     if args.json:
