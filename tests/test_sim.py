@@ -390,8 +390,12 @@ def test_bad_inputs(sim):
         sim.step(np.full(7, np.nan))
     with pytest.raises(InputError, match="duration_s"):
         sim.step(duration_s=-1.0)
+    q_ref = sim.q_ref
     with pytest.raises(InputError, match="gripper_width_m"):
-        sim.step(gripper_width_m=float("inf"))
+        sim.step(sim.q + 0.1, gripper_width_m=float("inf"))
+    with pytest.raises(InputError, match="gripper_width_m"):
+        sim.step(gripper_width_m="wide")
+    np.testing.assert_array_equal(sim.q_ref, q_ref)  # a rejected command changes nothing
     with pytest.raises(InputError, match="scenario"):
         LabSim(scenario=42)
     with pytest.raises(InputError, match="robot"):

@@ -195,27 +195,35 @@ class LabSim:
         k = max(1, int(round(dur / self.physics_dt_s)))
         dur = k * self.physics_dt_s
         r = self.robot
+        # validate everything before touching the state
         if q_cmd is not None:
             q_cmd = check_q("q_cmd", q_cmd, n)
             if q_cmd.shape != (n,):
                 raise InputError(f"q_cmd: expected shape ({n},), got {q_cmd.shape}")
-            dq = np.clip(q_cmd - self._q_ref, -r.qd_max * dur, r.qd_max * dur)
-            self._q_ref = np.clip(self._q_ref + dq, r.q_lower, r.q_upper)
         if qd_cmd is not None:
             qd_cmd = check_q("qd_cmd", qd_cmd, n)
             if qd_cmd.shape != (n,):
                 raise InputError(f"qd_cmd: expected shape ({n},), got {qd_cmd.shape}")
+        width = None
+        if gripper_width_m is not None:
+            try:
+                width = float(gripper_width_m)
+            except (TypeError, ValueError):
+                width = math.nan
+            if not math.isfinite(width):
+                raise InputError(f"gripper_width_m: expected a finite width in m (0 … {r.tool_stroke_m}), got {gripper_width_m!r}")
+        if q_cmd is not None:
+            dq = np.clip(q_cmd - self._q_ref, -r.qd_max * dur, r.qd_max * dur)
+            self._q_ref = np.clip(self._q_ref + dq, r.q_lower, r.q_upper)
+        if qd_cmd is not None:
             self._qd_ref = np.clip(qd_cmd, -r.qd_max, r.qd_max)
         else:
             self._qd_ref = np.zeros(n)
         d = self.data
         d.ctrl[self._act_pos] = self._q_ref
         d.ctrl[self._act_vel] = self._qd_ref
-        if gripper_width_m is not None:
-            w = float(gripper_width_m)
-            if not math.isfinite(w):
-                raise InputError(f"gripper_width_m: expected a finite width in m, got {gripper_width_m}")
-            self._width_ref = float(np.clip(w, 0.0, r.tool_stroke_m))
+        if width is not None:
+            self._width_ref = float(np.clip(width, 0.0, r.tool_stroke_m))
         m = self.model
         if self._has_gripper:
             target = self._width_ref / 2
