@@ -21,7 +21,7 @@ import numpy as np
 
 from labarm import lie
 from labarm.robot import RobotModel
-from labarm.robots.hand_e import HAND_E_BODY_Z_M, HAND_E_MASS_KG, HAND_E_STROKE_M, HAND_E_TCP_Z_M
+from labarm.robots.hand_e import HAND_E_BODY_Z_M, HAND_E_MASS_KG, HAND_E_STROKE_M
 from labarm.scenario import CameraSpec, Scenario, SceneObject
 
 __all__ = ["SceneXML", "build_scene_xml", "IIWA14_INERTIALS", "IIWA14_TORQUE_LIMITS_NM", "ServoGains", "IIWA14_GAINS"]
@@ -198,7 +198,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
     if gains is None:
         if is_iiwa:
             gains = IIWA14_GAINS
-        else:  # generic arm: moderate gains scaled by nothing we know — users pass their own
+        else:  # another arm: no published data here; moderate defaults, pass ServoGains to tune
             gains = ServoGains((1000.0,) * n, (60.0,) * n, (200.0,) * n, (0.2,) * n, (0.3,) * n)
     assets: dict[str, bytes] = {}
     textures: dict[str, np.ndarray] = {}

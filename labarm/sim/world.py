@@ -9,10 +9,9 @@ limit. Ground truth (object, camera, flange, TCP poses; contacts) is read from M
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
