@@ -29,3 +29,15 @@ def test_bench_sim_table_and_bad_args(capsys):
     assert "--frames" in capsys.readouterr().err
     assert main(["bench", "sim", "--camera", "ceiling", "--frames", "1", "--steps", "5", "--repeats", "1"]) == 2
     assert "ceiling" in capsys.readouterr().err
+
+
+def test_world_picture(tmp_path):
+    import cv2
+
+    from labarm.experiments.bench_sim import write_picture
+
+    p = tmp_path / "world.png"
+    write_picture(p)
+    img = cv2.imread(str(p))
+    assert img.shape == (960, 1280, 3)
+    assert img[480:, :640].std() > 20  # the depth tile is not blank

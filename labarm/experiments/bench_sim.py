@@ -21,6 +21,8 @@ import statistics
 import sys
 import time
 
+import numpy as np
+
 
 
 def add_arguments(p) -> None:
@@ -30,7 +32,33 @@ def add_arguments(p) -> None:
     p.add_argument("--repeats", type=int, default=3, help="repeats; medians are reported (default 3)")
     p.add_argument("--fps", type=float, default=15.0, help="camera rate of the demo-budget run (default 15)")
     p.add_argument("--scenario", default=None, help="scenario file (default: the shipped scene)")
+    p.add_argument("--picture", default=None, metavar="PNG", help="also write a picture of the world (overview, scene RGB + depth, wrist RGB) to this file")
     p.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
+
+
+def write_picture(path, scenario=None) -> None:
+    """A 2×2 picture of the world at its home posture: overview, scene camera RGB and depth
+    (0.3–2.5 m, turbo colour map, black = no return), wrist camera RGB; 1280×960 PNG."""
+    import cv2
+
+    from labarm.sim import LabSim
+
+    with LabSim(scenario) as sim:
+        sim.reset()
+        over = sim.render_view(640, 480)
+        rgb, depth = sim.render("scene")
+        wrist, _ = sim.render("wrist", depth=False)
+    d8 = np.clip((depth - 0.3) / (2.5 - 0.3) * 255, 0, 255).astype(np.uint8)
+    dcol = cv2.applyColorMap(d8, cv2.COLORMAP_TURBO)[:, :, ::-1].copy()
+    dcol[depth == 0] = 0
+    tiles = [cv2.resize(t, (640, 480), interpolation=cv2.INTER_AREA) for t in (over, rgb, dcol, wrist)]
+    for t, label in zip(tiles, ("overview", "scene camera RGB", "scene camera depth 0.3-2.5 m", "wrist camera RGB (home)")):
+        cv2.putText(t, label, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
+    img = np.vstack([np.hstack(tiles[:2]), np.hstack(tiles[2:])])
+    if not cv2.imwrite(str(path), img[:, :, ::-1]):
+        from labarm.errors import InputError
+
+        raise InputError(f"--picture: cannot write {str(path)!r}")
 
 
 def _say(msg: str) -> None:
@@ -190,6 +218,10 @@ def run(args) -> int:
     if not args.fps > 0:
         raise InputError(f"--fps: expected a positive rate, got {args.fps}")
     res = measure(args.scenario, args.camera, args.frames, args.steps, args.repeats, args.fps, progress=_say)
+    if args.picture:
+        _say(f"writing the picture {args.picture}")
+        write_picture(args.picture, args.scenario)
+        res["picture"] = str(args.picture)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
