@@ -64,19 +64,21 @@ def fk_point(q, v, w, M, T, J):  # pragma: no cover - compiled
 
     v, w: (n, 3) linear and angular parts of the space screw axes; M (4, 4) home pose."""
     n = q.shape[0]
-    R = np.eye(3)
-    Rn = np.empty((3, 3))
-    p = np.zeros(3)
+    # T[:3, :3] accumulates R = Π e^[S_i]θ_i and T[:3, 3] the translation p (no allocation)
+    for a in range(3):
+        for b in range(4):
+            T[a, b] = 1.0 if a == b else 0.0
     for i in range(n):
         wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
         vx, vy, vz = v[i, 0], v[i, 1], v[i, 2]
         # space Jacobian column Ad(P_{i-1}) S_i
-        ox = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
-        oy = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
-        oz = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz
-        J[0, i] = R[0, 0] * vx + R[0, 1] * vy + R[0, 2] * vz + p[1] * oz - p[2] * oy
-        J[1, i] = R[1, 0] * vx + R[1, 1] * vy + R[1, 2] * vz + p[2] * ox - p[0] * oz
-        J[2, i] = R[2, 0] * vx + R[2, 1] * vy + R[2, 2] * vz + p[0] * oy - p[1] * ox
+        ox = T[0, 0] * wx + T[0, 1] * wy + T[0, 2] * wz
+        oy = T[1, 0] * wx + T[1, 1] * wy + T[1, 2] * wz
+        oz = T[2, 0] * wx + T[2, 1] * wy + T[2, 2] * wz
+        p0, p1, p2 = T[0, 3], T[1, 3], T[2, 3]
+        J[0, i] = T[0, 0] * vx + T[0, 1] * vy + T[0, 2] * vz + p1 * oz - p2 * oy
+        J[1, i] = T[1, 0] * vx + T[1, 1] * vy + T[1, 2] * vz + p2 * ox - p0 * oz
+        J[2, i] = T[2, 0] * vx + T[2, 1] * vy + T[2, 2] * vz + p0 * oy - p1 * ox
         J[3, i] = ox
         J[4, i] = oy
         J[5, i] = oz
@@ -103,18 +105,15 @@ def fk_point(q, v, w, M, T, J):  # pragma: no cover - compiled
         e12 = -s * wx + c1 * wy * wz
         e21 = s * wx + c1 * wy * wz
         for a in range(3):
-            r0, r1, r2 = R[a, 0], R[a, 1], R[a, 2]
-            p[a] += r0 * t0 + r1 * t1 + r2 * t2
-            Rn[a, 0] = r0 * e00 + r1 * e10 + r2 * e20
-            Rn[a, 1] = r0 * e01 + r1 * e11 + r2 * e21
-            Rn[a, 2] = r0 * e02 + r1 * e12 + r2 * e22
-        for a in range(3):
-            for b in range(3):
-                R[a, b] = Rn[a, b]
+            r0, r1, r2 = T[a, 0], T[a, 1], T[a, 2]
+            T[a, 3] += r0 * t0 + r1 * t1 + r2 * t2
+            T[a, 0] = r0 * e00 + r1 * e10 + r2 * e20
+            T[a, 1] = r0 * e01 + r1 * e11 + r2 * e21
+            T[a, 2] = r0 * e02 + r1 * e12 + r2 * e22
     for a in range(3):
+        r0, r1, r2, pa = T[a, 0], T[a, 1], T[a, 2], T[a, 3]
         for b in range(4):
-            acc = R[a, 0] * M[0, b] + R[a, 1] * M[1, b] + R[a, 2] * M[2, b]
-            T[a, b] = acc + (p[a] if b == 3 else 0.0)
+            T[a, b] = r0 * M[0, b] + r1 * M[1, b] + r2 * M[2, b] + (pa if b == 3 else 0.0)
     T[3, 0] = 0.0
     T[3, 1] = 0.0
     T[3, 2] = 0.0
@@ -188,32 +187,46 @@ def pose_error(T, Tt, e):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _chol_solve(A, b, x):  # pragma: no cover - compiled
-    """x ← A⁻¹ b for a symmetric positive definite A (m, m); False if A is not SPD."""
+def _chol_factor(A):  # pragma: no cover - compiled
+    """In place: the lower triangle of A (m, m) ← its Cholesky factor L; False if A is not SPD."""
     m = A.shape[0]
-    L = np.zeros((m, m))
     for i in range(m):
         for j in range(i + 1):
             s = A[i, j]
             for k in range(j):
-                s -= L[i, k] * L[j, k]
+                s -= A[i, k] * A[j, k]
             if i == j:
                 if s <= 1e-300:
                     return False
-                L[i, i] = math.sqrt(s)
+                A[i, i] = math.sqrt(s)
             else:
-                L[i, j] = s / L[j, j]
-    y = np.empty(m)
+                A[i, j] = s / A[j, j]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _chol_subst(L, b, x):  # pragma: no cover - compiled
+    """x ← (L Lᵀ)⁻¹ b from the factor in the lower triangle of L (x may not alias b)."""
+    m = L.shape[0]
     for i in range(m):
         s = b[i]
         for k in range(i):
-            s -= L[i, k] * y[k]
-        y[i] = s / L[i, i]
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
     for i in range(m - 1, -1, -1):
-        s = y[i]
+        s = x[i]
         for k in range(i + 1, m):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _chol_solve(A, b, x):  # pragma: no cover - compiled
+    """x ← A⁻¹ b for a symmetric positive definite A (m, m), overwriting A with its factor;
+    False if A is not SPD."""
+    if not _chol_factor(A):
+        return False
+    _chol_subst(A, b, x)
     return True
 
 
@@ -439,16 +452,17 @@ def null_project(J, z, out):  # pragma: no cover - compiled
     y = np.empty(m)
     for j in range(n):
         out[j] = z[j]
+    if not _chol_factor(A):
+        for j in range(n):
+            out[j] = 0.0
+        return
     for _ in range(2):
         for r in range(m):
             s = 0.0
             for j in range(n):
                 s += J[r, j] * out[j]
             Jz[r] = s
-        if not _chol_solve(A, Jz, y):
-            for j in range(n):
-                out[j] = 0.0
-            return
+        _chol_subst(A, Jz, y)
         for j in range(n):
             s = 0.0
             for r in range(m):
