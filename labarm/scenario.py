@@ -381,7 +381,11 @@ class Obstacle:
 @dataclass(frozen=True)
 class CameraSpec:
     """A pinhole RGB-D camera. ``pose`` is T_world_cam (mount "world") or T_flange_cam
-    (mount "flange"), OpenCV optical frame. Depth is valid in [depth_min_m, depth_max_m]."""
+    (mount "flange"), OpenCV optical frame. Depth is valid in [depth_min_m, depth_max_m].
+
+    Optional depth realism (off by default): Gaussian noise of std ``depth_noise_k · z²``
+    (m; stereo depth error grows with z², e.g. k = 0.002 → 2 mm at 1 m), then quantisation
+    to ``depth_unit_m`` (a RealSense's 1 mm z16 unit is 0.001; 0 keeps float depth)."""
 
     name: str
     mount: str
@@ -395,6 +399,8 @@ class CameraSpec:
     depth_min_m: float = 0.1
     depth_max_m: float = 10.0
     body_size: tuple[float, float, float] = (0.09, 0.025, 0.025)
+    depth_noise_k: float = 0.0
+    depth_unit_m: float = 0.0
 
     @property
     def K(self) -> np.ndarray:
@@ -804,6 +810,8 @@ def _camera(s: _Section, names: set[str]) -> CameraSpec:
         depth_min_m=s.number("depth_min_m", default=0.1, positive=True),
         depth_max_m=s.number("depth_max_m", default=10.0, positive=True),
         body_size=s.vector("body_size", 3, default=(0.09, 0.025, 0.025), positive=True),
+        depth_noise_k=s.number("depth_noise_k", default=0.0, nonneg=True),
+        depth_unit_m=s.number("depth_unit_m", default=0.0, nonneg=True),
     )
     s.done()
     if c.depth_max_m <= c.depth_min_m:

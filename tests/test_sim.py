@@ -3,6 +3,7 @@ projection/warping, and physics checks (grasp, tracking, carried and released ob
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -129,6 +130,23 @@ def test_depth_matches_ray_casting_in_default_scene(sim, rng):
     errs = np.abs(errs)
     assert len(errs) > 250
     assert np.median(errs) < 1e-4 and np.percentile(errs, 95) < 2e-3  # edge pixels may straddle
+
+
+def test_depth_noise_and_quantisation():
+    """σ = k z² noise (here k = 0.004 → 4.9 mm at 1.1 m) and 1 mm z16-style quantisation."""
+    cam = CameraSpec("c", "world", Pose(), 160, 120, 150.0, 150.0, 79.5, 59.5, 0.1, 10.0, depth_noise_k=0.004, depth_unit_m=0.001)
+    sc = _wall_scene(1.1, cam)
+    s = LabSim(sc.replace(cameras=(dataclasses.replace(sc.cameras[0], depth_noise_k=0.004, depth_unit_m=0.001),)), robot=iiwa14(), rng=np.random.default_rng(7))
+    _, d1 = s.render("c")
+    _, d2 = s.render("c")
+    assert np.std(d1 - 1.1) == pytest.approx(0.004 * 1.1**2, rel=0.05)
+    assert abs(np.mean(d1) - 1.1) < 3e-4
+    np.testing.assert_allclose(d1 / 0.001, np.round(d1 / 0.001), atol=1e-3)  # multiples of 1 mm
+    assert np.abs(d1 - d2).max() > 0  # fresh noise every frame
+    s2 = LabSim(s.scenario, robot=iiwa14(), rng=np.random.default_rng(7))
+    np.testing.assert_array_equal(s2.render("c")[1], d1)  # same Generator seed, same frame
+    with pytest.raises(InputError, match="rng"):
+        LabSim(s.scenario, robot=iiwa14(), rng=7)
 
 
 def test_depth_invalid_outside_range():

@@ -55,9 +55,11 @@ class LabSim:
             simulated kinematics.
         gains: servo gains (default: iiwa-like, see :data:`labarm.sim.mjcf.IIWA14_GAINS`).
         control_dt_s: default duration of one :meth:`step` (default: the physics step).
+        rng: numpy Generator for the cameras' optional depth noise (default: seeded with 0,
+            so runs repeat).
     """
 
-    def __init__(self, scenario: Scenario | str | Path | None = None, robot: RobotModel | None = None, gains: ServoGains | None = None, control_dt_s: float | None = None):
+    def __init__(self, scenario: Scenario | str | Path | None = None, robot: RobotModel | None = None, gains: ServoGains | None = None, control_dt_s: float | None = None, rng: np.random.Generator | None = None):
         if scenario is None:
             scenario = default_scenario()
         elif isinstance(scenario, (str, Path)):
@@ -70,6 +72,9 @@ class LabSim:
             robot = iiwa14("hand_e")
         if not isinstance(robot, RobotModel):
             raise InputError(f"robot: expected a RobotModel, got {type(robot).__name__}")
+        if rng is not None and not isinstance(rng, np.random.Generator):
+            raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
+        self.rng: np.random.Generator = rng if rng is not None else np.random.default_rng(0)
         self.scenario: Scenario = scenario
         self.robot: RobotModel = robot
         self._sx: SceneXML = build_scene_xml(robot, scenario, gains)
@@ -412,7 +417,8 @@ class LabSim:
     def render(self, camera: str, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """RGB (H, W, 3) uint8 and depth (H, W) float32 in metres along the optical axis,
         pixel-aligned (one render pass, colour and depth buffers read together); depth
-        outside [depth_min_m, depth_max_m] is 0 (no return), like a RealSense.
+        outside [depth_min_m, depth_max_m] is 0 (no return), like a RealSense; the camera's
+        optional ``depth_noise_k`` / ``depth_unit_m`` add noise and quantisation.
         ``depth=False`` skips reading depth (returns None)."""
         spec = self._cam(camera)
         r = self._renderer(spec.width, spec.height)
@@ -427,6 +433,10 @@ class LabSim:
         if not depth:
             return rgb, None
         z = self._linear_depth(zbuf[::-1])
+        if spec.depth_noise_k > 0:
+            z += (spec.depth_noise_k * z * z * self.rng.standard_normal(z.shape)).astype(np.float32)
+        if spec.depth_unit_m > 0:
+            z = (np.round(z / spec.depth_unit_m) * spec.depth_unit_m).astype(np.float32)
         z[(z < spec.depth_min_m) | (z > spec.depth_max_m) | ~np.isfinite(z)] = 0.0
         return rgb, z
 
