@@ -350,6 +350,7 @@ def test_hand_e_closes_lifts_and_holds_40mm_object():
     # opening drops it back onto the bench
     s.step(q_up, gripper_width_m=HAND_E_STROKE_M, duration_s=1.0)
     assert s.T_world_obj("cube40")[2, 3] == pytest.approx(z0, abs=2e-3)
+    assert s.warnings() == {}
 
 
 def test_hold_release_and_scripted_motions():
@@ -457,6 +458,7 @@ def test_hand_e_lifts_the_book_from_its_top_edge():
     T = s.T_world_obj("book")
     assert T[2, 3] - z0 == pytest.approx(0.075, abs=4e-3)
     assert math.degrees(lie.rotation_angle(R0.T @ T[:3, :3])) < 2.0
+    assert s.warnings() == {}
 
 
 def test_shipped_tracking_scenario_moves_the_book_on_a_circle():
@@ -535,3 +537,28 @@ def test_hand_e_lifts_the_reagent_bottle():
     _min_jerk(s, q_grasp, q_lift, 1.5)
     s.step(q_lift, duration_s=1.0)
     assert s.T_world_obj("reagent_bottle")[2, 3] - z0 == pytest.approx(0.10, abs=4e-3)
+
+
+def test_long_random_walk_stays_healthy():
+    """30 s of a random-walk book beside an arm swinging through its range: no MuJoCo
+    warnings, finite state, the book within the walk's bounds."""
+    sc = default_scenario().replace(cameras=())
+    s = LabSim(sc.with_object("book", motion=RandomWalk(speed_mps=0.05, bound_m=0.03, seed=2)))
+    p0 = sc.object("book").T_world_obj[:3, 3]
+    q0 = s.q_home.copy()
+    for i in range(300):
+        t = 0.1 * (i + 1)
+        s.step(q0 + 0.4 * np.sin(0.5 * t + np.arange(7)), duration_s=0.1)
+        assert np.all(np.isfinite(s.q))
+        assert np.abs(s.T_world_obj("book")[:3, 3] - p0).max() < 0.03 * 1.0 + 5e-3
+    assert s.warnings() == {}
+    assert s.time_s == pytest.approx(30.0)
+
+
+def test_warnings_report_divergence():
+    s = LabSim(default_scenario().replace(cameras=(), objects=()))
+    s.data.qvel[0] = np.nan  # a corrupted state MuJoCo must flag and reset
+    s.step(duration_s=0.01)
+    assert "BADQVEL" in s.warnings() or "BADQACC" in s.warnings()
+    s.reset()
+    assert s.warnings() == {}

@@ -347,6 +347,18 @@ class LabSim:
             out.append(Contact(g1, g2, float(c.dist), c.pos.copy(), c.frame[:3].copy(), float(f6[0])))
         return out
 
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo's warnings since :meth:`reset` (e.g. ``BADQACC`` for a diverging state), by
+        name with their counts; empty when the simulation is healthy."""
+        out = {}
+        for name, w in mujoco.mjtWarning.__members__.items():
+            if not name.startswith("mjWARN_"):
+                continue
+            n = int(self.data.warning[int(w)].number)
+            if n:
+                out[name.removeprefix("mjWARN_")] = n
+        return out
+
     def robot_contacts(self) -> list[Contact]:
         """Contacts involving the arm or the gripper (geoms named ``robot_*``)."""
         return [c for c in self.contacts() if c.geom1.startswith("robot_") or c.geom2.startswith("robot_")]
