@@ -318,7 +318,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
     M = robot.M_joints
     tree_open: list[str] = [f'<body name="robot_base" {_pose_attr(T_wb)}>' + capsule_geoms(0, grey)]
     T_parent = np.eye(4)
-    actuators, joints = [], []
+    actuators, vel_actuators, joints = [], [], []  # ids: positions 0..n-1, velocities n..2n-1, fingers
     for i in range(n):
         T_rel = lie.inverse(T_parent) @ M[i]
         Rinv = M[i][:3, :3].T
@@ -343,8 +343,9 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
             inertial = '<inertial pos="0 0 0.05" mass="2" diaginertia="0.02 0.02 0.005"/>'
         tree_open.append(f'<body name="robot_link{i + 1}" {_pose_attr(T_rel)} gravcomp="1">{jx}{inertial}{capsule_geoms(i + 1, orange if i % 2 else grey)}')
         actuators.append(f'<position name="act_pos_{i + 1}" joint="{jname}" kp="{gains.kp[i]:.6g}" kv="0"/>')
-        actuators.append(f'<velocity name="act_vel_{i + 1}" joint="{jname}" kv="{gains.kv[i]:.6g}"/>')
+        vel_actuators.append(f'<velocity name="act_vel_{i + 1}" joint="{jname}" kv="{gains.kv[i]:.6g}"/>')
         T_parent = M[i]
+    actuators += vel_actuators
     # flange + tool
     T_rel = lie.inverse(T_parent) @ robot.M_flange
     flange = [f'<body name="robot_flange" {_pose_attr(T_rel)} gravcomp="1">', '<site name="flange" pos="0 0 0" size="0.005" rgba="0 0 1 0"/>']

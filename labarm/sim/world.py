@@ -38,6 +38,14 @@ class Contact(NamedTuple):
     force_n: float
 
 
+def _index(ids) -> slice | np.ndarray:
+    """A slice for contiguous ids (fast MjData access), else the index array."""
+    ids = np.asarray(ids, dtype=int)
+    if ids.size and np.all(np.diff(ids) == 1):
+        return slice(int(ids[0]), int(ids[-1]) + 1)
+    return ids
+
+
 def _T_from(pos, mat) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = np.asarray(mat).reshape(3, 3)
@@ -82,16 +90,16 @@ class LabSim:
         self.data = mujoco.MjData(self.model)
         m = self.model
         n = robot.dof
-        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in self._sx.joint_names])
-        self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in self._sx.joint_names])
-        self._act_pos = np.array([m.actuator(f"act_pos_{i + 1}").id for i in range(n)])
-        self._act_vel = np.array([m.actuator(f"act_vel_{i + 1}").id for i in range(n)])
+        self._qadr = _index([m.jnt_qposadr[m.joint(j).id] for j in self._sx.joint_names])
+        self._dadr = _index([m.jnt_dofadr[m.joint(j).id] for j in self._sx.joint_names])
+        self._act_pos = _index([m.actuator(f"act_pos_{i + 1}").id for i in range(n)])
+        self._act_vel = _index([m.actuator(f"act_vel_{i + 1}").id for i in range(n)])
         self._has_gripper = bool(self._sx.finger_joints[0])
         if self._has_gripper:
             fj = self._sx.finger_joints
-            self._fq = np.array([m.jnt_qposadr[m.joint(j).id] for j in fj])
-            self._fd = np.array([m.jnt_dofadr[m.joint(j).id] for j in fj])
-            self._fact = np.array([m.actuator(f"act_{j}").id for j in fj])
+            self._fq = _index([m.jnt_qposadr[m.joint(j).id] for j in fj])
+            self._fd = _index([m.jnt_dofadr[m.joint(j).id] for j in fj])
+            self._fact = _index([m.actuator(f"act_{j}").id for j in fj])
         self._flange_site = m.site("flange").id
         self._tcp_site = m.site("tcp").id if robot.T_flange_tool is not None else -1
         self._obj_body = {k: m.body(v).id for k, v in self._sx.object_bodies.items()}
@@ -217,10 +225,11 @@ class LabSim:
             if not math.isfinite(width):
                 raise InputError(f"gripper_width_m: expected a finite width in m (0 … {r.tool_stroke_m}), got {gripper_width_m!r}")
         if q_cmd is not None:
-            dq = np.clip(q_cmd - self._q_ref, -r.qd_max * dur, r.qd_max * dur)
-            self._q_ref = np.clip(self._q_ref + dq, r.q_lower, r.q_upper)
+            lim = r.qd_max * dur
+            dq = np.minimum(np.maximum(q_cmd - self._q_ref, -lim), lim)
+            self._q_ref = np.minimum(np.maximum(self._q_ref + dq, r.q_lower), r.q_upper)
         if qd_cmd is not None:
-            self._qd_ref = np.clip(qd_cmd, -r.qd_max, r.qd_max)
+            self._qd_ref = np.minimum(np.maximum(qd_cmd, -r.qd_max), r.qd_max)
         else:
             self._qd_ref = np.zeros(n)
         d = self.data
@@ -233,7 +242,7 @@ class LabSim:
             target = self._width_ref / 2
             cur = d.ctrl[self._fact]
             step = FINGER_SPEED_MAX_M_S * self.physics_dt_s
-        gripper_moving = self._has_gripper and bool(np.any(np.abs(cur - target) > 1e-12))
+        gripper_moving = self._has_gripper and (abs(cur[0] - target) > 1e-12 or abs(cur[1] - target) > 1e-12)
         if not self._motions and not gripper_moving:
             mujoco.mj_step(m, d, k)  # one C call for the whole period
             return
