@@ -562,3 +562,31 @@ def test_warnings_report_divergence():
     assert "BADQVEL" in s.warnings() or "BADQACC" in s.warnings()
     s.reset()
     assert s.warnings() == {}
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_f = st.floats(-1.0, 1.0, allow_nan=False)
+_ang = st.floats(-math.pi, math.pi, allow_nan=False)
+_joint = st.tuples(st.sampled_from(["revolute", "prismatic"]), st.tuples(_f, _f, _f), st.tuples(_ang, _ang, _ang), st.tuples(_f, _f, _f).filter(lambda a: np.linalg.norm(a) > 0.1))
+
+
+@settings(max_examples=15)
+@given(st.lists(_joint, min_size=1, max_size=6), st.integers(0, 2**31 - 1))
+def test_random_chains_build_with_the_same_kinematics(joints, seed):
+    """Any serial chain (random joint origins, axes and types): MuJoCo's flange = PoE FK."""
+    from labarm.robot import JointSpec, chain_model
+
+    specs = [
+        JointSpec(f"j{i}", t, tuple(0.3 * np.array(xyz)), rpy, axis, -2.0 if t == "revolute" else -0.3, 2.0 if t == "revolute" else 0.3, 1.0)
+        for i, (t, xyz, rpy, axis) in enumerate(joints)
+    ]
+    robot = chain_model("random", specs, T_last_flange=lie.make_transform(lie.rot_x(0.3), np.array([0.0, 0.05, 0.1])))
+    sc = default_scenario().replace(objects=(), cameras=(), obstacles=(), bench=None)
+    sc = sc.replace(robot=dataclasses.replace(sc.robot, home_q=()))  # home = mid-range of this arm
+    s = LabSim(sc, robot=robot)
+    rng = np.random.default_rng(seed)
+    for q in robot.random_q(rng, 5):
+        s.reset(q)
+        np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), atol=1e-9)
