@@ -127,8 +127,12 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
                           recheck_failed=bool(exact and not (ok_s and ok_raw)), waypoints=0 if simp is None else len(simp))
         return out
     spent = 0.0
+    degenerate = False
     for b in sorted(budgets):
         deadline = t0 + b
+        if degenerate:  # OMPL 2.0.1's AORRTC never returns from solve() after a [goal, goal] path
+            out[b] = dict(out[prev_b])
+            continue
 
         def ptc_fn(deadline=deadline) -> bool:
             if first[0] == math.inf and pdef.hasExactSolution():
@@ -144,6 +148,8 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
         ok, length = record(path) if exact else (False, math.nan)
         out[b] = dict(solved=bool(exact and ok), status=str(st), length=length, t_first=first[0], checks=checker.n_checks,
                       recheck_failed=bool(exact and not ok), waypoints=0 if path is None else len(path), wall_s=spent)
+        degenerate = path is not None and path_length(path) < 1e-12
+        prev_b = b
     return out
 
 
