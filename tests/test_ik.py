@@ -239,6 +239,8 @@ def test_bad_seeds_and_options(iiwa):
         ik.solve(iiwa, T, q0=np.full(7, np.nan))
     with pytest.raises(InputError, match="q0"):
         ik.solve_batch(iiwa, np.stack([T, T]), q0=np.zeros((3, 7)))
+    with pytest.raises(InputError, match="q0"):
+        ik.solve_batch(iiwa, np.stack([T, T]), q0=[["a"] * 7] * 2)
     with pytest.raises(InputError, match="method"):
         ik.solve(iiwa, T, method="newton")
     with pytest.raises(InputError, match="unknown.*tolerance"):

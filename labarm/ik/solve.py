@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from labarm._validate import check_rigid
+from labarm._validate import as_float_array, check_rigid
 from labarm.errors import InputError
 from labarm.robot import RobotModel
 from labarm.ik import _kernels as K
@@ -124,7 +124,7 @@ def solve_batch(robot: RobotModel, T_targets, q0=None, method: str = "dls", **op
     if q0 is None:
         q0s = np.broadcast_to(c.mid, (N, n))
     else:
-        qa = np.asarray(q0, dtype=float) if not isinstance(q0, np.ndarray) else q0
+        qa = as_float_array("q0", q0)
         if qa.ndim == 1:
             q0s = np.broadcast_to(check_seed("q0", qa, c, n, (n,)), (N, n))
         else:
