@@ -81,7 +81,7 @@ OVERVIEW_MAX = (1280, 960)  # largest free-camera picture (offscreen buffer size
 
 
 def _f(x) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.ravel(x))
+    return " ".join(f"{float(v):.17g}" for v in np.ravel(x))  # round-trip exact: FK agrees to 1e-15
 
 
 def _quat(R) -> str:
@@ -326,7 +326,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
         jname = robot.joint_names[i]
         lo, hi = robot.q_lower[i], robot.q_upper[i]
         limited = np.isfinite(lo) and np.isfinite(hi)
-        rng = f'limited="true" range="{lo:.9g} {hi:.9g}"' if limited else 'limited="false"'
+        rng = f'limited="true" range="{lo:.17g} {hi:.17g}"' if limited else 'limited="false"'
         if robot.joint_types[i] == "revolute":
             w, v = S[3:], S[:3]
             p_axis = np.cross(w, v)  # point on the axis closest to the base origin
