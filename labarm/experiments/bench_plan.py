@@ -153,6 +153,37 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
     return out
 
 
+def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s: float = 10.0):
+    """:func:`_ompl_runs` in a forked child with a hard timeout: OMPL 2.0.1's AORRTC
+    sometimes never returns from ``solve()`` (it stops polling the termination condition);
+    such a run is killed and counted as a failure ("hung")."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+
+    def child():
+        try:
+            send.send(_ompl_runs(name, robot, prob, budgets, resolution, recheck))
+        except Exception as exc:  # reported to the parent, which records the failure
+            send.send({"error": f"{type(exc).__name__}: {exc}"})
+        finally:
+            send.close()
+
+    proc = ctx.Process(target=child, daemon=True)
+    proc.start()
+    send.close()
+    limit = max(budgets) + grace_s
+    out = recv.recv() if recv.poll(limit) else None
+    if out is None:
+        proc.kill()
+    proc.join(1.0)
+    if out is None or "error" in out:
+        why = "hung" if out is None else out["error"]
+        return {b: dict(solved=False, status=why, length=math.nan, t_first=math.inf, checks=0, recheck_failed=False, waypoints=0, hung=out is None) for b in budgets}
+    return out
+
+
 def run(args) -> int:
     from labarm.robots import iiwa14
     from labarm.planning.scenes import benchmark_problems
@@ -194,7 +225,7 @@ def run(args) -> int:
                 if pl == "labarm":
                     runs.append(_labarm_runs(robot, prob, seed, budgets, args.resolution, args.recheck))
                 else:
-                    runs.append(_ompl_runs(pl, robot, prob, budgets, args.resolution, args.recheck))
+                    runs.append(_ompl_runs_guarded(pl, robot, prob, budgets, args.resolution, args.recheck))
             results[prob.name][pl] = runs
     print(file=sys.stderr)
     summary = _summarize(results, budgets)
@@ -225,6 +256,7 @@ def _summarize(results, budgets):
                 row[f"success@{b:g}s"] = sum(r["solved"] for r in rs) / len(rs)
                 row[f"length@{b:g}s"] = _median([r["length"] for r in rs if r["solved"]])
                 row[f"recheck_failed@{b:g}s"] = sum(r["recheck_failed"] for r in rs)
+                row[f"hung@{b:g}s"] = sum(bool(r.get("hung")) for r in rs)
             b0 = budgets[0]
             row["t_first_ms"] = 1e3 * _median([r[b0]["t_first"] for r in runs])
             if pl == "RRTConnect":
@@ -241,20 +273,20 @@ def _print_table(summary, budgets, args, probs):
     b0, b1 = budgets[0], budgets[-1]
     print(f"\nlabarm bench plan — iiwa 14 + Hand-E, median over {args.seeds} seeds; motion checks every {args.resolution} rad "
           f"(labarm: certified, OMPL: discrete), every path re-checked at {args.recheck} rad\n")
-    head = f"{'problem':15s} {'planner':13s} {'success':>8s} {'t_first ms':>10s} {f'len@{b0:g}s':>9s} {f'len@{b1:g}s':>9s} {'recheck fails':>13s}"
+    head = f"{'problem':15s} {'planner':15s} {'success':>8s} {'t_first ms':>10s} {f'len@{b0:g}s':>9s} {f'len@{b1:g}s':>9s} {'recheck fails':>13s} {'hung':>5s}"
     print(head)
     print("-" * len(head))
     for prob, rows in summary.items():
         for pl, r in rows.items():
             name = pl + ("+simp" if pl == "RRTConnect" else "")
             fails = sum(r[f"recheck_failed@{b:g}s"] for b in budgets)
-            print(f"{prob:15s} {name:13s} {r[f'success@{b1:g}s']:8.0%} {_fmt(r['t_first_ms'], '.1f'):>10s} {_fmt(r[f'length@{b0:g}s']):>9s} "
-                  f"{_fmt(r[f'length@{b1:g}s']):>9s} {fails:13d}")
+            print(f"{prob:15s} {name:15s} {r[f'success@{b1:g}s']:8.0%} {_fmt(r['t_first_ms'], '.1f'):>10s} {_fmt(r[f'length@{b0:g}s']):>9s} "
+                  f"{_fmt(r[f'length@{b1:g}s']):>9s} {fails:13d} {r[f'hung@{b1:g}s']:5d}")
             if pl == "RRTConnect":
-                print(f"{'':15s} {'(raw path)':13s} {'':8s} {'':10s} {_fmt(r.get('length_raw')):>9s}")
+                print(f"{'':15s} {'(raw path)':15s} {'':8s} {'':10s} {_fmt(r.get('length_raw')):>9s}")
         print()
     # goals of the issue
-    print("goals (issue 6): labarm length @1 s ≤ AORRTC @1 s; labarm t_first ≤ 2× RRTConnect")
+    print(f"goals (issue 6): labarm length @{b0:g} s ≤ AORRTC @{b0:g} s; labarm t_first ≤ 2× RRTConnect")
     for prob, rows in summary.items():
         if "labarm" not in rows:
             continue
