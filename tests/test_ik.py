@@ -303,3 +303,20 @@ def test_cpu_budget_clock(iiwa):
     assert r.reason == "time_budget"
     with pytest.raises(InputError, match="budget_clock"):
         ik.solve(iiwa, T, budget_clock="gpu")
+
+
+def test_damping_modes_change_the_iteration(iiwa, targets):
+    """The damping rule is live: a large fixed α slows convergence; dropping the polish (the
+    paper's constant kept to the end) costs iterations at a target near the stretched elbow."""
+    _, T = targets
+    paper = ik.solve(iiwa, T[1], time_budget_s=math.inf)
+    heavy = ik.solve(iiwa, T[1], damping="fixed", damping_constant=1.0, time_budget_s=math.inf)
+    assert paper.success and heavy.success
+    assert heavy.iterations > 2 * paper.iterations
+    q_s = np.array([0.3, 0.7, -0.4, 1e-3, 0.5, -0.8, 0.2])
+    T_s = iiwa.fk(q_s)
+    q0 = np.clip(q_s + 0.2, iiwa.q_lower, iiwa.q_upper)
+    a = ik.solve(iiwa, T_s, q0=q0, restarts=0, time_budget_s=math.inf)
+    b = ik.solve(iiwa, T_s, q0=q0, restarts=0, time_budget_s=math.inf, polish_below=None, stall_window=0, max_iterations=20000)
+    assert a.success and b.success
+    assert b.iterations > a.iterations
