@@ -41,9 +41,12 @@ def check_rigid(name: str, T, atol: float = 1e-6) -> np.ndarray:
     """A (..., 4, 4) homogeneous rigid transform: orthonormal rotation, det +1, last row 0 0 0 1."""
     T = check_finite(name, check_trailing_shape(name, as_float_array(name, T), (4, 4)))
     R = T[..., :3, :3]
-    err_orth = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(initial=0.0)
-    det = np.linalg.det(R)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge entries: the check fails, quietly
+        err_orth = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(initial=0.0)
+        det = np.linalg.det(R)
     bottom = np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(initial=0.0)
+    if not np.isfinite(err_orth):
+        err_orth = np.inf
     if err_orth > atol or np.any(det <= 0) or bottom > atol:
         raise InputError(
             f"{name}: not a rigid transform (|RᵀR − I| = {err_orth:.2e}, det R min = "
