@@ -189,13 +189,14 @@ def test_dropped_frames_and_crashing_estimator(iiwa_hand_e, rng):
     drop = lambda t, g: g.random() < 0.3  # noqa: E731
     robot, mount, cam, servo = setup(iiwa_hand_e, target, rng, drop=drop)
     log = Log()
-    res = run_servo(robot, cam, mount, PnPPoseSource(fail_at={5, 17, 18}), servo, 5.0, recorder=log)
+    res = run_servo(robot, cam, mount, PnPPoseSource(fail_at={5, 17, 18}), servo, 6.0, recorder=log)
     assert res.status == "completed"
     assert res.n_dropped > 10 and res.n_errors == 3
     t, q, qd, err, _ = tracking_errors(iiwa_hand_e, log, target)
     check_feasible(iiwa_hand_e, q, qd, 0.01)
     assert np.sqrt(np.mean(err[(t > 1.0) & (t < 4.0)] ** 2)) < 0.008
-    assert np.sqrt(np.mean(err[t > 4.8] ** 2)) < 0.005
+    # five frames in a row are lost at 3.5 s: the watchdog holds, then re-acquires and catches up
+    assert np.sqrt(np.mean(err[t > 5.5] ** 2)) < 0.005
 
 
 def test_target_out_of_reach_stops_smoothly(iiwa_hand_e, rng):

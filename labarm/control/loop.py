@@ -235,7 +235,7 @@ def run_servo(
                     why = str(getattr(est, "reason", "") or "")
                     if found and conf >= cfg.min_confidence:
                         T_base_obj = mount.T_base_cam(model, q_capture) @ np.asarray(est.T_cam_obj, float)
-                        accepted = filt.update(T_base_obj, frame.t_s)
+                        accepted = filt.update(T_base_obj, frame.t_s, t_now=t)
                         if not accepted:
                             why = "gated out (inconsistent with the track)"
                     elif found:

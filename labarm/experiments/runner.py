@@ -72,6 +72,8 @@ class DemoConfig:
         camera is covered; None = never.
     grasp: run the grasp phase.
     track_s: length of the tracking phase [s]; None = until ``settle_s`` after the motion ends.
+    vision_latency_s: simulated time from capture until the estimate reaches the servo (the
+        paper's 75 ms per frame); the target filter works on capture timestamps.
     """
 
     target: str = "book"
@@ -96,6 +98,7 @@ class DemoConfig:
     occlusion_s: tuple[float, float] | None = None
     grasp: bool = True
     track_s: float | None = None
+    vision_latency_s: float = 0.075
     servo: ServoConfig = field(default_factory=ServoConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
@@ -105,7 +108,7 @@ class DemoConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"DemoConfig.{name}: expected a finite number > 0, got {v!r}")
-        for name in ("travel_m", "settle_s", "lift_m", "grasp_depth_m"):
+        for name in ("travel_m", "settle_s", "lift_m", "grasp_depth_m", "vision_latency_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"DemoConfig.{name}: expected a finite number >= 0, got {v!r}")
@@ -435,7 +438,7 @@ def run_demo(
         filt = TargetFilter()
         wd = Watchdog(cfg.watchdog)
         servo = PBVSServo(model, T_obj_tcp, cfg.servo)
-        loop_cfg = LoopConfig(control_dt_s=cfg.control_dt_s, camera_period_s=1.0 / cfg.camera_fps)
+        loop_cfg = LoopConfig(control_dt_s=cfg.control_dt_s, camera_period_s=1.0 / cfg.camera_fps, latency_s=cfg.vision_latency_s)
         lr = run_servo(robot, cam, mount, src, servo, track_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=q_goal, recorder=log, phase="track", stop=stop,
                        progress=lambda p, t, i: say("track", f"t = {t:4.1f}/{track_s:.1f} s  {i['state']:9s} frames {i['frames']}, poses {i['accepted']}"))
         rec = {"status": lr.status, "reason": lr.reason, "frames": lr.n_frames, "dropped": lr.n_dropped, "found": lr.n_found, "accepted": lr.n_accepted, "errors": list(lr.errors), "transitions": [list(x) for x in lr.transitions],
