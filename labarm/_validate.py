@@ -50,7 +50,7 @@ def check_rigid(name: str, T, atol: float = 1e-6) -> np.ndarray:
     if err_orth > atol or np.any(det <= 0) or bottom > atol:
         raise InputError(
             f"{name}: not a rigid transform (|RᵀR − I| = {err_orth:.2e}, det R min = "
-            f"{np.min(det):.3f}, bottom-row error = {bottom:.2e}); expected R ∈ SO(3) and "
+            f"{np.min(det):.3g}, bottom-row error = {bottom:.2e}); expected R ∈ SO(3) and "
             "last row [0, 0, 0, 1]"
         )
     return T
