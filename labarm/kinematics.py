@@ -17,6 +17,8 @@ single call costs a few microseconds and 10⁵ configurations take tens of milli
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -38,111 +40,107 @@ __all__ = [
 _FRAMES = ("ee", "flange", "tool")
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
+def space_column(P, v, w, J, i):  # pragma: no cover - compiled
+    """J[:, i] ← Ad(P) S_i for P = Π_{j<i} e^[S_j]θ_j held in P[:3, :4] (eq. 19):
+    ω' = R ω, v' = R v + p × ω'. ``v``, ``w``: (3,) parts of S_i."""
+    ox = P[0, 0] * w[0] + P[0, 1] * w[1] + P[0, 2] * w[2]
+    oy = P[1, 0] * w[0] + P[1, 1] * w[1] + P[1, 2] * w[2]
+    oz = P[2, 0] * w[0] + P[2, 1] * w[1] + P[2, 2] * w[2]
+    J[0, i] = P[0, 0] * v[0] + P[0, 1] * v[1] + P[0, 2] * v[2] + P[1, 3] * oz - P[2, 3] * oy
+    J[1, i] = P[1, 0] * v[0] + P[1, 1] * v[1] + P[1, 2] * v[2] + P[2, 3] * ox - P[0, 3] * oz
+    J[2, i] = P[2, 0] * v[0] + P[2, 1] * v[1] + P[2, 2] * v[2] + P[0, 3] * oy - P[1, 3] * ox
+    J[3, i] = ox
+    J[4, i] = oy
+    J[5, i] = oz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def chain_step(P, th, v, w):  # pragma: no cover - compiled
+    """P[:3, :4] ← P[:3, :4] · e^[S]θ in place, S = (v, ω) (MR eq. 3.88, the corrected eq. 2):
+    R_e = I + sin θ [ω] + (1 − cos θ)[ω]², t_e = θ v + (1 − cos θ)[ω]v + (θ − sin θ)[ω]²v."""
+    vx, vy, vz = v[0], v[1], v[2]
+    wx, wy, wz = w[0], w[1], w[2]
+    s = math.sin(th)
+    c1 = 1.0 - math.cos(th)
+    c2 = th - s
+    wv0 = wy * vz - wz * vy
+    wv1 = wz * vx - wx * vz
+    wv2 = wx * vy - wy * vx
+    t0 = th * vx + c1 * wv0 + c2 * (wy * wv2 - wz * wv1)
+    t1 = th * vy + c1 * wv1 + c2 * (wz * wv0 - wx * wv2)
+    t2 = th * vz + c1 * wv2 + c2 * (wx * wv1 - wy * wv0)
+    e00 = 1.0 - c1 * (wy * wy + wz * wz)
+    e11 = 1.0 - c1 * (wx * wx + wz * wz)
+    e22 = 1.0 - c1 * (wx * wx + wy * wy)
+    e01 = -s * wz + c1 * wx * wy
+    e10 = s * wz + c1 * wx * wy
+    e02 = s * wy + c1 * wx * wz
+    e20 = -s * wy + c1 * wx * wz
+    e12 = -s * wx + c1 * wy * wz
+    e21 = s * wx + c1 * wy * wz
+    for a in range(3):
+        r0, r1, r2 = P[a, 0], P[a, 1], P[a, 2]
+        P[a, 3] += r0 * t0 + r1 * t1 + r2 * t2
+        P[a, 0] = r0 * e00 + r1 * e10 + r2 * e20
+        P[a, 1] = r0 * e01 + r1 * e11 + r2 * e21
+        P[a, 2] = r0 * e02 + r1 * e12 + r2 * e22
+
+
+@njit(cache=True, nogil=True, inline="always")
+def compose_into(P, M, out):  # pragma: no cover - compiled
+    """out (4, 4) ← P · M for P held in P[:3, :4] and a constant M (4, 4)."""
+    for a in range(3):
+        r0, r1, r2, pa = P[a, 0], P[a, 1], P[a, 2], P[a, 3]
+        for b in range(4):
+            out[a, b] = r0 * M[0, b] + r1 * M[1, b] + r2 * M[2, b] + (pa if b == 3 else 0.0)
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def space_to_point(T, J, n):  # pragma: no cover - compiled
+    """Space-Jacobian columns → point Jacobian of T's origin in place: ṗ = v_s + ω × p."""
+    px, py, pz = T[0, 3], T[1, 3], T[2, 3]
+    for i in range(n):
+        ox, oy, oz = J[3, i], J[4, i], J[5, i]
+        J[0, i] += oy * pz - oz * py
+        J[1, i] += oz * px - ox * pz
+        J[2, i] += ox * py - oy * px
+
+
+@njit(cache=True, nogil=True)
 def _kernel(q, v, w, M_ee, M_links, kind, T_out, J_out, F_out):  # pragma: no cover - compiled
     """One pass over the chain per sample (numba): T_out (N, 4, 4); J_out (N, 6, n) when
     kind ≥ 0 (0 space, 1 point, 2 body); F_out (N, n + 1, 4, 4) = P_i · M_links[i] when
-    M_links is non-empty."""
+    M_links is non-empty (joint frames, then the flange)."""
     N, n = q.shape
     want_frames = M_links.shape[0] > 0
-    R = np.empty((3, 3))
-    Rn = np.empty((3, 3))
-    p = np.empty(3)
+    P = np.empty((3, 4))
     for k in range(N):
         for a in range(3):
-            p[a] = 0.0
-            for b in range(3):
-                R[a, b] = 1.0 if a == b else 0.0
-        for i in range(n):
-            wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
-            vx, vy, vz = v[i, 0], v[i, 1], v[i, 2]
-            if kind >= 0:
-                # column i = Ad(P_{i-1}) S_i: ω' = R ω, v' = R v + p × ω'
-                ox = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
-                oy = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
-                oz = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz
-                J_out[k, 0, i] = R[0, 0] * vx + R[0, 1] * vy + R[0, 2] * vz + p[1] * oz - p[2] * oy
-                J_out[k, 1, i] = R[1, 0] * vx + R[1, 1] * vy + R[1, 2] * vz + p[2] * ox - p[0] * oz
-                J_out[k, 2, i] = R[2, 0] * vx + R[2, 1] * vy + R[2, 2] * vz + p[0] * oy - p[1] * ox
-                J_out[k, 3, i] = ox
-                J_out[k, 4, i] = oy
-                J_out[k, 5, i] = oz
-            th = q[k, i]
-            s = np.sin(th)
-            c1 = 1.0 - np.cos(th)
-            c2 = th - s
-            # E = e^[S]θ: R_e = I + s[ω] + c1[ω]², t_e = θv + c1[ω]v + c2[ω]²v  (MR eq. 3.88)
-            wv0 = wy * vz - wz * vy
-            wv1 = wz * vx - wx * vz
-            wv2 = wx * vy - wy * vx
-            wwv0 = wy * wv2 - wz * wv1
-            wwv1 = wz * wv0 - wx * wv2
-            wwv2 = wx * wv1 - wy * wv0
-            t0 = th * vx + c1 * wv0 + c2 * wwv0
-            t1 = th * vy + c1 * wv1 + c2 * wwv1
-            t2 = th * vz + c1 * wv2 + c2 * wwv2
-            e00 = 1.0 - c1 * (wy * wy + wz * wz)
-            e11 = 1.0 - c1 * (wx * wx + wz * wz)
-            e22 = 1.0 - c1 * (wx * wx + wy * wy)
-            e01 = -s * wz + c1 * wx * wy
-            e10 = s * wz + c1 * wx * wy
-            e02 = s * wy + c1 * wx * wz
-            e20 = -s * wy + c1 * wx * wz
-            e12 = -s * wx + c1 * wy * wz
-            e21 = s * wx + c1 * wy * wz
-            for a in range(3):
-                r0, r1, r2 = R[a, 0], R[a, 1], R[a, 2]
-                p[a] += r0 * t0 + r1 * t1 + r2 * t2
-                Rn[a, 0] = r0 * e00 + r1 * e10 + r2 * e20
-                Rn[a, 1] = r0 * e01 + r1 * e11 + r2 * e21
-                Rn[a, 2] = r0 * e02 + r1 * e12 + r2 * e22
-            for a in range(3):
-                for b in range(3):
-                    R[a, b] = Rn[a, b]
-            if want_frames:
-                for a in range(3):
-                    for b in range(4):
-                        acc = R[a, 0] * M_links[i, 0, b] + R[a, 1] * M_links[i, 1, b] + R[a, 2] * M_links[i, 2, b]
-                        F_out[k, i, a, b] = acc + (p[a] if b == 3 else 0.0)
-                F_out[k, i, 3, 0] = 0.0
-                F_out[k, i, 3, 1] = 0.0
-                F_out[k, i, 3, 2] = 0.0
-                F_out[k, i, 3, 3] = 1.0
-        # end effector
-        for a in range(3):
             for b in range(4):
-                acc = R[a, 0] * M_ee[0, b] + R[a, 1] * M_ee[1, b] + R[a, 2] * M_ee[2, b]
-                T_out[k, a, b] = acc + (p[a] if b == 3 else 0.0)
-        T_out[k, 3, 0] = 0.0
-        T_out[k, 3, 1] = 0.0
-        T_out[k, 3, 2] = 0.0
-        T_out[k, 3, 3] = 1.0
-        if want_frames:  # flange: P_n · M_links[n]
-            for a in range(3):
-                for b in range(4):
-                    acc = R[a, 0] * M_links[n, 0, b] + R[a, 1] * M_links[n, 1, b] + R[a, 2] * M_links[n, 2, b]
-                    F_out[k, n, a, b] = acc + (p[a] if b == 3 else 0.0)
-            F_out[k, n, 3, 0] = 0.0
-            F_out[k, n, 3, 1] = 0.0
-            F_out[k, n, 3, 2] = 0.0
-            F_out[k, n, 3, 3] = 1.0
+                P[a, b] = 1.0 if a == b else 0.0
+        for i in range(n):
+            if kind >= 0:
+                space_column(P, v[i], w[i], J_out[k], i)
+            chain_step(P, q[k, i], v[i], w[i])
+            if want_frames:
+                compose_into(P, M_links[i], F_out[k, i])
+        compose_into(P, M_ee, T_out[k])
+        if want_frames:
+            compose_into(P, M_links[n], F_out[k, n])
         if kind == 1 or kind == 2:
-            px, py, pz = T_out[k, 0, 3], T_out[k, 1, 3], T_out[k, 2, 3]
+            space_to_point(T_out[k], J_out[k], n)
+        if kind == 2:  # body: Rᵀ (ṗ, ω)
             for i in range(n):
+                lx, ly, lz = J_out[k, 0, i], J_out[k, 1, i], J_out[k, 2, i]
                 ox, oy, oz = J_out[k, 3, i], J_out[k, 4, i], J_out[k, 5, i]
-                # ṗ = v_s + ω × p
-                lx = J_out[k, 0, i] + oy * pz - oz * py
-                ly = J_out[k, 1, i] + oz * px - ox * pz
-                lz = J_out[k, 2, i] + ox * py - oy * px
-                if kind == 1:
-                    J_out[k, 0, i] = lx
-                    J_out[k, 1, i] = ly
-                    J_out[k, 2, i] = lz
-                else:
-                    # body: Rᵀ (ṗ, ω)
-                    for a in range(3):
-                        J_out[k, a, i] = T_out[k, 0, a] * lx + T_out[k, 1, a] * ly + T_out[k, 2, a] * lz
-                        J_out[k, 3 + a, i] = T_out[k, 0, a] * ox + T_out[k, 1, a] * oy + T_out[k, 2, a] * oz
+                for a in range(3):
+                    J_out[k, a, i] = T_out[k, 0, a] * lx + T_out[k, 1, a] * ly + T_out[k, 2, a] * lz
+                    J_out[k, 3 + a, i] = T_out[k, 0, a] * ox + T_out[k, 1, a] * oy + T_out[k, 2, a] * oz
 
 
 _EMPTY_LINKS = np.zeros((0, 4, 4))

@@ -16,6 +16,8 @@ import time
 import numpy as np
 from numba import njit, objmode
 
+from labarm.kinematics import chain_step, compose_into, space_column, space_to_point
+
 # method codes
 DLS, PINV, TRANSPOSE, SDLS, ADAPTIVE = 0, 1, 2, 3, 4
 # status codes
@@ -62,69 +64,18 @@ def q_ok(q, lo, hi, tol):  # pragma: no cover - compiled
 def fk_point(q, v, w, M, T, J):  # pragma: no cover - compiled
     """T (4, 4) ← pose of the end effector at q (n,); J (6, n) ← point Jacobian (ṗ, ω).
 
-    v, w: (n, 3) linear and angular parts of the space screw axes; M (4, 4) home pose."""
+    v, w: (n, 3) linear and angular parts of the space screw axes; M (4, 4) home pose.
+    The chain pass is :mod:`labarm.kinematics`' own compiled building blocks; T's top rows
+    accumulate the product of exponentials (no allocation)."""
     n = q.shape[0]
-    # T[:3, :3] accumulates R = Π e^[S_i]θ_i and T[:3, 3] the translation p (no allocation)
     for a in range(3):
         for b in range(4):
             T[a, b] = 1.0 if a == b else 0.0
     for i in range(n):
-        wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
-        vx, vy, vz = v[i, 0], v[i, 1], v[i, 2]
-        # space Jacobian column Ad(P_{i-1}) S_i
-        ox = T[0, 0] * wx + T[0, 1] * wy + T[0, 2] * wz
-        oy = T[1, 0] * wx + T[1, 1] * wy + T[1, 2] * wz
-        oz = T[2, 0] * wx + T[2, 1] * wy + T[2, 2] * wz
-        p0, p1, p2 = T[0, 3], T[1, 3], T[2, 3]
-        J[0, i] = T[0, 0] * vx + T[0, 1] * vy + T[0, 2] * vz + p1 * oz - p2 * oy
-        J[1, i] = T[1, 0] * vx + T[1, 1] * vy + T[1, 2] * vz + p2 * ox - p0 * oz
-        J[2, i] = T[2, 0] * vx + T[2, 1] * vy + T[2, 2] * vz + p0 * oy - p1 * ox
-        J[3, i] = ox
-        J[4, i] = oy
-        J[5, i] = oz
-        th = q[i]
-        s = math.sin(th)
-        c1 = 1.0 - math.cos(th)
-        c2 = th - s
-        wv0 = wy * vz - wz * vy
-        wv1 = wz * vx - wx * vz
-        wv2 = wx * vy - wy * vx
-        wwv0 = wy * wv2 - wz * wv1
-        wwv1 = wz * wv0 - wx * wv2
-        wwv2 = wx * wv1 - wy * wv0
-        t0 = th * vx + c1 * wv0 + c2 * wwv0
-        t1 = th * vy + c1 * wv1 + c2 * wwv1
-        t2 = th * vz + c1 * wv2 + c2 * wwv2
-        e00 = 1.0 - c1 * (wy * wy + wz * wz)
-        e11 = 1.0 - c1 * (wx * wx + wz * wz)
-        e22 = 1.0 - c1 * (wx * wx + wy * wy)
-        e01 = -s * wz + c1 * wx * wy
-        e10 = s * wz + c1 * wx * wy
-        e02 = s * wy + c1 * wx * wz
-        e20 = -s * wy + c1 * wx * wz
-        e12 = -s * wx + c1 * wy * wz
-        e21 = s * wx + c1 * wy * wz
-        for a in range(3):
-            r0, r1, r2 = T[a, 0], T[a, 1], T[a, 2]
-            T[a, 3] += r0 * t0 + r1 * t1 + r2 * t2
-            T[a, 0] = r0 * e00 + r1 * e10 + r2 * e20
-            T[a, 1] = r0 * e01 + r1 * e11 + r2 * e21
-            T[a, 2] = r0 * e02 + r1 * e12 + r2 * e22
-    for a in range(3):
-        r0, r1, r2, pa = T[a, 0], T[a, 1], T[a, 2], T[a, 3]
-        for b in range(4):
-            T[a, b] = r0 * M[0, b] + r1 * M[1, b] + r2 * M[2, b] + (pa if b == 3 else 0.0)
-    T[3, 0] = 0.0
-    T[3, 1] = 0.0
-    T[3, 2] = 0.0
-    T[3, 3] = 1.0
-    px, py, pz = T[0, 3], T[1, 3], T[2, 3]
-    for i in range(n):
-        ox, oy, oz = J[3, i], J[4, i], J[5, i]
-        # ṗ = v_s + ω × p (velocity of the end-effector origin)
-        J[0, i] += oy * pz - oz * py
-        J[1, i] += oz * px - ox * pz
-        J[2, i] += ox * py - oy * px
+        space_column(T, v[i], w[i], J, i)
+        chain_step(T, q[i], v[i], w[i])
+    compose_into(T, M, T)
+    space_to_point(T, J, n)
 
 
 @njit(cache=True, nogil=True)
