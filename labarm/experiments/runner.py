@@ -473,6 +473,12 @@ def run_demo(
     except (ImportError, ModuleNotFoundError) as exc:
         result.reason = f"a labarm part is missing: {exc}"
         return result
+    except Exception as exc:  # record what broke; the folder keeps the log of what ran
+        import traceback
+
+        result.reason = f"{type(exc).__name__} during {phase[0]}: {exc}"
+        result.phases["error"] = {"traceback": traceback.format_exc(limit=8)}
+        return result
     finally:
         result.wall_s = time.perf_counter() - wall0
         result.sim_s = float(sim.time_s) if sim is not None else 0.0
@@ -633,8 +639,8 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     width_closed = float(sim.gripper_width_m)
     try:
         sim.release_object(cfg.target)
-    except Exception:
-        pass
+    except InputError:
+        pass  # a static object: nothing holds it
     T_lift = T_now.copy()
     T_lift[2, 3] += cfg.lift_m
     q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0), 2.0, dt, q, log, "lift")
