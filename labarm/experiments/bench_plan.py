@@ -155,8 +155,9 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
 
 def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s: float = 10.0):
     """:func:`_ompl_runs` in a forked child with a hard timeout: OMPL 2.0.1's AORRTC
-    sometimes never returns from ``solve()`` (it stops polling the termination condition);
-    such a run is killed and counted as a failure ("hung")."""
+    sometimes never returns from ``solve()`` (it stops polling the termination condition)
+    or dies; such a run is killed and counted as a failure ("hung" / "crashed", both in
+    the table's "hung" column)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("fork")
@@ -174,12 +175,20 @@ def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s:
     proc.start()
     send.close()
     limit = max(budgets) + grace_s
-    out = recv.recv() if recv.poll(limit) else None
+    out, why = None, "hung"
+    try:
+        if recv.poll(limit):
+            out = recv.recv()
+    except EOFError:  # the child died without an answer (OMPL crashed)
+        why = "crashed"
     if out is None:
         proc.kill()
     proc.join(1.0)
     if out is None or "error" in out:
-        why = "hung" if out is None else out["error"]
+        if out is not None:
+            why = out["error"]
+        elif why == "crashed":
+            why = f"crashed (exit code {proc.exitcode})"
         return {b: dict(solved=False, status=why, length=math.nan, t_first=math.inf, checks=0, recheck_failed=False, waypoints=0, hung=out is None) for b in budgets}
     return out
 
