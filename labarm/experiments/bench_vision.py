@@ -132,7 +132,9 @@ def _templates(rng):
     from labarm.vision.synthetic import photo, procedural_texture
 
     t = {}
-    for name, size in (("astronaut", (0.18, 0.18)), ("chelsea", (0.20, 0.133)), ("rocket", (0.21, 0.14))):
+    # bundled photographs with enough texture for a label (the night-sky "rocket" has too little; it
+    # serves as a background instead)
+    for name, size in (("astronaut", (0.18, 0.18)), ("chelsea", (0.20, 0.133)), ("coffee", (0.21, 0.14))):
         t[name] = (photo(name), size)
     t["label_a"] = (procedural_texture(rng, 400, 280, "label"), (0.16, 0.112))
     t["label_b"] = (procedural_texture(rng, 360, 360, "label"), (0.12, 0.12))
@@ -145,7 +147,7 @@ def run_synthetic(args, progress):
 
     rng = np.random.default_rng(args.seed)
     templates = _templates(rng)
-    bgs = [photo(n) for n in ("coffee", "hubble_deep_field", "immunohistochemistry", "colorwheel")]
+    bgs = [photo(n) for n in ("rocket", "hubble_deep_field", "immunohistochemistry", "colorwheel")]
     gen = SceneGenerator(templates, rng, backgrounds=bgs)
     K = gen.K
     progress("building estimators (SIFT + affine-simulated views of 5 templates)")

@@ -50,11 +50,13 @@ def to_gray(img, name: str = "rgb") -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class Features:
     """Keypoints and descriptors: ``xy`` (N, 2) float32 pixels, ``desc`` (N, 128) float32 SIFT
-    descriptors, ``size`` (N,) keypoint diameters in pixels (of the source image)."""
+    descriptors, ``size`` (N,) keypoint diameters in pixels (of the source image), ``response``
+    (N,) detector responses (or None)."""
 
     xy: np.ndarray
     desc: np.ndarray
     size: np.ndarray
+    response: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
@@ -68,8 +70,11 @@ class Features:
         parts = [p for p in parts if len(p)]
         if not parts:
             return Features.empty()
+        resp = None
+        if all(p.response is not None for p in parts):
+            resp = np.concatenate([p.response for p in parts])
         return Features(np.concatenate([p.xy for p in parts]), np.concatenate([p.desc for p in parts]),
-                        np.concatenate([p.size for p in parts]))
+                        np.concatenate([p.size for p in parts]), resp)
 
 
 class SiftDetector:
@@ -88,7 +93,8 @@ class SiftDetector:
             return Features.empty()
         xy = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
         size = np.array([k.size for k in kps], np.float32)
-        return Features(xy, np.asarray(desc, np.float32), size)
+        resp = np.array([k.response for k in kps], np.float32)
+        return Features(xy, np.asarray(desc, np.float32), size, resp)
 
 
 def affine_views(tilts=(math.sqrt(2.0), 2.0), phi_step_deg: float = 72.0) -> list[tuple[float, float]]:
@@ -124,8 +130,8 @@ def detect_affine(detector: SiftDetector, gray: np.ndarray, tilts, phi_step_deg:
     """SIFT on affine-simulated views of ``gray``, keypoints mapped back to ``gray``'s pixels.
 
     Each view is the image rotated by φ, blurred along x (σ = 0.8·√(t² − 1), ASIFT's
-    anti-aliasing) and compressed by 1/t along x. ``max_per_view`` > 0 keeps only the largest
-    keypoints per view. The keypoint ``size`` is reported at the template's scale (× √t).
+    anti-aliasing) and compressed by 1/t along x. ``max_per_view`` > 0 keeps only the strongest
+    (detector response) keypoints per view. The keypoint ``size`` is reported at the template's scale (× √t).
     """
     h, w = gray.shape
     parts = []
@@ -142,14 +148,14 @@ def detect_affine(detector: SiftDetector, gray: np.ndarray, tilts, phi_step_deg:
         if not len(f):
             continue
         if max_per_view and len(f) > max_per_view:
-            keep = np.argsort(-f.size)[:max_per_view]
-            f = Features(f.xy[keep], f.desc[keep], f.size[keep])
+            keep = np.argsort(-f.response)[:max_per_view]
+            f = Features(f.xy[keep], f.desc[keep], f.size[keep], f.response[keep])
         M = np.vstack([S, [0, 0, 1]]) @ np.vstack([R, [0, 0, 1]])
         Minv = np.linalg.inv(M)
         xy = f.xy.astype(np.float64) @ Minv[:2, :2].T + Minv[:2, 2]
         inside = (xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5)
         parts.append(Features(xy[inside].astype(np.float32), f.desc[inside],
-                              (f.size[inside] * math.sqrt(t)).astype(np.float32)))
+                              (f.size[inside] * math.sqrt(t)).astype(np.float32), f.response[inside]))
     return Features.concat(parts)
 
 

@@ -115,8 +115,12 @@ class EstimatorOptions:
     """Tunables of :class:`PlanarPoseEstimator` (all have working defaults).
 
     ratio: Lowe's ratio. homography_method: a key of ``HOMOGRAPHY_METHODS``. ransac_thresh_px:
-    inlier threshold. min_matches / min_inliers: stage gates. affine_tilts: ASIFT tilts simulated
-    on the template (() = plain SIFT). rectify: "auto" (re-match when the view is foreshortened
+    inlier threshold. min_matches / min_inliers / min_inlier_ratio: stage gates. homography_attempts:
+    robust fits tried while the model is degenerate: the configured method, plain RANSAC on all
+    matches, then again each without the previous model's inliers. affine_tilts: ASIFT tilts simulated
+    on the template (() = plain SIFT). template_scales: extra downscaled template copies (each with
+    its affine views) for objects seen much smaller than the template. max_per_view: keep only the
+    strongest SIFT features of each simulated view (0 = all). rectify: "auto" (re-match when the view is foreshortened
     by more than ``rectify_min_tilt`` or inliers are few), "always" or "never".
     pose_method: "fused" (IPPE + depth plane), "pnp" (IPPE only), "paper" (eq. v3–v5).
     reference_inset: 0 = paper's border reference points, 1 = all at the centre.
@@ -124,17 +128,23 @@ class EstimatorOptions:
     min_depth_points: fewer valid depth samples on the object → not found (with a reason).
     rgb_only_fallback: when depth is given but unusable, return the PnP pose instead of failing.
     template_max_side_px: larger templates are downscaled (INTER_AREA) before feature extraction.
+    n_features / contrast_threshold: OpenCV SIFT parameters (0 = all features; Lowe's 0.04).
+    flann_checks: FLANN leaf checks. knn_k: neighbours searched with simulated views (the ratio
+    test's second neighbour is the nearest one at a different template point).
     min_template_features: fewer SIFT features on the template → InputError at construction.
     """
 
     ratio: float = 0.8
     homography_method: str = "usac_magsac"
     ransac_thresh_px: float = 3.0
-    min_matches: int = 10
-    min_inliers: int = 10
-    min_inlier_ratio: float = 0.15
+    min_matches: int = 8
+    min_inliers: int = 8
+    min_inlier_ratio: float = 0.0
+    homography_attempts: int = 4
     affine_tilts: tuple = (math.sqrt(2.0), 2.0, 2.0 * math.sqrt(2.0))
     affine_phi_step_deg: float = 72.0
+    max_per_view: int = 0
+    template_scales: tuple = ()
     rectify: str = "auto"
     rectify_min_tilt: float = 1.6
     rectify_min_inliers: int = 40
@@ -142,13 +152,15 @@ class EstimatorOptions:
     reference_inset: float = 0.5
     depth_range_m: tuple = (0.1, 10.0)
     depth_patch_px: int = 7
-    depth_grid: int = 24
+    depth_grid: int = 16
     min_depth_points: int = 20
     rgb_only_fallback: bool = False
     template_max_side_px: int = 640
     min_template_features: int = 20
     n_features: int = 0
+    contrast_threshold: float = 0.04
     flann_checks: int = 32
+    knn_k: int = 8
 
     def __post_init__(self) -> None:
         if self.homography_method not in HOMOGRAPHY_METHODS:
@@ -165,6 +177,9 @@ class EstimatorOptions:
         if self.min_inliers < 4 or self.min_matches < 4:
             raise InputError("min_inliers, min_matches: a homography needs at least 4 correspondences")
         object.__setattr__(self, "affine_tilts", tuple(float(t) for t in self.affine_tilts))
+        object.__setattr__(self, "template_scales", tuple(float(t) for t in self.template_scales))
+        if not all(0.05 <= t < 1.0 for t in self.template_scales):
+            raise InputError(f"template_scales: expected scales in [0.05, 1), got {self.template_scales}")
 
 
 def check_depth(depth_m, shape: tuple[int, int]) -> tuple[np.ndarray | None, str]:
@@ -184,17 +199,17 @@ def check_depth(depth_m, shape: tuple[int, int]) -> tuple[np.ndarray | None, str
     return np.asarray(depth_m, np.float32), ""
 
 
-def fit_plane(P: np.ndarray, n_iter: int = 4, min_tol_m: float = 0.002, init=None):
+def fit_plane(P: np.ndarray, n_iter: int = 4, min_tol_m: float = 0.002, init=None, init_tol_m: float = 0.01):
     """Robust plane n·X = d through points P (N, 3): least squares with MAD-based re-weighting
-    (inliers |r| < max(3.5 σ̂, ``min_tol_m``)). → (n (3,), d, inlier mask, rms residual m) or None."""
+    (inliers |r| < max(3.5 σ̂, ``min_tol_m``)). With ``init = (n0, d0)`` (e.g. the RGB pose's
+    plane) only points within ``init_tol_m`` of it start, so an occluder covering most of the
+    face cannot capture the fit. → (n (3,), d, inlier mask, rms residual m) or None."""
     if len(P) < 3:
         return None
     keep = np.ones(len(P), bool)
     if init is not None:
         n0, d0 = init
-        r = P @ n0 - d0
-        s = 1.4826 * np.median(np.abs(r - np.median(r)))
-        keep = np.abs(r - np.median(r)) < max(3.5 * s, min_tol_m, 0.01)
+        keep = np.abs(P @ n0 - d0) < init_tol_m
     n = d = None
     for _ in range(n_iter):
         if keep.sum() < 3:
@@ -305,17 +320,29 @@ class PlanarPoseEstimator:
             raise InputError("template_rgb: the template is (nearly) uniform; a textured template is needed")
         self.template_gray = gray
         self.template_size_px = (gray.shape[1], gray.shape[0])
-        self.detector = SiftDetector(n_features=o.n_features)
+        self.detector = SiftDetector(n_features=o.n_features, contrast_threshold=o.contrast_threshold)
         base = self.detector.detect(gray)
         if len(base) < o.min_template_features:
             raise InputError(f"template_rgb: only {len(base)} SIFT features on the template (need ≥ "
                              f"{o.min_template_features}); use a more textured or larger template")
         self.base_features = base
-        feats = base
+        parts = [base]
         if o.affine_tilts:
-            feats = Features.concat([base, detect_affine(self.detector, gray, o.affine_tilts, o.affine_phi_step_deg)])
+            parts.append(detect_affine(self.detector, gray, o.affine_tilts, o.affine_phi_step_deg, o.max_per_view))
+        for s in o.template_scales:
+            # the template as it looks from farther away: SIFT on a downscaled copy, mapped back
+            small = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+            if min(small.shape) < 32:
+                continue
+            sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
+            for f in ([self.detector.detect(small)] +
+                      ([detect_affine(self.detector, small, o.affine_tilts, o.affine_phi_step_deg)] if o.affine_tilts else [])):
+                if len(f):
+                    xy = np.stack([(f.xy[:, 0] + 0.5) / sx - 0.5, (f.xy[:, 1] + 0.5) / sy - 0.5], -1).astype(np.float32)
+                    parts.append(Features(xy, f.desc, (f.size / sx).astype(np.float32), f.response))
+        feats = Features.concat(parts)
         self.features = feats
-        self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=4 if o.affine_tilts else 2)
+        self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=o.knn_k if (o.affine_tilts or o.template_scales) else 2)
         self._base_matcher = None  # built lazily (rectified re-matching)
         w, h = self.template_size_px
         self.corners_template_px = template_corners_px(w, h)
@@ -390,24 +417,39 @@ class PlanarPoseEstimator:
         o = self.options
         n_matches = len(src_tmpl_px)
         t = time.perf_counter()
-        H, mask = find_homography(src_tmpl_px, dst_img_px, o.homography_method, o.ransac_thresh_px)
-        if H is None or mask.sum() < o.min_inliers:
-            timings["homography"] = time.perf_counter() - t
-            n = 0 if H is None else int(mask.sum())
-            return self._fail(f"too few homography inliers ({n} < {o.min_inliers})", timings, t0, n_matches=n_matches)
-        src, dst = src_tmpl_px[mask], dst_img_px[mask]
-        if mask.mean() < o.min_inlier_ratio and mask.sum() < 3 * o.min_inliers:
-            timings["homography"] = time.perf_counter() - t
-            return self._fail(f"inlier ratio {mask.mean():.2f} < {o.min_inlier_ratio} with only {int(mask.sum())} inliers",
-                              timings, t0, n_matches=n_matches)
-        H, inl = _refit(src, dst, H, min(2.0, o.ransac_thresh_px))
-        src, dst = src[inl], dst[inl]
-        timings["homography"] = time.perf_counter() - t
         w, h = self.template_size_px
-        corners = apply_homography(H, self.corners_template_px)
-        why = quad_reason(corners, w / h, image_size=(gray.shape[1], gray.shape[0]))
+        pool_src, pool_dst = np.asarray(src_tmpl_px, np.float64), np.asarray(dst_img_px, np.float64)
+        first_why = ""
+        full_src, full_dst = pool_src, pool_dst
+        for attempt in range(max(1, o.homography_attempts)):
+            # attempt 2 re-runs plain RANSAC on all matches (a different sampler: USAC can miss a
+            # model at ~10 % inliers); later attempts drop the previous degenerate model's inliers,
+            # so a wrong dominant hypothesis (a similar label, repeated texture) cannot hide the right one
+            method = o.homography_method
+            if attempt == 1 and method != "ransac":
+                method, pool_src, pool_dst = "ransac", full_src, full_dst
+            H, mask = find_homography(pool_src, pool_dst, method, o.ransac_thresh_px)
+            n = 0 if H is None else int(mask.sum())
+            if H is None or n < o.min_inliers:
+                why = f"too few homography inliers ({n} < {o.min_inliers})"
+                if attempt == 0 and o.homography_method != "ransac" and o.homography_attempts > 1:
+                    continue  # let plain RANSAC try all matches
+                break
+            if mask.mean() < o.min_inlier_ratio and n < 3 * o.min_inliers:
+                why = f"inlier ratio {mask.mean():.2f} < {o.min_inlier_ratio} with only {n} inliers"
+                break
+            src, dst = pool_src[mask], pool_dst[mask]
+            H, inl = _refit(src, dst, H, min(2.0, o.ransac_thresh_px))
+            src, dst = src[inl], dst[inl]
+            corners = apply_homography(H, self.corners_template_px)
+            why = quad_reason(corners, w / h, image_size=(gray.shape[1], gray.shape[0]))
+            if not why:
+                break
+            first_why = first_why or why
+            pool_src, pool_dst = pool_src[~mask], pool_dst[~mask]
+        timings["homography"] = time.perf_counter() - t
         if why:
-            return self._fail(why, timings, t0, n_matches=n_matches, inliers=len(src))
+            return self._fail(why if why.startswith("too few") else (first_why or why), timings, t0, n_matches=n_matches)
         rect = o.rectify if rectify is None else rectify
         if rect != "never":
             t = time.perf_counter()
@@ -490,14 +532,15 @@ class PlanarPoseEstimator:
                                     name=self.name, **fail_kw)
             if len(samples) < o.min_depth_points:
                 samples = None
-        # pick the IPPE candidate: reprojection error, plus depth agreement when available
+        # rank the IPPE candidates: reprojection error, plus agreement with depth (a truncated mean
+        # residual, so samples on an occluder count as "far", not as arbitrary large numbers)
         scored = []
         for T, err in cands:
             s = err / max(o.ransac_thresh_px, 1e-6)
             if samples is not None:
-                n, d = T[:3, 2], float(T[:3, 2] @ T[:3, 3])
-                r = samples @ n - d
-                s += float(np.median(np.abs(r))) / 0.005
+                tau = max(0.01, 0.03 * T[2, 3])
+                r = np.abs(samples @ T[:3, 2] - float(T[:3, 2] @ T[:3, 3]))
+                s += 5.0 * float(np.mean(np.minimum(r, tau))) / tau
             scored.append((s, T, err))
         scored.sort(key=lambda x: x[0])
         best_s, T, err = scored[0]
@@ -505,25 +548,49 @@ class PlanarPoseEstimator:
         depth_rms = float("nan")
         depth_used = False
         if samples is not None and o.pose_method == "fused":
-            n0 = T[:3, 2]
-            plane = fit_plane(samples, init=(n0, float(n0 @ T[:3, 3])))
-            if plane is None or plane[2].sum() < o.min_depth_points:
-                if not o.rgb_only_fallback:
-                    return PoseEstimate(False, reason="depth on the object does not fit a plane (occluded or noisy)",
-                                        name=self.name, **fail_kw)
-            else:
-                n, d, keep, depth_rms = plane
-                if n @ T[:3, 2] < 0:
-                    n, d = -n, -d
-                Tf = _fuse(T, n, d, H, self.object_to_template(np.zeros(2)), self.K, self.dist)
-                if Tf is not None and math.degrees(math.acos(np.clip(n @ T[:3, 2], -1, 1))) < 25.0:
-                    T = Tf
-                    depth_used = True
-                    err = _reproj_rms(T, obj, dst, self.K, self.dist)
+            why = ""
+            for _, Tc, errc in scored:  # best first; the other candidate only if the best fails
+                Tf, err_f, rms, why = self._fuse_depth(Tc, errc, samples, H, obj, dst)
+                if Tf is not None:
+                    T, err, depth_used, depth_rms = Tf, err_f, True, rms
+                    break
+            if not depth_used and not o.rgb_only_fallback:
+                return PoseEstimate(False, reason=why, name=self.name, **fail_kw)
         conf = _confidence(len(src), n_matches, err, o.ransac_thresh_px, depth_rms if depth_used else None,
                            ambiguity if not depth_used else min(ambiguity, 0.5))
         return PoseEstimate(True, T, corners, len(src), err, conf, "", {}, self.name, H, n_matches, ambiguity,
                             depth_used, depth_rms, mode)
+
+    def _fuse_depth(self, T, err, samples, H, obj, dst):
+        """Depth fusion for one RGB candidate → (T_fused, reprojection px, plane rms m, "") or
+        (None, nan, nan, reason)."""
+        o = self.options
+        n0 = T[:3, 2]
+        # start from the RGB pose's plane; its distance is good to a few % (scale from size_m)
+        plane = fit_plane(samples, init=(n0, float(n0 @ T[:3, 3])), init_tol_m=max(0.01, 0.03 * T[2, 3]))
+        if plane is None or plane[2].sum() < o.min_depth_points:
+            return None, float("nan"), float("nan"), (
+                "depth on the object does not fit the image's plane (occluded, wrong size_m or a false match)")
+        n, d, keep, rms = plane
+        if n @ T[:3, 2] < 0:
+            n, d = -n, -d
+        Tf = _fuse(T, n, d, H, self.object_to_template(np.zeros(2)), self.K, self.dist)
+        if Tf is None:
+            return None, float("nan"), float("nan"), "depth plane is parallel to the viewing ray"
+        # joint refinement: reprojection of the inliers and point-to-plane distances of the depth
+        # samples, each weighted by its own noise (image σ from the RGB fit, depth σ from the plane
+        # fit), so a small visible depth patch cannot tilt a pose the image pins down, and vice versa
+        sigma_px = max(0.3, err / math.sqrt(2.0))
+        sigma_m = max(0.0005, rms)
+        Tf = _refine_joint(Tf, obj, dst, samples[keep], self.K, self.dist, sigma_px, sigma_m)
+        err_f = _reproj_rms(Tf, obj, dst, self.K, self.dist)
+        rms = float(np.sqrt(np.mean((samples[keep] @ Tf[:3, 2] - Tf[:3, 2] @ Tf[:3, 3]) ** 2)))
+        # the fused pose must still explain the image: a wrong match, or an occluder read as the
+        # face, shows up as a large reprojection error
+        if err_f > max(2.5, 2.0 * err + 1.0):
+            return None, float("nan"), float("nan"), (
+                f"image and depth disagree (reprojection {err_f:.1f} px with the depth plane, {err:.1f} px without)")
+        return Tf, err_f, rms, ""
 
     def _paper_pose(self, H, src, dst, depth):
         """Eq. v3–v5 with the paper's depth fallbacks. → (T or None, reason)."""
@@ -672,6 +739,55 @@ def _fuse(T, n, d, H, centre_tmpl_px, K, dist):
     out = np.eye(4)
     out[:3, :3] = np.column_stack([x, y, z])
     out[:3, 3] = p
+    return out
+
+
+def _refine_joint(T, obj, img, P_depth, K, dist, sigma_px: float, sigma_m: float, n_iter: int = 5):
+    """Gauss-Newton over (rvec, tvec) of T minimizing
+    Σ |π(T X_i) − x_i|² / σ_px² + Σ (n·(P_j − t))² / σ_m²  — inlier reprojection plus depth
+    point-to-plane residuals (n = T's z axis). Analytic Jacobians (``cv2.projectPoints`` and
+    ``cv2.Rodrigues``); returns T."""
+    obj = np.ascontiguousarray(obj, np.float64).reshape(-1, 3)
+    img = np.asarray(img, np.float64).reshape(-1, 2)
+    P = np.asarray(P_depth, np.float64).reshape(-1, 3)
+    d = dist if dist.size else None
+    rv = cv2.Rodrigues(T[:3, :3])[0].ravel()
+    tv = T[:3, 3].copy()
+
+    def evaluate(rv, tv, jac: bool):
+        R, dR = cv2.Rodrigues(rv)
+        pr, J = cv2.projectPoints(obj, rv, tv, K, d)
+        r_img = ((pr.reshape(-1, 2) - img) / sigma_px).ravel()
+        n = R[:, 2]
+        r_dep = ((P - tv) @ n) / sigma_m
+        r = np.concatenate([r_img, r_dep])
+        if not jac:
+            return r, None
+        Ji = J[:, :6] / sigma_px
+        dn = dR[:, [2, 5, 8]].T  # (3 components of n) × (3 rvec)
+        Jd = np.hstack([(P - tv) @ dn, np.broadcast_to(-n, (len(P), 3))]) / sigma_m
+        return r, np.vstack([Ji, Jd])
+
+    r, J = evaluate(rv, tv, True)
+    cost = float(r @ r)
+    for _ in range(n_iter):
+        JtJ = J.T @ J
+        try:
+            step = -np.linalg.solve(JtJ + 1e-9 * np.trace(JtJ) * np.eye(6), J.T @ r)
+        except np.linalg.LinAlgError:
+            break
+        rv_n, tv_n = rv + step[:3], tv + step[3:]
+        rn, Jn = evaluate(rv_n, tv_n, True)
+        cn = float(rn @ rn)
+        if not np.isfinite(cn) or cn > cost:
+            break
+        done = cost - cn < 1e-8 * max(cost, 1.0)
+        rv, tv, r, J, cost = rv_n, tv_n, rn, Jn, cn
+        if done:
+            break
+    out = np.eye(4)
+    out[:3, :3] = cv2.Rodrigues(rv)[0]
+    out[:3, 3] = tv
     return out
 
 
