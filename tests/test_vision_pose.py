@@ -260,3 +260,30 @@ def test_as_dict_is_json_serializable(est, gen):
     d = est.estimate(f.rgb, f.depth_m).as_dict()
     json.dumps(d)
     assert d["found"] and len(d["T_cam_obj"]) == 4
+
+
+def test_degenerate_dominant_model_does_not_hide_the_right_one(est, gen, rng):
+    """60 matches follow a mirrored homography (the face seen from behind: rejected), 25 follow
+    the truth: the retry without the rejected model's inliers must find the truth."""
+    T = look_at_pose([0.0, 0.02, 0.6], math.radians(25), 0.3, 0.5)
+    w, h = est.template_size_px
+    H_true = object_homography(gen.K.K, T, (w, h), SIZE)
+    flip = np.array([[-1.0, 0, w - 1], [0, 1, 0], [0, 0, 1]])  # mirror the template left-right
+    H_bad = H_true @ flip
+    src_bad = rng.uniform([0, 0], [w, h], (60, 2))
+    src_ok = rng.uniform([0, 0], [w, h], (25, 2))
+    src = np.vstack([src_bad, src_ok])
+    dst = np.vstack([apply_homography(H_bad, src_bad), apply_homography(H_true, src_ok)]) + rng.normal(0, 0.2, (85, 2))
+    gray = np.zeros((gen.K.height, gen.K.width), np.uint8)
+    r = est.estimate_from_matches(src, dst, gray, None, rectify="never")
+    assert r.found, r.reason
+    assert corner_error_px(r.H, H_true, w, h) < 1.0
+    assert r.inliers <= 30  # (a few mirrored points near the mirror axis fit both models)
+    # plain RANSAC takes the mirrored majority (USAC's own orientation test already skips it):
+    # rejected alone, recovered with retries
+    kw = dict(affine_tilts=(), homography_method="ransac", template_max_side_px=360)
+    single = PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, homography_attempts=1, **kw)
+    assert "mirrored" in single.estimate_from_matches(src, dst, gray, None, rectify="never").reason
+    retry = PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, **kw)
+    r = retry.estimate_from_matches(src, dst, gray, None, rectify="never")
+    assert r.found and corner_error_px(r.H, H_true, w, h) < 1.0
