@@ -234,7 +234,7 @@ def run_synthetic(args, progress):
 
 
 def run_graf(path: Path, progress):
-    from labarm.vision import Intrinsics, PlanarPoseEstimator, corner_error_px
+    from labarm.vision import HOMOGRAPHY_METHODS, Intrinsics, PlanarPoseEstimator, corner_error_px, find_homography
 
     img1 = cv2.cvtColor(cv2.imread(str(path / "img1.png")), cv2.COLOR_BGR2RGB)
     h, w = img1.shape[:2]
@@ -265,8 +265,17 @@ def run_graf(path: Path, progress):
                 Hp = None
         t_plain = time.perf_counter() - t
         e_plain = corner_error_px(Hp, H_true, w, h)
+        # the robust estimators side by side on labarm's matches (no rectification, no retries)
+        frame = est.detector.detect(g)
+        qi, ti, rr = est.matcher.match(frame)
+        order = np.argsort(rr)
+        src, dst = est.features.xy[ti[order]].astype(float), frame.xy[qi[order]].astype(float)
+        per_method = {}
+        for meth in HOMOGRAPHY_METHODS:
+            Hm, mask = find_homography(src, dst, meth, 3.0)
+            per_method[meth] = corner_error_px(Hm if Hm is not None and mask.sum() >= 8 else None, H_true, w, h)
         out.append(dict(pair=f"1→{i}", labarm_px=e_ours, plain_px=e_plain, labarm_inliers=r.inliers,
-                        labarm_reason=r.reason, labarm_s=t_ours, plain_s=t_plain))
+                        labarm_reason=r.reason, labarm_s=t_ours, plain_s=t_plain, methods_px=per_method))
         progress(f"graf 1→{i}: labarm {e_ours:.2f} px, plain {e_plain:.2f} px")
     return out
 
@@ -334,4 +343,9 @@ def run(args) -> int:
         print(f"{'pair':<8}{'plain OpenCV':>14}{'labarm':>10}{'labarm inliers':>16}")
         for r in result["graf"]:
             print(f"{r['pair']:<8}{_fmt(r['plain_px']):>14}{_fmt(r['labarm_px']):>10}{r['labarm_inliers']:>16}")
+        meths = list(result["graf"][0]["methods_px"])
+        print("\nRobust estimators on labarm's matches (affine-simulated views, before refit/rectification), corner error px")
+        print(f"{'pair':<8}" + "".join(f"{m:>14}" for m in meths))
+        for r in result["graf"]:
+            print(f"{r['pair']:<8}" + "".join(f"{_fmt(r['methods_px'][m]):>14}" for m in meths))
     return 0

@@ -449,7 +449,8 @@ class PlanarPoseEstimator:
             pool_src, pool_dst = pool_src[~mask], pool_dst[~mask]
         timings["homography"] = time.perf_counter() - t
         if why:
-            return self._fail(why if why.startswith("too few") else (first_why or why), timings, t0, n_matches=n_matches)
+            # a degenerate model seen on the way says more than the final "too few inliers"
+            return self._fail(first_why or why, timings, t0, n_matches=n_matches)
         rect = o.rectify if rectify is None else rectify
         if rect != "never":
             t = time.perf_counter()
