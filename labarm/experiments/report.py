@@ -418,7 +418,7 @@ def _plots(events: list[dict], m: dict, out: Path) -> list[str]:
             ax.set_ylabel(lab)
             ax.grid(alpha=0.3)
         for e in kinds.get("phase", []):
-            if e.get("event") == "start":
+            if e.get("event") == "start" and e.get("phase") in ("approach", "track", "grasp"):
                 for ax in axs:
                     ax.axvline(e["t"], color="k", lw=0.5, ls=":")
                 axs[0].text(e["t"], axs[0].get_ylim()[1], e["phase"], fontsize=8, va="top")

@@ -458,7 +458,7 @@ def run_demo(
             phase[0] = "grasp"
             log({"kind": "phase", "phase": "grasp", "event": "start", "t": sim.time_s})
             say("grasp", "from above onto the top edge; close the Hand-E; lift")
-            rec = _grasp(sim, robot, model, cfg, lr, truth, log)
+            rec = _grasp(sim, robot, model, cfg, lr, truth, log, checker)
             result.phases["grasp"] = rec
             log({"kind": "phase", "phase": "grasp", "event": "end", "t": sim.time_s, **rec})
             say("grasp", f"lifted {rec['lift_m'] * 100:.1f} cm, held {rec['held_s']:.1f} s" + ("" if rec["status"] == "completed" else f" ({rec['reason']})"))
@@ -557,13 +557,14 @@ class RestToRest:
         return self.waypoints[i] + D * s0, D * s1, D * s2
 
 
-def smooth_timing(model, path, dt_s: float, scale: float = 1.0, margin: float = 0.7) -> RestToRest:
+def smooth_timing(model, path, dt_s: float, scale: float = 1.0, margin: float = 0.7, paper_bounds: bool = True) -> RestToRest:
     """Time a (K, n) joint path so that every joint respects ``scale`` × its velocity,
     acceleration and jerk limits and the paper-definition jerk and snap (max differences of
     successive samples at ``dt_s``, :mod:`labarm.metrics`) stay below ``margin`` × the
     paper's table: per segment of displacement D_j the duration is the largest of
     c₁D/v, √(c₂D/a), ∛(c₃D/j), (c₄D·dt/J_paper)^¼, (c₅D·dt/S_paper)^⅕ over the joints
-    (c_k = max |s⁽ᵏ⁾| of the blend; max |Δx| ≤ max |ẋ|·dt bounds the sample differences)."""
+    (c_k = max |s⁽ᵏ⁾| of the blend; max |Δx| ≤ max |ẋ|·dt bounds the sample differences).
+    ``paper_bounds=False`` keeps only the robot-limit terms."""
     from labarm import metrics
 
     P_ = np.asarray(path, float)
@@ -577,7 +578,10 @@ def smooth_timing(model, path, dt_s: float, scale: float = 1.0, margin: float = 
     segs = []
     for qa, qb in zip(P_[:-1], P_[1:]):
         D = np.abs(qb - qa)
-        T = np.max(np.stack([c1 * D / v, np.sqrt(c2 * D / a), np.cbrt(c3 * D / j), (c4 * D * dt_s / J) ** 0.25, (c5 * D * dt_s / S) ** 0.2]))
+        terms = [c1 * D / v, np.sqrt(c2 * D / a), np.cbrt(c3 * D / j)]
+        if paper_bounds:
+            terms += [(c4 * D * dt_s / J) ** 0.25, (c5 * D * dt_s / S) ** 0.2]
+        T = np.max(np.stack(terms))
         segs.append(max(float(np.ceil(T / dt_s) * dt_s), dt_s))
     segs = np.array(segs)
     if len(segs) == 0:
@@ -611,8 +615,16 @@ def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario
     return _scaled_scenario(scn, cfg.render_scale)
 
 
-def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog) -> dict:
-    """Swing above the top edge, descend, close, let the scene hand go, lift, hold."""
+def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog, checker=None) -> dict:
+    """Swing above the top edge, descend, close, let the scene hand go, lift, hold.
+
+    The swing (tool from facing the cover to pointing down above its top edge) is a joint-
+    space move to the IK solution of the pre-grasp pose — straight, or by RRT* when the
+    straight line collides — timed rest-to-rest (9th order, 40 % of the limits) and
+    collision-checked every 50 ms: a Cartesian interpolation of that 90° re-orientation
+    drives the iiwa's wrist through its singularity (q6 = 0). Descent and lift are
+    Cartesian; if no joint-space swing is found the Cartesian one is used."""
+    from labarm import ik
     dt = cfg.control_dt_s
     T_bo = np.array(lr.T_base_obj, float)  # last visual estimate of the (now still) book
     obj = sim.scenario.object(cfg.target) if hasattr(sim, "scenario") else None
@@ -628,8 +640,36 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     servo.reset(qd0=lr.qd_cmd, q_rest=lr.q_cmd)
     q = np.array(lr.q_cmd, float)
     robot.set_gripper(float(model.tool_stroke_m or 0.05))
+    for _ in range(int(round(1.0 / dt))):  # come to rest from the tracking motion first
+        if np.abs(servo.qd_prev).max() < 1e-6:
+            break
+        st = servo.brake(q, dt)
+        robot.command(st.q_next, st.qd, dt)
+        q = st.q_next
+        js = robot.read()
+        log({"kind": "control", "phase": "grasp", "t": js.t_s, "q_cmd": q, "qd_cmd": st.qd, "q": js.q, "qd": js.qd, "state": "brake", "weight": 0.0})
     T_now = model.fk(q)
-    for T_to, dur, name in ((T_above_front, 3.0, "swing"), (T_pre, 1.5, "pre-grasp"), (T_grasp, 1.5, "descend")):
+    swing = "cartesian"
+    r1 = ik.solve(model, T_above_front, q0=q, method="dls")
+    r2 = ik.solve(model, T_pre, q0=r1.q, method="dls") if r1.success else r1
+    if r1.success and r2.success:
+        path = np.array([q, r1.q, r2.q])
+        if checker is not None and not bool(np.all(checker.is_valid(smooth_timing(model, path, dt, scale=0.4, paper_bounds=False).q[::5]))):
+            from labarm.planning import plan_rrt_star
+
+            plan = plan_rrt_star(model, checker, q, r2.q, time_budget_s=1.0, rng=np.random.default_rng(cfg.seed + 2))
+            path = np.asarray(plan.path, float) if plan.status.solved else None
+        traj = smooth_timing(model, path, dt, scale=0.4, paper_bounds=False) if path is not None else None
+        if traj is not None and (checker is None or bool(np.all(checker.is_valid(traj.q[::5])))):
+            tr = follow_trajectory(robot, traj, dt, recorder=log, phase="grasp")
+            if tr.status != "completed":
+                return {"status": "failed", "reason": f"swing: {tr.status} ({tr.reason})", "lift_m": 0.0, "held_s": 0.0, "drift_m": float("nan"), "gripper_closed_m": float(sim.gripper_width_m)}
+            q = np.array(r2.q, float)
+            servo.reset(qd0=np.zeros(model.dof), q_rest=q)
+            T_now = T_pre
+            swing = "joint"
+    moves = ((T_grasp, 1.5, "descend"),) if swing == "joint" else ((T_above_front, 5.0, "swing"), (T_pre, 2.0, "pre-grasp"), (T_grasp, 1.5, "descend"))
+    for T_to, dur, name in moves:
         q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_to, dur), dur, dt, q, log, "grasp")
         T_now = T_to
     hold = lambda T: (lambda tau: (T, np.zeros(6)))  # noqa: E731
@@ -656,7 +696,7 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     drift = float(np.ptp(zs)) if len(zs) else float("nan")
     ok = lift >= 0.05 and drift < 0.01
     return {"status": "completed" if ok else "failed", "reason": "" if ok else (f"book lifted only {lift * 100:.1f} cm" if lift < 0.05 else f"book slipped {drift * 1000:.0f} mm while held"),
-            "lift_m": lift, "held_s": held_s if ok else 0.0, "drift_m": drift, "gripper_closed_m": width_closed, "z_before_m": z_before, "T_base_obj_estimate": T_bo}
+            "swing": swing, "lift_m": lift, "held_s": held_s if ok else 0.0, "drift_m": drift, "gripper_closed_m": width_closed, "z_before_m": z_before, "T_base_obj_estimate": T_bo}
 
 
 class _Video:
