@@ -3,8 +3,9 @@
 For each problem of :mod:`labarm.planning.scenes` and each seed, in the same process:
 
 * labarm ``plan_rrt_star`` with a 1 s and a 5 s budget (two runs);
-* OMPL 2.x (``pip install ompl``, the ``bench`` extra) RRTstar and AORRTC, solving for 1 s
-  and then continuing to 5 s, and RRTConnect (stops at its first solution) followed by
+* OMPL 2.x (``pip install ompl``, the ``bench`` extra) RRTstar solving for 1 s and then
+  continuing to 5 s, AORRTC solving afresh for each budget (called again, OMPL 2.0.1's
+  AORRTC can hang), and RRTConnect (stops at its first solution) followed by
   ``simplifySolution``. OMPL calls the same :class:`labarm.collision.CollisionChecker`
   (one Python call per state) with a motion-check resolution equal to labarm's
   ``--resolution``.
@@ -89,7 +90,7 @@ def _ompl_path(ss, n) -> np.ndarray:
     return np.array([[p.getState(k)[i] for i in range(n)] for k in range(p.getStateCount())])
 
 
-def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
+def _ompl_runs(name, robot, prob, budgets, resolution, recheck, emit=None):
     import ompl.base as ob
     import ompl.geometric as og
 
@@ -128,11 +129,20 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
         return out
     spent = 0.0
     degenerate = False
+    fresh = name == "AORRTC"  # OMPL 2.0.1's AORRTC can hang when solve() is called again
     for b in sorted(budgets):
-        deadline = t0 + b
-        if degenerate:  # OMPL 2.0.1's AORRTC never returns from solve() after a [goal, goal] path
+        if degenerate:  # AORRTC's [goal, goal] path: it would never return from a new solve()
             out[b] = dict(out[prev_b])
             continue
+        if fresh and b != min(budgets):  # a new planner for each budget, clock restarted
+            ss, si = _ompl_setup(robot, checker, prob, resolution)
+            ss.setPlanner(getattr(og, name)(si))
+            ss.setup()
+            pdef = ss.getProblemDefinition()
+            t0 = time.perf_counter()
+            first = [math.inf]
+            checker.n_checks = 0
+        deadline = t0 + b
 
         def ptc_fn(deadline=deadline) -> bool:
             if first[0] == math.inf and pdef.hasExactSolution():
@@ -150,10 +160,12 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck):
                       recheck_failed=bool(exact and not ok), waypoints=0 if path is None else len(path), wall_s=spent)
         degenerate = path is not None and path_length(path) < 1e-12
         prev_b = b
+        if emit is not None:
+            emit(b, out[b])
     return out
 
 
-def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s: float = 10.0):
+def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s: float = 10.0):  # noqa: C901
     """:func:`_ompl_runs` in a forked child with a hard timeout: OMPL 2.0.1's AORRTC
     sometimes never returns from ``solve()`` (it stops polling the termination condition)
     or dies; such a run is killed and counted as a failure ("hung" / "crashed", both in
@@ -165,31 +177,39 @@ def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s:
 
     def child():
         try:
-            send.send(_ompl_runs(name, robot, prob, budgets, resolution, recheck))
+            res = _ompl_runs(name, robot, prob, budgets, resolution, recheck, emit=lambda b, r: send.send((b, r)))
+            for b, r in res.items():  # RRTConnect answers all budgets at once
+                send.send((b, r))
         except Exception as exc:  # reported to the parent, which records the failure
-            send.send({"error": f"{type(exc).__name__}: {exc}"})
+            send.send(("error", f"{type(exc).__name__}: {exc}"))
         finally:
             send.close()
 
     proc = ctx.Process(target=child, daemon=True)
     proc.start()
     send.close()
-    limit = max(budgets) + grace_s
-    out, why = None, "hung"
-    try:
-        if recv.poll(limit):
-            out = recv.recv()
-    except EOFError:  # the child died without an answer (OMPL crashed)
-        why = "crashed"
-    if out is None:
+    deadline = time.perf_counter() + max(budgets) + grace_s
+    out: dict = {}
+    why = "hung"
+    while len(out) < len(budgets):
+        left = deadline - time.perf_counter()
+        try:
+            if left <= 0 or not recv.poll(left):
+                break
+            key, val = recv.recv()
+        except EOFError:  # the child died without an answer (OMPL crashed)
+            why = f"crashed (exit code {proc.exitcode})"
+            break
+        if key == "error":
+            why = val
+            break
+        out.setdefault(key, val)
+    if proc.is_alive():
         proc.kill()
     proc.join(1.0)
-    if out is None or "error" in out:
-        if out is not None:
-            why = out["error"]
-        elif why == "crashed":
-            why = f"crashed (exit code {proc.exitcode})"
-        return {b: dict(solved=False, status=why, length=math.nan, t_first=math.inf, checks=0, recheck_failed=False, waypoints=0, hung=out is None) for b in budgets}
+    for b in budgets:  # budgets the child never answered: a failure, flagged
+        if b not in out:
+            out[b] = dict(solved=False, status=why, length=math.nan, t_first=math.inf, checks=0, recheck_failed=False, waypoints=0, hung=True)
     return out
 
 
@@ -267,7 +287,9 @@ def _summarize(results, budgets):
                 row[f"recheck_failed@{b:g}s"] = sum(r["recheck_failed"] for r in rs)
                 row[f"hung@{b:g}s"] = sum(bool(r.get("hung")) for r in rs)
             b0 = budgets[0]
-            row["t_first_ms"] = 1e3 * _median([r[b0]["t_first"] for r in runs])
+            # the first solution may come after the first budget (OMPL's RRT*): take the
+            # last budget's record, whose clock started at the same time
+            row["t_first_ms"] = 1e3 * _median([min(r[b]["t_first"] for b in budgets) for r in runs])
             if pl == "RRTConnect":
                 row["length_raw"] = _median([r[b0].get("length_raw", math.nan) for r in runs])
             summ[prob][pl] = row
