@@ -11,8 +11,9 @@ the trajectory's final joint velocity and the watchdog ramps its weight in.
 Nothing raised by the camera, the pose source, the servo or the recorder escapes
 :func:`run_servo`: a failing frame counts as a lost pose (the watchdog decides), a failing
 servo step brakes, a failing robot ends the run with status "robot_error". Ctrl-C
-(KeyboardInterrupt) ends the run with status "interrupted" after braking is impossible to
-guarantee; the recorder has everything up to then.
+(KeyboardInterrupt) ends the run at once with status "interrupted" (the last set-point stays
+commanded; a real driver must brake on its own when commands stop); the recorder has
+everything up to then.
 """
 
 from __future__ import annotations
