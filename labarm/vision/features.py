@@ -91,7 +91,7 @@ class SiftDetector:
         kps, desc = self._sift.detectAndCompute(gray, mask)
         if desc is None or not kps:
             return Features.empty()
-        xy = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
+        xy = cv2.KeyPoint_convert(kps).astype(np.float32).reshape(-1, 2)
         size = np.array([k.size for k in kps], np.float32)
         resp = np.array([k.response for k in kps], np.float32)
         return Features(xy, np.asarray(desc, np.float32), size, resp)
