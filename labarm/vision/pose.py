@@ -117,7 +117,8 @@ class EstimatorOptions:
     ratio: Lowe's ratio. homography_method: a key of ``HOMOGRAPHY_METHODS``. ransac_thresh_px:
     inlier threshold. min_matches / min_inliers / min_inlier_ratio: stage gates. homography_attempts:
     robust fits tried while the model is degenerate: the configured method, plain RANSAC on all
-    matches, then again each without the previous model's inliers. affine_tilts: ASIFT tilts simulated
+    matches, then again each without the previous model's inliers. ransac_max_iters: iteration cap
+    of each robust fit (what a frame without the object costs). affine_tilts: ASIFT tilts simulated
     on the template (() = plain SIFT). template_scales: extra downscaled template copies (each with
     its affine views) for objects seen much smaller than the template. max_per_view: keep only the
     strongest SIFT features of each simulated view (0 = all). rectify: "auto" (re-match when the view is foreshortened
@@ -141,6 +142,7 @@ class EstimatorOptions:
     min_inliers: int = 8
     min_inlier_ratio: float = 0.0
     homography_attempts: int = 4
+    ransac_max_iters: int = 2000
     affine_tilts: tuple = (math.sqrt(2.0), 2.0, 2.0 * math.sqrt(2.0))
     affine_phi_step_deg: float = 72.0
     max_per_view: int = 0
@@ -428,7 +430,7 @@ class PlanarPoseEstimator:
             method = o.homography_method
             if attempt == 1 and method != "ransac":
                 method, pool_src, pool_dst = "ransac", full_src, full_dst
-            H, mask = find_homography(pool_src, pool_dst, method, o.ransac_thresh_px)
+            H, mask = find_homography(pool_src, pool_dst, method, o.ransac_thresh_px, max_iters=o.ransac_max_iters)
             n = 0 if H is None else int(mask.sum())
             if H is None or n < o.min_inliers:
                 why = f"too few homography inliers ({n} < {o.min_inliers})"
