@@ -161,7 +161,7 @@ class EstimatorOptions:
     min_template_features: int = 20
     n_features: int = 0
     contrast_threshold: float = 0.04
-    flann_checks: int = 32
+    flann_checks: int = 16
     knn_k: int = 8
 
     def __post_init__(self) -> None:
