@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -60,6 +62,22 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     say = _progress(t0)
+    # Ctrl-C: a KeyboardInterrupt can be swallowed when it lands inside a finalizer
+    # (Python prints "Exception ignored in ..."), so the request is also kept in a flag and
+    # raised again at the next progress report (at least once per simulated second).
+    interrupted = [False]
+
+    def on_sigint(signum, frame):
+        interrupted[0] = True
+        raise KeyboardInterrupt
+
+    def progress(phase: str, msg: str) -> None:
+        say(phase, msg)
+        if interrupted[0]:
+            raise KeyboardInterrupt
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
     kw = dict(seed=args.seed, speed_m_s=args.speed, video=not args.no_video, grasp=not args.no_grasp)
     if args.quick:
         kw.update(render_scale=0.5, travel_m=0.04)
@@ -67,8 +85,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     res = None
     try:
-        res = run_demo(args.scenario, out, cfg, progress=say)
+        res = run_demo(args.scenario, out, cfg, progress=progress)
     finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous)
         # the report is written for whatever ran — also after Ctrl-C
         if (out / "log.jsonl").is_file():
             say("report", f"writing the report into {out}/")
@@ -82,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         print()
     else:
         print_summary(m, out)
-    if res.status == "interrupted":
+    if res.status == "interrupted" or interrupted[0]:
         return 130
     ok = res.status == "completed"
     return 0 if ok else 1
