@@ -247,10 +247,32 @@ def test_strong_tilt_needs_affine_views(template):
     e = PlanarPoseEstimator(template, SIZE, K, pose_method="pnp")
     r = e.estimate(img, None)
     assert r.found, r.reason
+    assert "frontal" in r.timings_s  # the frontal first pass was tried and not kept at 70°
     assert corner_error_px(r.H, H, 360, 240) < 1.0
     assert _errors(r.T_cam_obj, T)[1] < 1.0
     plain = PlanarPoseEstimator(template, SIZE, K, pose_method="pnp", affine_tilts=(), rectify="never")
     assert not plain.estimate(img, None).found
+
+
+def test_frontal_first_pass_matches_full_set_accuracy(template, est, gen):
+    """The cheap frontal first pass (template's own features, k = 2) is kept only for
+    well-supported, mildly tilted views; its poses are as accurate as the full affine-view match."""
+    full = PlanarPoseEstimator(template, SIZE, gen.K, name="cat", frontal_first=False)
+    kept = 0
+    for _ in range(6):
+        f = gen.frame("cat")
+        a, b = est.estimate(f.rgb, f.depth_m), full.estimate(f.rgb, f.depth_m)
+        assert a.found and b.found, (a.reason, b.reason)
+        frontal = "rectify" not in a.timings_s and "frontal" not in a.timings_s
+        kept += frontal
+        if frontal:
+            assert a.inliers >= est.options.rectify_min_inliers
+        assert "frontal" not in b.timings_s and "rectify" in b.timings_s
+        for r in (a, b):
+            pe, re = _errors(r.T_cam_obj, f.T_cam_obj)
+            assert pe < 0.003 and re < 1.0, (frontal, pe, re)
+        assert _errors(a.T_cam_obj, b.T_cam_obj)[0] < 0.002
+    assert kept >= 1
 
 
 def test_as_dict_is_json_serializable(est, gen):

@@ -67,7 +67,8 @@ class PoseEstimate:
     confidence: [0, 1] from inlier count and ratio, reprojection and depth agreement, ambiguity.
     ambiguity: error ratio best/second of the two IPPE candidates (1 = indistinguishable).
     depth_used: whether depth entered the pose; depth_rms_m: RMS plane residual of depth samples.
-    timings_s: seconds per stage (features, matching, homography, rectify, pose, total).
+    timings_s: seconds per stage (features, matching, homography, rectify, pose, total; "frontal":
+    time of a frontal first pass that was not kept).
     mode: "detect" or "track" (set by the tracker); t_s: frame time (tracker).
     T_base_obj: pose in the robot base frame when an extrinsic ``T_base_cam`` was given.
     T_cam_obj_raw: the unfiltered pose when a tracker filtered ``T_cam_obj``.
@@ -133,6 +134,10 @@ class EstimatorOptions:
     flann_checks: FLANN leaf checks. knn_k: neighbours searched with simulated views (the ratio
     test's second neighbour is the nearest one at a different template point).
     min_template_features: fewer SIFT features on the template → InputError at construction.
+    frontal_first: with simulated views and ``rectify="auto"``, first match against the template's
+    own features only (k = 2, a quarter of the descriptors); keep that result when it is found
+    with ≥ ``rectify_min_inliers`` inliers and foreshortening ≤ ``rectify_min_tilt`` (the views
+    where the simulated tilts add nothing), else match the full set as without it.
     """
 
     ratio: float = 0.8
@@ -163,6 +168,7 @@ class EstimatorOptions:
     contrast_threshold: float = 0.04
     flann_checks: int = 16
     knn_k: int = 8
+    frontal_first: bool = True
 
     def __post_init__(self) -> None:
         if self.homography_method not in HOMOGRAPHY_METHODS:
@@ -345,7 +351,9 @@ class PlanarPoseEstimator:
         feats = Features.concat(parts)
         self.features = feats
         self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=o.knn_k if (o.affine_tilts or o.template_scales) else 2)
-        self._base_matcher = None  # built lazily (rectified re-matching)
+        self._base_matcher = None  # template's own features, k = 2 (frontal first pass, rectified re-matching)
+        if o.affine_tilts or o.template_scales:
+            self._frontal_matcher()
         w, h = self.template_size_px
         self.corners_template_px = template_corners_px(w, h)
         self.corners_obj = self.template_to_object(self.corners_template_px)
@@ -400,8 +408,13 @@ class PlanarPoseEstimator:
             t = time.perf_counter()
             if len(frame) < o.min_matches:
                 return self._fail(f"too few keypoints in the frame ({len(frame)} < {o.min_matches}): blank, uniform or tiny image?", timings, t0)
+            if o.frontal_first and o.rectify == "auto" and self.matcher.k > 2:
+                res = self._frontal_attempt(frame, gray, depth, timings, t0)
+                if res is not None:
+                    return res
+                t = time.perf_counter()
             qi, ti, rr = self.matcher.match(frame)
-            timings["matching"] = time.perf_counter() - t
+            timings["matching"] = timings.get("matching", 0.0) + time.perf_counter() - t
             if len(qi) < o.min_matches:
                 return self._fail(f"too few matches ({len(qi)} < {o.min_matches}): object not in view", timings, t0, n_matches=len(qi))
             order = np.argsort(rr)  # best first (PROSAC)
@@ -410,6 +423,35 @@ class PlanarPoseEstimator:
             return self.estimate_from_matches(src, dst, gray, depth, timings=timings, t0=t0)
         except (cv2.error, np.linalg.LinAlgError, InputError) as exc:
             return self._fail(f"estimation failed: {type(exc).__name__}: {exc}", timings, t0)
+
+    def _frontal_attempt(self, frame, gray, depth, timings, t0):
+        """Cheap first pass: match against the template's own features only; the result when it
+        is found, well supported and not foreshortened (nothing the simulated views or the
+        rectified re-match would add), else None (timings keep the time spent)."""
+        o = self.options
+        t = time.perf_counter()
+        qi, ti, rr = self._frontal_matcher().match(frame)
+        timings["matching"] = time.perf_counter() - t
+        if len(qi) < o.rectify_min_inliers:
+            timings["frontal"] = timings["matching"]
+            return None
+        order = np.argsort(rr)
+        src = self.base_features.xy[ti[order]].astype(np.float64)
+        dst = frame.xy[qi[order]].astype(np.float64)
+        sub: dict = {}
+        res = self.estimate_from_matches(src, dst, gray, depth, timings=sub, t0=t0, rectify="never")
+        if (res.found and res.inliers >= o.rectify_min_inliers
+                and _foreshortening(res.H, self.template_size_px) <= o.rectify_min_tilt):
+            timings.update(sub)
+            return replace(res, timings_s=timings)
+        timings["frontal"] = time.perf_counter() - t
+        return None
+
+    def _frontal_matcher(self) -> FeatureMatcher:
+        o = self.options
+        if self._base_matcher is None:
+            self._base_matcher = FeatureMatcher(self.base_features, ratio=o.ratio, checks=o.flann_checks, k=2)
+        return self._base_matcher
 
     def estimate_from_matches(self, src_tmpl_px, dst_img_px, gray, depth, *, timings=None, t0=None,
                               rectify: str | None = None, mode: str = "detect") -> PoseEstimate:
@@ -488,9 +530,7 @@ class PlanarPoseEstimator:
         f = self.detector.detect(rect)
         if len(f) < o.min_inliers:
             return None
-        if self._base_matcher is None:
-            self._base_matcher = FeatureMatcher(self.base_features, ratio=o.ratio, checks=o.flann_checks, k=2)
-        qi, ti, _ = self._base_matcher.match(f)
+        qi, ti, _ = self._frontal_matcher().match(f)
         if len(qi) < o.min_inliers:
             return None
         src = self.base_features.xy[ti].astype(np.float64)
