@@ -439,9 +439,11 @@ class PlanarPoseEstimator:
         src = self.base_features.xy[ti[order]].astype(np.float64)
         dst = frame.xy[qi[order]].astype(np.float64)
         sub: dict = {}
-        res = self.estimate_from_matches(src, dst, gray, depth, timings=sub, t0=t0, rectify="never")
-        if (res.found and res.inliers >= o.rectify_min_inliers
-                and _foreshortening(res.H, self.template_size_px) <= o.rectify_min_tilt):
+        def gate(H, n):
+            return n >= o.rectify_min_inliers and _foreshortening(H, self.template_size_px) <= o.rectify_min_tilt
+
+        res = self.estimate_from_matches(src, dst, gray, depth, timings=sub, t0=t0, rectify="never", gate=gate)
+        if res.found:
             timings.update(sub)
             return replace(res, timings_s=timings)
         timings["frontal"] = time.perf_counter() - t
@@ -454,8 +456,10 @@ class PlanarPoseEstimator:
         return self._base_matcher
 
     def estimate_from_matches(self, src_tmpl_px, dst_img_px, gray, depth, *, timings=None, t0=None,
-                              rectify: str | None = None, mode: str = "detect") -> PoseEstimate:
-        """Stages 2–4 from putative template ↔ frame correspondences (N, 2) each."""
+                              rectify: str | None = None, mode: str = "detect", gate=None) -> PoseEstimate:
+        """Stages 2–4 from putative template ↔ frame correspondences (N, 2) each. ``gate``:
+        optional ``(H, n_inliers) -> bool`` checked after the homography; False → not found
+        (reason "homography gate"), without the pose stage."""
         t0 = time.perf_counter() if t0 is None else t0
         timings = {} if timings is None else timings
         o = self.options
@@ -495,6 +499,8 @@ class PlanarPoseEstimator:
         if why:
             # a degenerate model seen on the way says more than the final "too few inliers"
             return self._fail(first_why or why, timings, t0, n_matches=n_matches)
+        if gate is not None and not gate(H, len(src)):
+            return self._fail("homography gate", timings, t0, n_matches=n_matches, inliers=len(src), H=H)
         rect = o.rectify if rectify is None else rectify
         if rect != "never":
             t = time.perf_counter()
