@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from labarm.experiments.log import to_jsonable
+
 PLANNERS = ("labarm", "RRTConnect", "RRTstar", "AORRTC")
 
 
@@ -259,19 +261,11 @@ def run(args) -> int:
     print(file=sys.stderr)
     summary = _summarize(results, budgets)
     if args.json:
-        print(json.dumps(dict(budgets=budgets, seeds=args.seeds, resolution_rad=args.resolution, recheck_rad=args.recheck,
-                              summary=summary, runs=results), default=_jsonable, indent=1))
+        print(json.dumps(to_jsonable(dict(budgets=budgets, seeds=args.seeds, resolution_rad=args.resolution, recheck_rad=args.recheck,
+                              summary=summary, runs=results)), default=str, indent=1, allow_nan=False))
     else:
         _print_table(summary, budgets, args, {p.name: p for p in probs})
     return 0
-
-
-def _jsonable(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return str(x)
 
 
 def _summarize(results, budgets):

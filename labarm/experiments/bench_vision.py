@@ -23,6 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from labarm.experiments.log import to_jsonable
+
 DEFAULT_GRAF = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "oxford-graf"
 CORRECT_POS_M = 0.02
 CORRECT_ROT_DEG = 5.0
@@ -305,7 +307,7 @@ def run(args) -> int:
         else:
             progress(f"graf data not found at {gp}; skipping (pass --graf PATH)")
     if args.json:
-        print(json.dumps(result, indent=2, default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else o))
+        print(json.dumps(to_jsonable(result), indent=2, allow_nan=False))
         return 0
     if "synthetic" in result:
         s = result["synthetic"]
