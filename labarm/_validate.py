@@ -5,11 +5,13 @@ These are cheap (a few microseconds) so the hot paths can afford them.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from labarm.errors import InputError
+from labarm.errors import InputError, LabarmError
 
-__all__ = ["as_float_array", "check_trailing_shape", "check_finite", "check_rigid", "check_q"]
+__all__ = ["as_float_array", "check_trailing_shape", "check_finite", "check_rigid", "check_q", "read_text"]
 
 
 def as_float_array(name: str, x) -> np.ndarray:
@@ -62,3 +64,25 @@ def check_q(name: str, q, n: int) -> np.ndarray:
     if q.ndim == 0 or q.shape[-1] != n:
         raise InputError(f"{name}: expected shape ({n},) or (..., {n}) for a {n}-joint robot, got {q.shape}")
     return check_finite(name, q)
+
+
+def read_text(path, what: str, error: type[LabarmError] = InputError) -> str:
+    """The UTF-8 text of the file ``path``, or ``error`` naming ``what`` and why it cannot be read.
+
+    Missing files, folders, unreadable files and bytes that are not UTF-8 all become one clear
+    exception of the caller's family (``InputError``, ``ModelError``, ``ScenarioError``) instead
+    of ``FileNotFoundError`` or ``UnicodeDecodeError``.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{what}: {p} does not exist") from None
+    except IsADirectoryError:
+        raise error(f"{what}: {p} is a folder, not a file") from None
+    except OSError as exc:
+        raise error(f"{what}: cannot read {p} ({exc.strerror or exc})") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what}: {p} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
