@@ -7,7 +7,7 @@ wrong shapes, NaN, malformed files. Every message says what was wrong and what i
 
 from __future__ import annotations
 
-__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError"]
+__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError", "OutputError"]
 
 
 class LabarmError(Exception):
@@ -24,3 +24,8 @@ class ModelError(LabarmError, ValueError):
 
 class ScenarioError(LabarmError, ValueError):
     """A scenario file is malformed: unknown keys, missing files, bad values."""
+
+
+class OutputError(LabarmError, OSError):
+    """An output folder cannot be used: it is a file, cannot be created or written, is in
+    use by another run, or holds an earlier run's output that may not be replaced."""
