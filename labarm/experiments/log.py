@@ -2,13 +2,17 @@
 
 A run killed at any moment (Ctrl-C, ``kill -9``, a crash) leaves ``log.jsonl`` readable up
 to the last complete line: every event is serialised first and written with a single
-``write`` of a whole line, the file is flushed after every event and ``os.fsync``-ed every
-``fsync_every_s`` seconds, so at most the last partial line is lost; :func:`read_log`
-ignores such a line. Arrays become nested lists; NaN/inf become null.
+``os.write`` of a whole line (one system call, unbuffered: a Ctrl-C or SIGTERM handler
+raising between events never leaves half a line behind for the next event to follow), the
+file is ``os.fsync``-ed every ``fsync_every_s`` seconds, so at most the last partial line of a
+killed process is lost; :func:`read_log` ignores such a line. Arrays become nested lists;
+NaN/inf become null. A log belongs to one run: the CLI locks the output folder
+(:mod:`labarm.experiments.outdir`) so that two runs never write into the same log.
 
 Event kinds written by the demo: "meta" (configuration, once), "phase" (start/end of each
 phase with its result), "control" (every control period), "frame" (every camera frame),
-"truth" (ground truth for evaluation, every control period), "summary" (final figures).
+"truth" (ground truth for evaluation, every control period), "result" (the run's status,
+once at its end), "signal" (appended by ``labarm demo`` after a run stopped by SIGINT/SIGTERM).
 """
 
 from __future__ import annotations
@@ -53,41 +57,51 @@ class RunLog:
     """Append events to ``path`` (JSON lines). Use as a callable recorder: ``log(event)``.
 
     Args:
-        path: file to create (its folder is created); an existing file is replaced.
-        fsync_every_s: wall-clock period of ``os.fsync`` (flush happens after every event).
+        path: file to create (its folder is created); an existing file is replaced, or
+            extended when ``append``.
+        fsync_every_s: wall-clock period of ``os.fsync`` (every event is written at once).
         keep: kinds of events also kept in memory (``self.events[kind]``) for the report.
+        append: add to an existing log instead of replacing it.
     """
 
-    def __init__(self, path: str | Path, fsync_every_s: float = 1.0, keep: tuple[str, ...] = ()) -> None:
+    def __init__(self, path: str | Path, fsync_every_s: float = 1.0, keep: tuple[str, ...] = (), append: bool = False) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", encoding="utf-8", buffering=1 << 16)
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC) | getattr(os, "O_BINARY", 0)
+        self._fd: int | None = os.open(self.path, flags, 0o644)
         self._fsync_every = float(fsync_every_s)
         self._last_sync = time.monotonic()
         self.n_events = 0
         self.keep = set(keep)
         self.events: dict[str, list[dict]] = {k: [] for k in keep}
 
+    @property
+    def closed(self) -> bool:
+        return self._fd is None
+
     def __call__(self, event: Mapping[str, Any]) -> None:
-        if self._f.closed:
+        if self._fd is None:
             raise InputError(f"RunLog {self.path}: already closed")
-        line = json.dumps(to_jsonable(event), separators=(",", ":"), allow_nan=False)
-        self._f.write(line + "\n")
-        self._f.flush()
+        data = (json.dumps(to_jsonable(event), separators=(",", ":"), allow_nan=False) + "\n").encode("utf-8")
+        n = os.write(self._fd, data)
+        while n < len(data):  # a short write (full disk, huge line): finish the line
+            n += os.write(self._fd, data[n:])
         self.n_events += 1
         kind = event.get("kind")
         if kind in self.keep:
             self.events[kind].append(dict(event))
         now = time.monotonic()
         if now - self._last_sync >= self._fsync_every:
-            os.fsync(self._f.fileno())
+            os.fsync(self._fd)
             self._last_sync = now
 
     def close(self) -> None:
-        if not self._f.closed:
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            self._f.close()
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
     def __enter__(self) -> "RunLog":
         return self
