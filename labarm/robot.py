@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from labarm import lie
-from labarm._validate import check_q, check_rigid
+from labarm._validate import check_q, check_rigid, read_text
 from labarm.errors import InputError, ModelError
 
 __all__ = ["JointSpec", "Capsule", "RobotModel", "chain_model", "load_urdf"]
@@ -324,6 +324,118 @@ def _floats(text: str | None, n: int, what: str, default: tuple[float, ...]) -> 
     return vals
 
 
+def _number(el: ET.Element, attr: str, jname: str) -> float | None:
+    """The number in attribute ``attr`` of ``el`` (a joint's <limit>), None when absent."""
+    text = el.get(attr)
+    if text is None:
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v):
+        raise ModelError(f"URDF: joint {jname!r} <{el.tag} {attr}={text!r}> is not a number; expected one finite number")
+    return v
+
+
+def _cycle_from(start: str, edges: dict[str, list[tuple[str, str]]], state: dict[str, int]) -> list[tuple[str, str, str]] | None:
+    """A directed cycle reachable from ``start`` as (parent, joint, child) steps, or None.
+
+    Iterative depth-first search; ``state`` marks links 1 (on the current path) or 2 (done)."""
+    state[start] = 1
+    nodes, iters, path = [start], [iter(edges[start])], []
+    while nodes:
+        step = next(iters[-1], None)
+        if step is None:
+            state[nodes.pop()] = 2
+            iters.pop()
+            if path:
+                path.pop()
+            continue
+        jname, child = step
+        s = state.get(child, 0)
+        if s == 1:
+            k = nodes.index(child)
+            return path[k:] + [(nodes[-1], jname, child)]
+        if s == 0:
+            state[child] = 1
+            path.append((nodes[-1], jname, child))
+            nodes.append(child)
+            iters.append(iter(edges[child]))
+    return None
+
+
+def _urdf_tree(root: ET.Element) -> tuple[list[str], dict[str, ET.Element], dict[str, list[str]]]:
+    """(links, joint by child link, children by link) of a URDF that must be a tree.
+
+    Raises:
+        ModelError: a nameless or duplicated link or joint, a joint without <parent>/<child>
+            or naming a link that does not exist, a self-loop, a kinematic loop, a link with
+            two parent joints, or no root (several roots are the caller's to judge).
+    """
+    links: list[str] = []
+    known: set[str] = set()
+    for el in root.findall("link"):
+        lname = el.get("name")
+        if not lname:
+            raise ModelError(f"URDF: <link> #{len(links) + 1} has no name; every link needs name=\"...\"")
+        if lname in known:
+            raise ModelError(f"URDF: link {lname!r} is defined twice; link names must be unique")
+        links.append(lname)
+        known.add(lname)
+    if not links:
+        raise ModelError("URDF: no <link> elements")
+    edges: dict[str, list[tuple[str, str]]] = {l: [] for l in links}
+    parents: dict[str, list[tuple[str, str]]] = {l: [] for l in links}  # child → [(joint, parent)]
+    joints: dict[str, tuple[str, str]] = {}
+    by_child: dict[str, ET.Element] = {}
+    for j in root.findall("joint"):
+        jname = j.get("name")
+        if not jname:
+            raise ModelError(f"URDF: <joint> #{len(joints) + 1} has no name; every joint needs name=\"...\"")
+        if jname in joints:
+            raise ModelError(f"URDF: joint {jname!r} is defined twice; joint names must be unique")
+        ends = []
+        for tag in ("parent", "child"):
+            el = j.find(tag)
+            if el is None:
+                raise ModelError(f"URDF: joint {jname!r} lacks <parent> or <child>")
+            lname = el.get("link")
+            if lname not in known:
+                some = ", ".join(repr(l) for l in links[:10]) + (", ..." if len(links) > 10 else "")
+                raise ModelError(f"URDF: joint {jname!r} refers to missing link {lname!r} as its {tag}; links: {some}")
+            ends.append(lname)
+        pl, cl = ends
+        if pl == cl:
+            raise ModelError(f"URDF: joint {jname!r} has link {pl!r} as both parent and child (a self-loop); a joint connects two different links")
+        joints[jname] = (pl, cl)
+        edges[pl].append((jname, cl))
+        parents[cl].append((jname, pl))
+        by_child[cl] = j
+    state: dict[str, int] = {}
+    for l in links:
+        if l not in state:
+            cycle = _cycle_from(l, edges, state)
+            if cycle is not None:
+                names = " → ".join([cycle[0][0]] + [c for _, _, c in cycle])
+                via = ", ".join(repr(jn) for _, jn, _ in cycle)
+                raise ModelError(
+                    f"URDF: kinematic loop {names} (joints {via}); closed chains are not supported: a URDF must be a tree"
+                )
+    for l in links:
+        if len(parents[l]) > 1:
+            from_ = ", ".join(f"{jn!r} (from link {pl!r})" for jn, pl in parents[l])
+            raise ModelError(
+                f"URDF: link {l!r} has {len(parents[l])} parent joints: {from_}; each link may have one parent joint"
+                " (a URDF is a tree; closed kinematic loops are not supported)"
+            )
+    roots = [l for l in links if not parents[l]]
+    if not roots:  # unreachable once cycles and double parents are excluded; kept as a guard
+        raise ModelError("URDF: no root link (every link is the child of a joint); a URDF has exactly one root")
+    children = {l: [c for _, c in edges[l]] for l in links}
+    return links, by_child, children
+
+
 def load_urdf(
     source: str | Path,
     base_link: str | None = None,
@@ -339,16 +451,19 @@ def load_urdf(
     jerk limits: ``default_acceleration``/``default_jerk`` fill them.
 
     Raises:
-        ModelError: malformed XML, missing links, unsupported joint types on the chain, a
-            branching tree without ``tip_link``, or a chain without a moving joint.
+        ModelError: an unreadable or non-UTF-8 file, malformed XML, a joint graph that is not
+            a tree (self-loop, kinematic loop, a link with two parent joints, a joint naming a
+            missing link, no root, several roots without ``base_link``), a non-numeric or
+            non-finite number attribute, unsupported joint types on the chain, a branching
+            tree without ``tip_link``, or a chain without a moving joint.
     """
     text = str(source)
     name_hint = "urdf"
     if not text.lstrip().startswith("<"):
         path = Path(source)
-        if not path.is_file():
+        if not path.exists():
             raise ModelError(f"URDF: no such file {str(path)!r}")
-        text = path.read_text()
+        text = read_text(path, "URDF", ModelError)
         name_hint = path.stem
     try:
         root = ET.fromstring(text)
@@ -356,26 +471,14 @@ def load_urdf(
         raise ModelError(f"URDF: malformed XML ({exc})") from None
     if root.tag != "robot":
         raise ModelError(f"URDF: root element is <{root.tag}>, expected <robot>")
-    links = [l.get("name") for l in root.findall("link")]
-    if not links:
-        raise ModelError("URDF: no <link> elements")
-    joints_by_child: dict[str, ET.Element] = {}
-    children: dict[str, list[str]] = {l: [] for l in links}
-    for j in root.findall("joint"):
-        jname = j.get("name", "?")
-        p, c = j.find("parent"), j.find("child")
-        if p is None or c is None:
-            raise ModelError(f"URDF: joint {jname!r} lacks <parent> or <child>")
-        pl, cl = p.get("link"), c.get("link")
-        for l in (pl, cl):
-            if l not in children:
-                raise ModelError(f"URDF: joint {jname!r} refers to missing link {l!r}")
-        joints_by_child[cl] = j
-        children[pl].append(cl)
+    links, joints_by_child, children = _urdf_tree(root)
     roots = [l for l in links if l not in joints_by_child]
     if base_link is None:
         if len(roots) != 1:
-            raise ModelError(f"URDF: expected one root link, found {roots}; pass base_link")
+            raise ModelError(
+                f"URDF: expected one root link (a link that is no joint's child), found {len(roots)}: {roots}; "
+                "connect them with joints or pass base_link"
+            )
         base_link = roots[0]
     if base_link not in children:
         raise ModelError(f"URDF: base_link {base_link!r} not found; links: {links}")
@@ -425,8 +528,13 @@ def load_urdf(
         else:
             if lim is None or lim.get("lower") is None or lim.get("upper") is None:
                 raise ModelError(f"URDF: joint {jname!r} ({jtype}) needs <limit lower=.. upper=..>")
-            lo, hi = float(lim.get("lower")), float(lim.get("upper"))
-        vel = float(lim.get("velocity", "0")) if lim is not None else 0.0
+            lo, hi = _number(lim, "lower", jname), _number(lim, "upper", jname)
+            if not lo < hi:
+                raise ModelError(f"URDF: joint {jname!r} <limit lower={lo:g} upper={hi:g}>: lower must be < upper")
+        vel = 0.0
+        if lim is not None:
+            _number(lim, "effort", jname)  # unused, but a malformed value is a malformed file
+            vel = _number(lim, "velocity", jname) or 0.0
         if not vel > 0:
             vel = 2.0 if jtype != "prismatic" else 0.5
         specs.append(
