@@ -146,3 +146,78 @@ def test_from_fov_matches_mujoco_render():
     centroid = np.array([np.sum(u * w) / w.sum(), np.sum(v * w) / w.sum()])
     K = Intrinsics.from_fov(W, H, math.radians(fovy))
     np.testing.assert_allclose(centroid, project(K, p_cam), atol=0.35)
+
+
+def test_intrinsics_reject_principal_point_outside_and_implausible_aspect():
+    """Issue 11: intrinsics for another image size or a mistyped fy are refused at construction."""
+    with pytest.raises(InputError) as e:
+        Intrinsics(615.0, 612.0, 321.3, 238.7, 320, 240)  # K0's principal point on a 320×240 image
+    assert str(e.value) == ("cx: principal point 321.3 px lies outside the 320×240 px image; expected "
+                            "−0.5 ≤ cx ≤ 319.5 (intrinsics for another image size?)")
+    with pytest.raises(InputError, match=r"cy: principal point -3 px"):
+        Intrinsics(615.0, 615.0, 100.0, -3.0, 320, 240)
+    with pytest.raises(InputError, match=r"pixel aspect fy/fx = 10"):
+        Intrinsics(61.5, 615.0, 159.5, 119.5, 320, 240)
+    # the borders of the pixel-centre convention are allowed
+    K = Intrinsics(300.0, 1200.0, -0.5, 239.5, 320, 240)
+    assert (K.cx, K.cy, K.fy / K.fx) == (-0.5, 239.5, 4.0)
+
+
+@pytest.mark.parametrize("row, what", [((0.0, 0.0, 0.0), "last row"), ((1e-3, 0.0, 1.0), "last row"),
+                                       ((0.0, 0.0, 2.0), "last row")])
+def test_singular_or_scaled_camera_matrix_is_refused(row, what):
+    """Issue 11: from_matrix read only fx, fy, cx, cy, so a singular K (last row 0 0 0) became a
+    valid camera; both entry points now check the whole matrix."""
+    Kbad = K0.K.copy()
+    Kbad[2] = row
+    with pytest.raises(InputError, match=what):
+        Intrinsics.from_matrix(Kbad, 640, 480)
+    with pytest.raises(InputError, match=what):
+        project(Kbad, [0.0, 0.0, 1.0])
+    Kskew = K0.K.copy()
+    Kskew[0, 1] = 2.0
+    with pytest.raises(InputError, match="skew"):
+        Intrinsics.from_matrix(Kskew, 640, 480)
+    Knan = K0.K.copy()
+    Knan[0, 2] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        Intrinsics.from_matrix(Knan, 640, 480)
+    assert Intrinsics.from_matrix(K0.K, 640, 480) == K0
+
+
+def test_from_file_non_utf8_and_folder_are_input_errors(tmp_path):
+    """Issue 11: a Latin-1 file gave UnicodeDecodeError."""
+    p = tmp_path / "k.json"
+    p.write_bytes(b'{"fx": 615, "name": "cam\xe9ra"}')
+    with pytest.raises(InputError) as e:
+        Intrinsics.from_file(p)
+    assert str(e.value) == f"intrinsics: {p} is not UTF-8 text (byte 0xe9 at offset 24)"
+    with pytest.raises(InputError, match="is a folder"):
+        Intrinsics.from_file(tmp_path)
+    with pytest.raises(InputError, match=r"^--intrinsics: .* does not exist$"):
+        Intrinsics.from_file(tmp_path / "missing.yaml", name="--intrinsics")
+    # a value problem names the file
+    p.write_text(json.dumps({"fx": 615, "fy": 615, "cx": 700, "cy": 239.5, "width": 640, "height": 480}))
+    with pytest.raises(InputError, match=r"^intrinsics: '.*k.json': cx: principal point 700 px lies outside"):
+        Intrinsics.from_file(p)
+
+
+def test_load_rgbd_names_the_argument_and_checks_sizes(tmp_path):
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    rgb[10:20, 10:30] = 200
+    save_rgbd(rgb, np.full((48, 64), 0.5, np.float32), tmp_path / "c.png", tmp_path / "d.png")
+    (tmp_path / "text.png").write_text("not an image")
+    with pytest.raises(InputError, match=r"^--template: '.*missing.png' does not exist$"):
+        load_rgbd(tmp_path / "missing.png", rgb_name="--template")
+    with pytest.raises(InputError, match=r"^--rgb: OpenCV cannot decode '.*text.png' as an image"):
+        load_rgbd(tmp_path / "text.png", rgb_name="--rgb")
+    with pytest.raises(InputError, match=r"^--depth: '.*' is a folder, not an image file$"):
+        load_rgbd(tmp_path / "c.png", tmp_path, depth_name="--depth")
+    (tmp_path / "bad.npy").write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(InputError, match=r"^depth: cannot load '.*bad.npy' as a .npy array"):
+        load_rgbd(tmp_path / "c.png", tmp_path / "bad.npy")
+    with pytest.raises(InputError) as e:
+        load_rgbd(tmp_path / "c.png", intrinsics=Intrinsics(60.0, 60.0, 31.5, 23.5, 32, 24))
+    assert str(e.value) == "rgb: image is 64×48 px but the intrinsics are for 32×24 px"
+    f = load_rgbd(tmp_path / "c.png", tmp_path / "d.png", intrinsics=Intrinsics(60.0, 60.0, 31.5, 23.5, 64, 48))
+    assert f.rgb.shape == (48, 64, 3) and float(f.depth_m[0, 0]) == 0.5

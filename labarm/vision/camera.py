@@ -17,7 +17,7 @@ from typing import Iterator
 
 import numpy as np
 
-from labarm._validate import as_float_array, check_finite, check_trailing_shape
+from labarm._validate import as_float_array, check_finite, check_trailing_shape, read_text
 from labarm.errors import InputError
 
 __all__ = [
@@ -30,6 +30,9 @@ __all__ = [
     "save_rgbd",
     "RealSenseSource",
 ]
+
+
+MAX_PIXEL_ASPECT = 4.0  # fy / fx (or fx / fy) beyond this is a mistyped calibration, not a camera
 
 
 def _positive(name: str, x) -> float:
@@ -78,6 +81,11 @@ class Intrinsics:
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v <= 0:
                 raise InputError(f"{name}: expected a positive integer pixel count, got {v!r}")
             object.__setattr__(self, name, int(v))
+        _check_aspect(self.fx, self.fy)
+        for name, c, n in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
+            if not -0.5 <= c <= n - 0.5:
+                raise InputError(f"{name}: principal point {c:g} px lies outside the {self.width}×{self.height} px "
+                                 f"image; expected −0.5 ≤ {name} ≤ {n - 0.5:g} (intrinsics for another image size?)")
         d = as_float_array("dist", self.dist).ravel()
         if d.size not in (0, 4, 5, 8, 12, 14):
             raise InputError(f"dist: expected 0, 4, 5, 8, 12 or 14 OpenCV coefficients, got {d.size}")
@@ -89,10 +97,9 @@ class Intrinsics:
     # -- constructors ---------------------------------------------------------------------
     @classmethod
     def from_matrix(cls, K, width: int, height: int, dist=()) -> "Intrinsics":
-        """From a (3, 3) camera matrix."""
-        K = check_finite("K", check_trailing_shape("K", as_float_array("K", K), (3, 3)))
-        if K.shape != (3, 3):
-            raise InputError(f"K: expected shape (3, 3), got {K.shape}")
+        """From a (3, 3) camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` (checked: no skew,
+        last row exactly 0 0 1, fx, fy > 0)."""
+        K = _check_camera_matrix(K)
         return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], width, height, dist)
 
     @classmethod
@@ -141,12 +148,12 @@ class Intrinsics:
         )
 
     @classmethod
-    def from_file(cls, path) -> "Intrinsics":
-        """Read a JSON (``.json``) or YAML (``.yaml``/``.yml``) file; see :meth:`from_dict`."""
+    def from_file(cls, path, *, name: str = "intrinsics") -> "Intrinsics":
+        """Read a JSON (``.json``) or YAML (``.yaml``/``.yml``) UTF-8 file; see :meth:`from_dict`.
+        Missing, unreadable, non-UTF-8 or unparsable files raise ``InputError`` starting with
+        ``name`` (a command passes its argument's name, e.g. ``"--intrinsics"``)."""
         p = Path(path)
-        if not p.is_file():
-            raise InputError(f"intrinsics file: {str(p)!r} does not exist")
-        text = p.read_text()
+        text = read_text(p, name, InputError)
         suffix = p.suffix.lower()
         try:
             if suffix == ".json":
@@ -159,16 +166,20 @@ class Intrinsics:
                 text = "\n".join(lines).replace("!!opencv-matrix", "")
                 data = yaml.safe_load(text)
             else:
-                raise InputError(f"intrinsics file: unknown extension {p.suffix!r}; expected .json, .yaml or .yml")
+                raise InputError(f"{name}: {str(p)!r} has the unknown extension {p.suffix!r}; expected .json, .yaml or .yml")
         except (json.JSONDecodeError, ValueError) as exc:
             if isinstance(exc, InputError):
                 raise
-            raise InputError(f"intrinsics file {str(p)!r}: cannot parse ({exc})") from None
+            raise InputError(f"{name}: {str(p)!r}: cannot parse ({exc})") from None
         except Exception as exc:  # yaml.YAMLError has no common base we can import lazily
             if type(exc).__module__.startswith("yaml"):
-                raise InputError(f"intrinsics file {str(p)!r}: cannot parse YAML ({exc})") from None
+                raise InputError(f"{name}: {str(p)!r}: cannot parse YAML ({exc})") from None
             raise
-        return cls.from_dict(data)
+        try:
+            return cls.from_dict(data)
+        except InputError as exc:
+            msg = str(exc).removeprefix("intrinsics: ")
+            raise InputError(f"{name}: {str(p)!r}: {msg}") from None
 
     def to_dict(self) -> dict:
         """Plain JSON-serializable mapping (round-trips through :meth:`from_dict`)."""
@@ -219,16 +230,41 @@ class Intrinsics:
         return hash((self.fx, self.fy, self.cx, self.cy, self.width, self.height, tuple(self.dist)))
 
 
-def as_camera_matrix(K, dist=None) -> tuple[np.ndarray, np.ndarray]:
-    """(K (3, 3), dist (n,)) from an :class:`Intrinsics` or a (3, 3) array (+ optional dist)."""
-    if isinstance(K, Intrinsics):
-        d = K.dist if dist is None else as_float_array("dist", dist).ravel()
-        return K.K, np.asarray(d, dtype=np.float64)
+def _check_aspect(fx: float, fy: float) -> None:
+    if not 1.0 / MAX_PIXEL_ASPECT <= fy / fx <= MAX_PIXEL_ASPECT:
+        raise InputError(f"fx, fy: pixel aspect fy/fx = {fy / fx:.3g} (fx = {fx:g}, fy = {fy:g}) is implausible; "
+                         f"expected 1/{MAX_PIXEL_ASPECT:g} ≤ fy/fx ≤ {MAX_PIXEL_ASPECT:g}")
+
+
+def _check_camera_matrix(K) -> np.ndarray:
+    """A (3, 3) pinhole camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``: finite, fx, fy > 0
+    with a plausible aspect, no skew, last row exactly (0, 0, 1) (tolerance 1e-9), hence invertible."""
     Km = check_finite("K", as_float_array("K", K))
     if Km.shape != (3, 3):
         raise InputError(f"K: expected an Intrinsics or a (3, 3) camera matrix, got shape {Km.shape}")
-    if Km[0, 0] <= 0 or Km[1, 1] <= 0 or abs(Km[2, 2] - 1.0) > 1e-9:
-        raise InputError("K: expected fx > 0, fy > 0 and K[2, 2] == 1")
+    fx, fy = float(Km[0, 0]), float(Km[1, 1])
+    if not (fx > 0 and fy > 0):
+        raise InputError(f"K: expected fx = K[0, 0] > 0 and fy = K[1, 1] > 0, got fx = {fx:g}, fy = {fy:g}")
+    tol = 1e-9 * max(fx, fy)
+    if abs(Km[0, 1]) > tol or abs(Km[1, 0]) > tol:
+        raise InputError(f"K: expected K[0, 1] = K[1, 0] = 0 (no skew; OpenCV's projection ignores it), got "
+                         f"{Km[0, 1]:g} and {Km[1, 0]:g}")
+    if np.abs(Km[2] - (0.0, 0.0, 1.0)).max() > 1e-9:
+        raise InputError(f"K: expected the last row [0, 0, 1], got {Km[2].tolist()} (a singular or scaled matrix; "
+                         "divide by K[2, 2] only if it is a scaled camera matrix)")
+    _check_aspect(fx, fy)
+    return Km
+
+
+def as_camera_matrix(K, dist=None) -> tuple[np.ndarray, np.ndarray]:
+    """(K (3, 3), dist (n,)) from an :class:`Intrinsics` or a (3, 3) array (+ optional dist).
+
+    A bare matrix is checked like :meth:`Intrinsics.from_matrix` (finite, fx, fy > 0, plausible
+    aspect, no skew, last row 0 0 1); ``InputError`` otherwise."""
+    if isinstance(K, Intrinsics):
+        d = K.dist if dist is None else as_float_array("dist", dist).ravel()
+        return K.K, np.asarray(d, dtype=np.float64)
+    Km = _check_camera_matrix(K)
     d = np.zeros(0) if dist is None else check_finite("dist", as_float_array("dist", dist).ravel())
     if d.size not in (0, 4, 5, 8, 12, 14):
         raise InputError(f"dist: expected 0, 4, 5, 8, 12 or 14 OpenCV coefficients, got {d.size}")
@@ -292,43 +328,65 @@ class RGBDFrame:
     intrinsics: Intrinsics | None = None
 
 
+def _image_file(path, name: str) -> Path:
+    """``path`` as a Path to an existing, readable file, or an InputError naming ``name``."""
+    import os
+
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{name}: {str(p)!r} is a folder, not an image file")
+    if not p.is_file():
+        raise InputError(f"{name}: {str(p)!r} does not exist")
+    if not os.access(p, os.R_OK):
+        raise InputError(f"{name}: cannot read {str(p)!r} (permission denied)")
+    return p
+
+
 def load_rgbd(rgb_path, depth_path=None, *, depth_scale: float = 0.001, t_s: float = 0.0,
-              intrinsics: Intrinsics | None = None) -> RGBDFrame:
+              intrinsics: Intrinsics | None = None, rgb_name: str = "rgb", depth_name: str = "depth") -> RGBDFrame:
     """Read an RGB image (any format OpenCV reads; returned as RGB, not BGR) and optionally a
     depth image: a 16-bit PNG/TIFF of integer units (metres = value × ``depth_scale``; RealSense
     default 0.001) or a ``.npy`` array (float: metres as is; integer: × ``depth_scale``).
-    Zero depth stays 0 (no measurement)."""
+    Zero depth stays 0 (no measurement).
+
+    Missing, unreadable or undecodable files, a depth image of another size than the RGB image,
+    and (with ``intrinsics``) an RGB image of another size than ``intrinsics.width × height``
+    raise ``InputError``; messages start with ``rgb_name`` / ``depth_name`` (a command passes its
+    argument names, e.g. ``"--rgb"``)."""
     import cv2
 
-    p = Path(rgb_path)
-    if not p.is_file():
-        raise InputError(f"rgb: {str(p)!r} does not exist")
+    p = _image_file(rgb_path, rgb_name)
     bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise InputError(f"rgb: OpenCV cannot read {str(p)!r} as an image")
+    if bgr is None or bgr.size == 0:
+        raise InputError(f"{rgb_name}: OpenCV cannot decode {str(p)!r} as an image (PNG, JPEG, TIFF, ...)")
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if intrinsics is not None and rgb.shape[:2] != (intrinsics.height, intrinsics.width):
+        raise InputError(f"{rgb_name}: image is {rgb.shape[1]}×{rgb.shape[0]} px but the intrinsics are for "
+                         f"{intrinsics.width}×{intrinsics.height} px")
     depth = None
     if depth_path is not None:
         scale = _positive("depth_scale", depth_scale)
-        q = Path(depth_path)
-        if not q.is_file():
-            raise InputError(f"depth: {str(q)!r} does not exist")
+        q = _image_file(depth_path, depth_name)
         if q.suffix.lower() == ".npy":
-            raw = np.load(q, allow_pickle=False)
+            try:
+                raw = np.load(q, allow_pickle=False)
+            except (ValueError, OSError, EOFError) as exc:
+                raise InputError(f"{depth_name}: cannot load {str(q)!r} as a .npy array ({exc})") from None
         else:
             raw = cv2.imread(str(q), cv2.IMREAD_UNCHANGED)
-            if raw is None:
-                raise InputError(f"depth: OpenCV cannot read {str(q)!r}")
-        if raw.ndim == 3:
-            raise InputError(f"depth: expected a single-channel image in {str(q)!r}, got shape {raw.shape}")
+            if raw is None or raw.size == 0:
+                raise InputError(f"{depth_name}: OpenCV cannot decode {str(q)!r} as an image (16-bit PNG or TIFF)")
+        if raw.ndim != 2:
+            raise InputError(f"{depth_name}: expected a single-channel (H, W) image in {str(q)!r}, got shape {raw.shape}")
         if np.issubdtype(raw.dtype, np.floating):
             depth = raw.astype(np.float32)
         elif np.issubdtype(raw.dtype, np.integer):
             depth = (raw.astype(np.float64) * scale).astype(np.float32)
         else:
-            raise InputError(f"depth: unsupported dtype {raw.dtype} in {str(q)!r}")
+            raise InputError(f"{depth_name}: unsupported dtype {raw.dtype} in {str(q)!r}; expected integer units or float metres")
         if depth.shape != rgb.shape[:2]:
-            raise InputError(f"depth: shape {depth.shape} differs from the RGB image's {rgb.shape[:2]}; expected aligned frames")
+            raise InputError(f"{depth_name}: image {depth.shape[1]}×{depth.shape[0]} px differs from the RGB image's "
+                             f"{rgb.shape[1]}×{rgb.shape[0]} px; expected aligned frames")
     return RGBDFrame(rgb, depth, float(t_s), intrinsics)
 
 
