@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -41,6 +42,7 @@ from typing import Any, Callable, Mapping, Sequence, Union
 import numpy as np
 
 from labarm import lie
+from labarm._validate import read_text
 from labarm.errors import ScenarioError
 
 try:  # Python ≥ 3.11
@@ -66,6 +68,7 @@ __all__ = [
     "Scenario",
     "load_scenario",
     "scenario_from_dict",
+    "check_home_q",
     "default_scenario",
     "DEFAULT_SCENARIO_PATH",
     "look_at",
@@ -74,6 +77,17 @@ __all__ = [
 SHAPES_OBJECT = ("box", "cylinder")
 SHAPES_OBSTACLE = ("box", "sphere", "cylinder")
 MOUNTS = ("world", "flange")
+
+# What the simulator and its renderer can take (checked at load, naming the field):
+CAMERA_MAX_PX = 8192  # width/height of one camera image; MuJoCo's offscreen buffer is the largest camera
+CAMERA_FOV_DEG = (1.0, 170.0)  # horizontal and vertical field of view from fx/fy and the image size
+DEPTH_NEAREST_M = 0.001  # lowest depth_min_m (the renderer's near plane sits below every camera's)
+DEPTH_FARTHEST_M = 60.0  # highest depth_max_m = the renderer's far plane (labarm.sim.mjcf)
+# Names: a short identifier (it becomes a MuJoCo name, and a collision obstacle name). Names the
+# scene builds itself (floor, bench, pedestal) and its prefixes for generated names are reserved.
+NAME_PATTERN = r"[A-Za-z][A-Za-z0-9_\-]{0,63}"
+RESERVED_NAMES = ("floor", "bench", "bench_top", "pedestal", "pedestal_column")
+RESERVED_PREFIXES = ("robot_", "cam_", "obj_", "hand_", "weld_")
 
 
 def _scenarios_dir() -> Path:
@@ -561,7 +575,7 @@ class _Section:
             raise ScenarioError(f"{self.path(key)}: must be ≥ 0, got {v!r}")
         return float(v)
 
-    def integer(self, key: str, default=None, positive=False) -> int:
+    def integer(self, key: str, default=None, positive=False, at_most: int | None = None) -> int:
         if key not in self.data:
             if default is None:
                 raise ScenarioError(f"{self.path(key)}: required (an integer)")
@@ -572,6 +586,8 @@ class _Section:
             raise ScenarioError(f"{self.path(key)}: expected an integer, got {v!r}")
         if positive and v <= 0:
             raise ScenarioError(f"{self.path(key)}: must be > 0, got {v!r}")
+        if at_most is not None and v > at_most:
+            raise ScenarioError(f"{self.path(key)}: {v!r} is too large; allowed: {1 if positive else 0} … {at_most}")
         return int(v)
 
     def vector(self, key: str, n: int | tuple[int, ...] | None, default=None, positive=False, nonneg=False, unit=False) -> tuple[float, ...]:
@@ -740,11 +756,21 @@ def _rgba(s: _Section, default) -> tuple[float, float, float, float]:
     return s.vector("rgba", 4, default=default, unit=True)
 
 
-def _object(s: _Section, base_dir: Path | None, names: set[str]) -> SceneObject:
-    name = s.string("name")
+def _name(s: _Section, names: set[str], what: str = "name", default: str | None = None, reserved: bool = True) -> str:
+    """The section's ``name``: an identifier, not reserved, not used before in ``names``."""
+    name = s.string("name", default=default)
+    if not re.fullmatch(NAME_PATTERN, name):
+        raise ScenarioError(f"{s.path('name')}: {name!r} is not allowed; expected 1–64 letters, digits, '_' or '-', starting with a letter")
+    if reserved and (name in RESERVED_NAMES or name.startswith(RESERVED_PREFIXES)):
+        raise ScenarioError(f"{s.path('name')}: {name!r} is reserved for the scene's own parts; not allowed: {list(RESERVED_NAMES)} or a name starting with {list(RESERVED_PREFIXES)}")
     if name in names:
-        raise ScenarioError(f"{s.path('name')}: duplicate name {name!r}")
+        raise ScenarioError(f"{s.path('name')}: duplicate {what} {name!r}; every {what} must be unique")
     names.add(name)
+    return name
+
+
+def _object(s: _Section, base_dir: Path | None, names: set[str]) -> SceneObject:
+    name = _name(s, names)
     shape = s.string("shape", default="box", choices=SHAPES_OBJECT)
     size = s.vector("size", 3 if shape == "box" else 2, positive=True)
     pose = _pose(s)
@@ -775,10 +801,7 @@ def _object(s: _Section, base_dir: Path | None, names: set[str]) -> SceneObject:
 
 
 def _obstacle(s: _Section, names: set[str]) -> Obstacle:
-    name = s.string("name")
-    if name in names:
-        raise ScenarioError(f"{s.path('name')}: duplicate name {name!r}")
-    names.add(name)
+    name = _name(s, names)
     shape = s.string("shape", choices=SHAPES_OBSTACLE)
     n = {"box": 3, "sphere": 1, "cylinder": 2}[shape]
     o = Obstacle(name, shape, s.vector("size", n, positive=True), _pose(s), _rgba(s, (0.6, 0.45, 0.3, 1.0)))
@@ -787,16 +810,13 @@ def _obstacle(s: _Section, names: set[str]) -> Obstacle:
 
 
 def _camera(s: _Section, names: set[str]) -> CameraSpec:
-    name = s.string("name")
-    if name in names:
-        raise ScenarioError(f"{s.path('name')}: duplicate camera name {name!r}")
-    names.add(name)
+    name = _name(s, names, what="camera name", reserved=False)
     mount = s.string("mount", default="world", choices=MOUNTS)
     pose = _pose(s, allow_look_at=(mount == "world"))
-    width = s.integer("width", default=640, positive=True)
-    height = s.integer("height", default=480, positive=True)
-    fx = s.number("fx", default=615.0, positive=True)
-    fy = s.number("fy", default=fx, positive=True)
+    width = s.integer("width", default=640, positive=True, at_most=CAMERA_MAX_PX)
+    height = s.integer("height", default=480, positive=True, at_most=CAMERA_MAX_PX)
+    fx = _focal(s, "fx", width, 615.0)
+    fy = _focal(s, "fy", height, fx)
     c = CameraSpec(
         name=name,
         mount=mount,
@@ -805,10 +825,10 @@ def _camera(s: _Section, names: set[str]) -> CameraSpec:
         height=height,
         fx=fx,
         fy=fy,
-        cx=s.number("cx", default=(width - 1) / 2),
-        cy=s.number("cy", default=(height - 1) / 2),
-        depth_min_m=s.number("depth_min_m", default=0.1, positive=True),
-        depth_max_m=s.number("depth_max_m", default=10.0, positive=True),
+        cx=_principal(s, "cx", width),
+        cy=_principal(s, "cy", height),
+        depth_min_m=_in_range(s, "depth_min_m", 0.1, DEPTH_NEAREST_M, DEPTH_FARTHEST_M, "m"),
+        depth_max_m=_in_range(s, "depth_max_m", 10.0, DEPTH_NEAREST_M, DEPTH_FARTHEST_M, "m"),
         body_size=s.vector("body_size", 3, default=(0.09, 0.025, 0.025), positive=True),
         depth_noise_k=s.number("depth_noise_k", default=0.0, nonneg=True),
         depth_unit_m=s.number("depth_unit_m", default=0.0, nonneg=True),
@@ -819,9 +839,38 @@ def _camera(s: _Section, names: set[str]) -> CameraSpec:
     return c
 
 
-def _light(s: _Section, i: int) -> Light:
+def _in_range(s: _Section, key: str, default: float, lo: float, hi: float, unit: str) -> float:
+    v = s.number(key, default=default)
+    if not lo <= v <= hi:
+        raise ScenarioError(f"{s.path(key)}: {v!r} {unit} is out of range; allowed: {lo:g} … {hi:g} {unit}")
+    return v
+
+
+def _focal(s: _Section, key: str, size_px: int, default: float) -> float:
+    """A focal length (px) whose field of view over ``size_px`` lies in CAMERA_FOV_DEG."""
+    lo_deg, hi_deg = CAMERA_FOV_DEG
+    f_min = size_px / (2.0 * math.tan(math.radians(hi_deg) / 2))
+    f_max = size_px / (2.0 * math.tan(math.radians(lo_deg) / 2))
+    f = s.number(key, default=default, positive=True)
+    if not f_min <= f <= f_max:
+        side = "width" if key == "fx" else "height"
+        raise ScenarioError(
+            f"{s.path(key)}: {f!r} px gives a field of view outside {lo_deg:g}° … {hi_deg:g}° over the image {side} "
+            f"of {size_px} px; allowed: {f_min:.6g} … {f_max:.6g} px"
+        )
+    return f
+
+
+def _principal(s: _Section, key: str, size_px: int) -> float:
+    c = s.number(key, default=(size_px - 1) / 2)
+    if not 0.0 <= c <= size_px:
+        raise ScenarioError(f"{s.path(key)}: {c!r} px is outside the image; allowed: 0 … {size_px} px")
+    return c
+
+
+def _light(s: _Section, i: int, names: set[str]) -> Light:
     lt = Light(
-        name=s.string("name", default=f"light{i}"),
+        name=_name(s, names, what="light name", default=f"light{i}", reserved=False),
         pos=s.vector("pos", 3, default=(0.0, 0.0, 3.0)),
         dir=s.vector("dir", 3, default=(0.0, 0.0, -1.0)),
         diffuse=s.vector("diffuse", 3, default=(0.7, 0.7, 0.7), unit=True),
@@ -834,12 +883,49 @@ def _light(s: _Section, i: int) -> Light:
     return lt
 
 
-def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = None, source: Path | None = None) -> Scenario:
+def check_home_q(home_q: Sequence[float], robot, field: str = "robot.home_q", degrees: bool = False) -> None:
+    """Refuse a home posture that does not fit ``robot`` (a :class:`labarm.robot.RobotModel`):
+    one value per joint, each within the joint's position limits (``field`` names the entry;
+    with ``degrees`` the message speaks degrees, as the file does). Empty = the arm's mid-range."""
+    q = np.asarray(home_q, dtype=float).reshape(-1)
+    n = robot.dof
+    if q.size == 0:
+        return
+    if q.size != n:
+        raise ScenarioError(f"{field}: expected {n} values (one per joint of {robot.name}), got {q.size}")
+    lo, hi = np.asarray(robot.q_lower, float), np.asarray(robot.q_upper, float)
+    for i in range(n):
+        if not lo[i] - 1e-9 <= q[i] <= hi[i] + 1e-9:
+            conv = math.degrees if degrees else float
+            unit = "°" if degrees else " rad"
+            raise ScenarioError(
+                f"{field}[{i}]: {conv(q[i]):.6g}{unit} is outside the limits of joint {i} ({robot.joint_names[i]}) of "
+                f"{robot.name}; allowed: {conv(lo[i]):.6g} … {conv(hi[i]):.6g}{unit}"
+            )
+
+
+def _default_arm():
+    from labarm.robots import iiwa14
+
+    return iiwa14()
+
+
+def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = None, source: Path | None = None, robot=None) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML/YAML data (see ``default.toml``).
 
-    Texture paths are relative to ``base_dir``. Raises :class:`ScenarioError` naming the field.
+    Texture paths are relative to ``base_dir``. ``robot`` (a :class:`labarm.robot.RobotModel`,
+    default the iiwa 14 the simulator uses) is the arm ``robot.home_q``/``home_q_deg`` must fit:
+    one value per joint, within its limits. Raises :class:`ScenarioError` naming the field.
     """
     base = Path(base_dir) if base_dir is not None else None
+    if robot is None:
+        arm = _default_arm()
+    else:
+        from labarm.robot import RobotModel
+
+        if not isinstance(robot, RobotModel):
+            raise ScenarioError(f"robot: expected a labarm RobotModel (the arm home_q must fit) or None, got {type(robot).__name__}")
+        arm = robot
     top = _Section(data, "")
     name = top.string("name", default="scenario")
 
@@ -864,8 +950,10 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = No
             raise ScenarioError(f"{rs.path('home_q')}: give home_q (rad) or home_q_deg, not both")
         if rs.has("home_q_deg"):
             home = tuple(math.radians(x) for x in rs.vector("home_q_deg", None))
+            check_home_q(home, arm, rs.path("home_q_deg"), degrees=True)
         elif rs.has("home_q"):
             home = rs.vector("home_q", None)
+            check_home_q(home, arm, rs.path("home_q"))
         rs.used.update({"home_q", "home_q_deg"})
         ped = rs.sub("pedestal")
         psize, poff, prgba, csize = robot.pedestal_size, robot.pedestal_offset_xy, robot.pedestal_rgba, robot.column_size
@@ -904,24 +992,27 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = No
     obstacles = tuple(_obstacle(s, names) for s in top.items("obstacles"))
     cam_names: set[str] = set()
     cameras = tuple(_camera(s, cam_names) for s in top.items("cameras"))
-    lights = tuple(_light(s, i) for i, s in enumerate(top.items("lights")))
+    light_names: set[str] = set()
+    lights = tuple(_light(s, i, light_names) for i, s in enumerate(top.items("lights")))
     floor = top.vector("floor_rgba", 4, default=(0.45, 0.45, 0.47, 1.0), unit=True)
     top.done()
     return Scenario(name, robot, bench, objects, obstacles, cameras, lights, physics, floor, source)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario from a ``.toml``, ``.yaml`` or ``.yml`` file.
+def load_scenario(path: str | Path, robot=None) -> Scenario:
+    """Read a scenario from a ``.toml``, ``.yaml`` or ``.yml`` file (``robot``: the arm the
+    home posture must fit, see :func:`scenario_from_dict`).
 
     Raises:
-        ScenarioError: missing/unreadable file, syntax errors, unknown keys, missing
-            textures, non-positive sizes — the message names the field.
+        ScenarioError: missing/unreadable/non-UTF-8 file, syntax errors, unknown keys, missing
+            textures, non-positive sizes, values the simulator cannot take — the message
+            names the field.
     """
     p = Path(path)
     if not p.is_file():
         raise ScenarioError(f"scenario: no such file {str(p)!r}")
     suffix = p.suffix.lower()
-    text = p.read_text()
+    text = read_text(p, "scenario", ScenarioError)
     if suffix == ".toml":
         try:
             data = tomllib.loads(text)
@@ -939,7 +1030,7 @@ def load_scenario(path: str | Path) -> Scenario:
     else:
         raise ScenarioError(f"scenario: {p.name!r} has suffix {suffix!r}; expected .toml, .yaml or .yml")
     try:
-        return scenario_from_dict(data, base_dir=p.parent, source=p.resolve())
+        return scenario_from_dict(data, base_dir=p.parent, source=p.resolve(), robot=robot)
     except ScenarioError as exc:
         raise ScenarioError(f"scenario {p.name}: {exc}") from None
 

@@ -329,3 +329,74 @@ def test_builtin_textures_deterministic_and_feature_rich():
         assert builtin_texture(name).ndim == 3
     with pytest.raises(ScenarioError, match="available"):
         builtin_texture("moon")
+
+
+# -- issue 11: validation gaps ---------------------------------------------------------------
+
+VALIDATION = [
+    # home posture against the arm's joint limits and joint count
+    (_set(("robot", "home_q_deg"), [0.0, 500.0, 0.0, -76.0, 0.0, 72.0, 0.0]),
+     r"robot\.home_q_deg\[1\]: 500° is outside the limits of joint 1 \(iiwa_joint_2\) of kuka_iiwa14_r820; allowed: -120 … 120°"),
+    (_set(("robot", "home_q_deg"), [0.0, 16.0, 0.0]), r"robot\.home_q_deg: expected 7 values \(one per joint of kuka_iiwa14_r820\), got 3"),
+    # cameras: what MuJoCo and the renderer can take
+    (_set(("cameras", 0, "width"), 100000), r"cameras\[0\]\.width: 100000 is too large; allowed: 1 … 8192"),
+    (_set(("cameras", 0, "height"), 9000), r"cameras\[0\]\.height: 9000 is too large; allowed: 1 … 8192"),
+    (_set(("cameras", 0, "fx"), 1e-3), r"cameras\[0\]\.fx: 0\.001 px gives a field of view outside 1° … 170° .*allowed: 27\.9.* … 3666\d.* px"),
+    (_set(("cameras", 0, "fy"), 1e9), r"cameras\[0\]\.fy: .*field of view outside 1° … 170° over the image height of 480 px"),
+    (_set(("cameras", 0, "cx"), 1e6), r"cameras\[0\]\.cx: 1000000.0 px is outside the image; allowed: 0 … 640 px"),
+    (_set(("cameras", 0, "depth_min_m"), 1e-9), r"cameras\[0\]\.depth_min_m: 1e-09 m is out of range; allowed: 0\.001 … 60 m"),
+    (_set(("cameras", 0, "depth_max_m"), 500.0), r"cameras\[0\]\.depth_max_m: 500.0 m is out of range; allowed: 0\.001 … 60 m"),
+    # names: unique per kind, identifiers, not the scene's own parts
+    (_set(("obstacles", 1, "name"), "shelf_side_left"), r"obstacles\[1\]\.name: duplicate name 'shelf_side_left'"),
+    (_set(("obstacles", 0, "name"), "book"), r"obstacles\[0\]\.name: duplicate name 'book'"),
+    (_set(("cameras", 1, "name"), "scene"), r"cameras\[1\]\.name: duplicate camera name 'scene'"),
+    (_set(("lights", 1, "name"), "sun"), r"lights\[1\]\.name: duplicate light name 'sun'"),
+    (_set(("obstacles", 0, "name"), "bench"), r"obstacles\[0\]\.name: 'bench' is reserved"),
+    (_set(("objects", 0, "name"), "robot_link1"), r"objects\[0\]\.name: 'robot_link1' is reserved"),
+    (_set(("objects", 0, "name"), 'a"b'), r"objects\[0\]\.name: 'a\"b' is not allowed; expected 1–64 letters"),
+]
+
+
+@pytest.mark.parametrize("mutate, message", VALIDATION, ids=[m for _, m in VALIDATION])
+def test_values_the_simulator_cannot_take_name_the_field(raw, mutate, message, tmp_path):
+    d = mutate(copy.deepcopy(raw))
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict(d, base_dir=tmp_path)
+
+
+def test_home_posture_is_checked_against_the_given_robot(raw, tmp_path):
+    from labarm.robot import RobotModel
+
+    d = _set(("robot", "home_q_deg"), [0.0, 16.0, 0.0])(copy.deepcopy(raw))
+    arm = _planar_arm(3)
+    sc = scenario_from_dict(d, base_dir=tmp_path, robot=arm)  # 3 values fit a 3-joint arm
+    assert sc.robot.home_q == pytest.approx(np.radians([0.0, 16.0, 0.0]))
+    with pytest.raises(ScenarioError, match=r"robot: expected a labarm RobotModel .* got str"):
+        scenario_from_dict(d, base_dir=tmp_path, robot="iiwa")
+    assert isinstance(arm, RobotModel)
+
+
+def _planar_arm(n: int):
+    from labarm.robot import JointSpec, chain_model
+
+    joints = [JointSpec(f"j{i}", "revolute", (0.3 if i else 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), -2.0, 2.0, 1.0) for i in range(n)]
+    return chain_model("planar", joints, lie.make_transform(None, np.array([0.3, 0.0, 0.0])))
+
+
+def test_non_utf8_scenario_file(tmp_path):
+    p = tmp_path / "latin1.toml"
+    p.write_bytes('name = "Küche"\n'.encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"scenario: .*latin1\.toml is not UTF-8 text \(byte 0xfc at offset 9\)"):
+        load_scenario(p)
+
+
+def test_three_value_home_q_file_is_a_scenario_error(raw, tmp_path):
+    """The demo loads the file first: a ScenarioError there is `labarm demo`'s exit 2."""
+    import yaml
+
+    d = _set(("robot", "home_q"), [0.0, 0.3, 0.1])(copy.deepcopy(raw))
+    del d["robot"]["home_q_deg"]
+    p = tmp_path / "three.yaml"
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(ScenarioError, match=r"scenario three\.yaml: robot\.home_q: expected 7 values \(one per joint of kuka_iiwa14_r820\), got 3"):
+        load_scenario(p)

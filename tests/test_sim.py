@@ -590,3 +590,40 @@ def test_random_chains_build_with_the_same_kinematics(joints, seed):
     for q in robot.random_q(rng, 5):
         s.reset(q)
         np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), atol=1e-9)
+
+
+# -- issue 11: what the scenario checks cannot foresee is still a LabarmError ----------------
+
+
+def test_mujoco_build_error_becomes_a_scenario_error():
+    """A scene built in code bypasses the loader's name checks: two obstacles of one name are
+    MuJoCo's 'repeated name' error at build, reported as a ScenarioError with the reason."""
+    from labarm.errors import ScenarioError
+
+    box = Obstacle("crate", "box", (0.1, 0.1, 0.1), Pose((0.5, 0.5, 0.05)))
+    sc = default_scenario().replace(obstacles=(box, dataclasses.replace(box, pose=Pose((0.5, -0.5, 0.05)))))
+    with pytest.raises(ScenarioError, match=r"scenario 'default': MuJoCo cannot build the scene: .*repeated name 'crate'"):
+        LabSim(sc)
+
+
+def test_home_q_of_the_wrong_length_is_a_scenario_error():
+    from labarm.errors import ScenarioError
+
+    sc = default_scenario()
+    sc = sc.replace(robot=dataclasses.replace(sc.robot, home_q=(0.0, 0.3, 0.1)))
+    with pytest.raises(ScenarioError, match=r"robot\.home_q: expected 7 values \(one per joint of kuka_iiwa14_r820\), got 3"):
+        LabSim(sc)
+    sc = sc.replace(robot=dataclasses.replace(sc.robot, home_q=(0.0, math.radians(500), 0.0, 0.0, 0.0, 0.0, 0.0)))
+    with pytest.raises(ScenarioError, match=r"robot\.home_q\[1\]: 8\.72665 rad is outside the limits of joint 1 \(iiwa_joint_2\)"):
+        LabSim(sc)
+
+
+def test_camera_the_renderer_cannot_take_is_an_input_error():
+    """A camera built in code with a 100000 px wide image: MuJoCo's FatalError on the
+    offscreen buffer becomes an InputError with the reason and the supported size."""
+    sc = default_scenario()
+    cams = tuple(dataclasses.replace(c, width=100000, cx=49999.5) if c.name == "scene" else c for c in sc.cameras)
+    s = LabSim(sc.replace(cameras=cams))
+    with pytest.raises(InputError, match=r"render 100000 × 480 px: MuJoCo's renderer cannot take it \(.*\); image sizes up to 8192 px"):
+        s.render("scene")
+    s.close()

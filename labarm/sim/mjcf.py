@@ -22,7 +22,7 @@ import numpy as np
 from labarm import lie
 from labarm.robot import RobotModel
 from labarm.robots.hand_e import HAND_E_BODY_Z_M, HAND_E_MASS_KG, HAND_E_STROKE_M
-from labarm.scenario import CameraSpec, Scenario, SceneObject
+from labarm.scenario import DEPTH_FARTHEST_M, CameraSpec, Scenario, SceneObject
 
 __all__ = ["SceneXML", "build_scene_xml", "IIWA14_INERTIALS", "IIWA14_TORQUE_LIMITS_NM", "ServoGains", "IIWA14_GAINS"]
 
@@ -385,7 +385,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
   <statistic extent="{extent}" center="0.5 0 0.8"/>
   <visual>
     <global offwidth="{max_w}" offheight="{max_h}"/>
-    <map znear="{znear_m / extent:.6g}" zfar="{60.0 / extent:.6g}"/>
+    <map znear="{znear_m / extent:.6g}" zfar="{DEPTH_FARTHEST_M / extent:.6g}"/>
     <quality shadowsize="2048" offsamples="0"/>
     <headlight ambient="0.25 0.25 0.25" diffuse="0.35 0.35 0.35" specular="0 0 0"/>
   </visual>

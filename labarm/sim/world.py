@@ -17,9 +17,9 @@ import numpy as np
 
 from labarm import lie
 from labarm._validate import check_q, check_rigid
-from labarm.errors import InputError
+from labarm.errors import InputError, ScenarioError
 from labarm.robot import RobotModel
-from labarm.scenario import CameraSpec, Circular, Linear, Motion, RandomWalk, Scenario, default_scenario, load_scenario, motion_pose
+from labarm.scenario import CAMERA_MAX_PX, CameraSpec, check_home_q, Circular, Linear, Motion, RandomWalk, Scenario, default_scenario, load_scenario, motion_pose
 from labarm.sim._backend import mujoco
 from labarm.sim.mjcf import FINGER_SPEED_MAX_M_S, SceneXML, ServoGains, build_scene_xml
 
@@ -85,8 +85,12 @@ class LabSim:
         self.rng: np.random.Generator = rng if rng is not None else np.random.default_rng(0)
         self.scenario: Scenario = scenario
         self.robot: RobotModel = robot
+        check_home_q(scenario.robot.home_q, robot, "robot.home_q")
         self._sx: SceneXML = build_scene_xml(robot, scenario, gains)
-        self.model = mujoco.MjModel.from_xml_string(self._sx.xml, self._sx.assets)
+        try:
+            self.model = mujoco.MjModel.from_xml_string(self._sx.xml, self._sx.assets)
+        except (ValueError, mujoco.FatalError) as exc:  # what the scenario checks cannot foresee
+            raise ScenarioError(f"scenario {scenario.name!r}: MuJoCo cannot build the scene: {exc}") from None
         self.data = mujoco.MjData(self.model)
         m = self.model
         n = robot.dof
@@ -117,8 +121,6 @@ class LabSim:
             raise InputError(f"control_dt_s: expected a positive number of seconds, got {control_dt_s}")
         self.control_dt_s: float = float(control_dt_s) if control_dt_s is not None else self.physics_dt_s
         home = np.array(scenario.robot.home_q, float)
-        if home.size and home.size != n:
-            raise InputError(f"scenario robot.home_q has {home.size} values but the robot has {n} joints")
         self.q_home: np.ndarray = home if home.size else robot.q_mid.copy()
         self.reset()
 
@@ -432,7 +434,10 @@ class LabSim:
     def _renderer(self, w: int, h: int):
         key = (w, h)
         if key not in self._renderers:
-            self._renderers[key] = mujoco.Renderer(self.model, height=h, width=w)
+            try:
+                self._renderers[key] = mujoco.Renderer(self.model, height=h, width=w)
+            except (ValueError, mujoco.FatalError) as exc:
+                raise InputError(f"render {w} × {h} px: MuJoCo's renderer cannot take it ({exc}); image sizes up to {CAMERA_MAX_PX} px a side are supported") from None
         return self._renderers[key]
 
     def render(self, camera: str, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
