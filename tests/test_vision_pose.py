@@ -309,3 +309,67 @@ def test_degenerate_dominant_model_does_not_hide_the_right_one(est, gen, rng):
     retry = PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, **kw)
     r = retry.estimate_from_matches(src, dst, gray, None, rectify="never")
     assert r.found and corner_error_px(r.H, H_true, w, h) < 1.0
+
+
+@pytest.fixture(scope="module")
+def half_size_frame(template):
+    """A frame rendered by a 320×240 camera (the 640×480 camera scaled by 0.5) with its truth."""
+    K_half = Intrinsics(615.0, 615.0, 319.5, 239.5, 640, 480).scaled(0.5)
+    g = SceneGenerator({"cat": (template, SIZE)}, np.random.default_rng(2), K=K_half, backgrounds=[photo("coffee")],
+                       options=SceneOptions(p_absent=0.0, p_occluder=0.0, n_distractors=(0, 0)))
+    T = look_at_pose([0.05, -0.02, 0.5], math.radians(20), 0.5, 1.0)
+    return g.frame("cat", T_cam_obj=T, present=True, occluder=False), K_half
+
+
+def test_frame_of_another_size_than_the_intrinsics_is_not_found(est, gen, template, half_size_frame):
+    """Issue 11: a 320×240 frame with 640×480 intrinsics gave found=True tens of cm off."""
+    f, K_half = half_size_frame
+    assert (gen.K.width, gen.K.height) == (640, 480) and f.rgb.shape == (240, 320, 3)
+    want = ("rgb: frame is 320×240 px but the intrinsics are for 640×480 px; pass intrinsics of the frame's size "
+            "(Intrinsics.scaled) or frames of the intrinsics' size")
+    for depth in (None, f.depth_m):
+        r = est.estimate(f.rgb, depth)
+        assert not r.found and r.T_cam_obj is None and r.confidence == 0.0
+        assert r.reason == want
+    assert [r.reason for r in detect_all([est], f.rgb, f.depth_m)] == [want]
+    # a bare 640×480 matrix has no size: its principal point lands on the frame's corner
+    bare = PlanarPoseEstimator(template, SIZE, gen.K.K, affine_tilts=())
+    r = bare.estimate(f.rgb, f.depth_m)
+    assert not r.found and r.reason.startswith("rgb: frame is 320×240 px but the camera matrix's principal point "
+                                               "(319.5, 239.5) is not inside it")
+    # the same frame with its own intrinsics is found where it is
+    right = PlanarPoseEstimator(template, SIZE, K_half, affine_tilts=())
+    r = right.estimate(f.rgb, f.depth_m)
+    assert r.found and np.linalg.norm(r.T_cam_obj[:3, 3] - f.T_cam_obj[:3, 3]) < 5e-3
+
+
+@pytest.mark.parametrize("shape", [(0, 0, 3), (0, 5, 3), (1, 1, 3), (0, 0), (15, 300, 3)])
+def test_empty_or_tiny_images_never_raise_cv2_error(est, gen, shape):
+    """Issue 11: a 0×0 RGB array reached cv2.cvtColor and raised cv2.error."""
+    img = np.zeros(shape, np.uint8)
+    want = f"image {shape[1]}×{shape[0]} px is too small (need at least 16×16)"
+    r = est.estimate(img, None)
+    assert not r.found and r.reason == "rgb: " + want
+    with pytest.raises(InputError) as e:
+        PlanarPoseEstimator(img, SIZE, gen.K)
+    assert str(e.value) == "template_rgb: " + want
+
+
+def test_bad_template_dtype_or_channels_raise_input_error(gen, template):
+    with pytest.raises(InputError, match=r"^template_rgb: expected dtype uint8 .* got dtype float32$"):
+        PlanarPoseEstimator(template.astype(np.float32), SIZE, gen.K)
+    with pytest.raises(InputError, match=r"^template_rgb: expected shape .* got \(240, 360, 2\)$"):
+        PlanarPoseEstimator(template[..., :2], SIZE, gen.K)
+
+
+def test_singular_camera_matrix_is_refused_by_the_estimator(template, gen):
+    """Issue 11: a singular K was accepted and gave a pose 11 cm off."""
+    K = gen.K.K.copy()
+    K[2] = (0.0, 0.0, 0.0)
+    with pytest.raises(InputError, match=r"K: expected the last row \[0, 0, 1\], got \[0.0, 0.0, 0.0\]"):
+        PlanarPoseEstimator(template, SIZE, K)
+    K[2] = (1e-3, 0.0, 1.0)  # fx, fy > 0 and K[2, 2] = 1, but not a pinhole matrix
+    with pytest.raises(InputError, match="last row"):
+        PlanarPoseEstimator(template, SIZE, K)
+    with pytest.raises(InputError, match="pixel aspect"):
+        PlanarPoseEstimator(template, SIZE, np.diag([615.0, 6.0, 1.0]))

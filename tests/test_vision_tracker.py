@@ -162,3 +162,19 @@ def test_lost_retry_every_skips_detection(setup):
     reasons = [tr.update(empty.rgb, empty.depth_m, k * 0.03).reason for k in range(6)]
     scheduled = ["scheduled" in r for r in reasons]
     assert scheduled == [False, True, True, False, True, True]
+
+
+def test_frame_of_another_size_than_the_intrinsics_is_a_bad_frame(setup):
+    """Issue 11: the tracker ran on frames whose size did not match the intrinsics; now each such
+    frame is not found with the reason, and the next good frame is detected again."""
+    gen, est, _, frames = setup
+    tr = PlanarTracker(est, filter=False)
+    assert tr.update(frames[0].rgb, frames[0].depth_m, frames[0].t_s).found
+    small = cv2.resize(frames[1].rgb, (320, 240), interpolation=cv2.INTER_AREA)
+    r = tr.update(small, None, frames[1].t_s)
+    assert not r.found and r.reason == (
+        "bad frame: rgb: frame is 320×240 px but the intrinsics are for 640×480 px; pass intrinsics of the "
+        "frame's size (Intrinsics.scaled) or frames of the intrinsics' size")
+    r = tr.update(frames[2].rgb, frames[2].depth_m, frames[2].t_s)
+    assert r.found and r.mode == "detect"
+    assert np.linalg.norm(r.T_cam_obj[:3, 3] - frames[2].T_cam_obj[:3, 3]) < 3e-3

@@ -30,6 +30,8 @@ def to_gray(img, name: str = "rgb") -> np.ndarray:
         raise InputError(f"{name}: expected a numpy uint8 image, got {type(img).__name__}")
     if img.dtype != np.uint8:
         raise InputError(f"{name}: expected dtype uint8 (H, W, 3) RGB, got dtype {img.dtype}")
+    if img.ndim in (2, 3) and min(img.shape[:2]) < 16:  # before cvtColor, which asserts on empty images
+        raise InputError(f"{name}: image {img.shape[1]}×{img.shape[0]} px is too small (need at least 16×16)")
     if img.ndim == 2:
         g = img
     elif img.ndim == 3 and img.shape[2] == 3:

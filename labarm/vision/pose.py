@@ -303,7 +303,15 @@ class PlanarPoseEstimator:
     ``template_rgb``: (h, w, 3) uint8 RGB (or grey). ``K``: :class:`Intrinsics` or a (3, 3) matrix
     (``dist`` then gives the distortion). Options: see :class:`EstimatorOptions` (pass as keyword
     arguments). ``T_base_cam`` (4, 4), when given, adds ``T_base_obj`` to every estimate.
-    Raises InputError for a useless template (too small, uniform, too few features).
+
+    Errors: construction is where caller mistakes raise ``InputError`` — a useless template
+    (wrong dtype or channels, smaller than 16×16 px, uniform, too few features), an invalid
+    camera matrix (see :func:`~labarm.vision.camera.as_camera_matrix`), bad ``size_m`` or options.
+    The per-frame methods never raise for a bad frame (the tracker depends on it): a frame of
+    another size than the intrinsics' ``width × height`` (or, with a bare matrix, one whose
+    principal point lies outside the frame), of the wrong dtype or channels, too small, or with a
+    depth image of the wrong shape or dtype gives ``found=False`` and a reason naming what was
+    wrong (see :meth:`frame_reason` and :func:`check_depth`).
     """
 
     def __init__(self, template_rgb, size_m, K, dist=None, *, name: str = "", T_base_cam=None, **options):
@@ -375,6 +383,27 @@ class PlanarPoseEstimator:
         sw, sh = self.size_m
         return np.stack([(xy[..., 0] / sw + 0.5) * w - 0.5, (0.5 - xy[..., 1] / sh) * h - 0.5], -1)
 
+    def frame_reason(self, shape_hw) -> str:
+        """Why a grey frame of ``shape_hw`` = (H, W) cannot be used with this estimator's camera,
+        or "" if it can: with :class:`Intrinsics`, (H, W) must be (height, width); a bare matrix
+        carries no image size, so only its principal point is checked: it must lie inside the frame,
+        at least 5 % of the frame's width/height from its border (a 640×480 matrix on a 320×240
+        frame puts it on the corner). A pose from a frame of another size is confidently wrong
+        (0.57 m off for a 320×240 frame with 640×480 intrinsics): pass :class:`Intrinsics`."""
+        h, w = int(shape_hw[0]), int(shape_hw[1])
+        k = self.intrinsics
+        if k is not None:
+            if (h, w) != (k.height, k.width):
+                return (f"rgb: frame is {w}×{h} px but the intrinsics are for {k.width}×{k.height} px; "
+                        "pass intrinsics of the frame's size (Intrinsics.scaled) or frames of the intrinsics' size")
+            return ""
+        cx, cy = float(self.K[0, 2]), float(self.K[1, 2])
+        mx, my = 0.05 * w, 0.05 * h
+        if not (mx - 0.5 <= cx <= w - 0.5 - mx and my - 0.5 <= cy <= h - 0.5 - my):
+            return (f"rgb: frame is {w}×{h} px but the camera matrix's principal point ({cx:g}, {cy:g}) is not inside "
+                    "it (5 % margin); the matrix is for another image size (pass Intrinsics with width and height)")
+        return ""
+
     def _fail(self, reason: str, timings: dict, t0: float, **kw) -> PoseEstimate:
         timings["total"] = time.perf_counter() - t0
         return PoseEstimate(False, reason=reason, timings_s=timings, name=self.name, **kw)
@@ -383,13 +412,17 @@ class PlanarPoseEstimator:
     def estimate(self, rgb, depth_m=None) -> PoseEstimate:
         """Pose in one frame: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float32 metres aligned
         to it (0/NaN = invalid) or None (RGB only: IPPE pose, scale from ``size_m``).
-        Never raises for a bad frame: returns ``found=False`` with a reason."""
+        Never raises for a bad frame: returns ``found=False`` with a reason (a frame of another
+        size than the intrinsics: "rgb: frame is 320×240 px but the intrinsics are for 640×480 px; …")."""
         t0 = time.perf_counter()
         timings: dict = {}
         try:
             gray = to_gray(rgb, "rgb")
         except InputError as exc:
             return self._fail(str(exc), timings, t0)
+        why = self.frame_reason(gray.shape)
+        if why:
+            return self._fail(why, timings, t0)
         depth, why = check_depth(depth_m, gray.shape)
         if why:
             return self._fail(why, timings, t0)
@@ -400,10 +433,15 @@ class PlanarPoseEstimator:
 
     def estimate_from_features(self, frame: Features, gray: np.ndarray, depth: np.ndarray | None,
                                *, timings: dict | None = None, t0: float | None = None, mask_xy=None) -> PoseEstimate:
-        """Stages 2–4 on precomputed frame features (shared by several templates)."""
+        """Stages 2–4 on precomputed frame features (shared by several templates); ``gray`` (H, W)
+        uint8 and ``depth`` (H, W) float32 or None as returned by :func:`to_gray` and
+        :func:`check_depth`. A frame of the wrong size gives ``found=False`` (:meth:`frame_reason`)."""
         t0 = time.perf_counter() if t0 is None else t0
         timings = {} if timings is None else timings
         o = self.options
+        why = self.frame_reason(np.shape(gray))
+        if why:
+            return self._fail(why, timings, t0)
         try:
             t = time.perf_counter()
             if len(frame) < o.min_matches:
@@ -459,10 +497,14 @@ class PlanarPoseEstimator:
                               rectify: str | None = None, mode: str = "detect", gate=None) -> PoseEstimate:
         """Stages 2–4 from putative template ↔ frame correspondences (N, 2) each. ``gate``:
         optional ``(H, n_inliers) -> bool`` checked after the homography; False → not found
-        (reason "homography gate"), without the pose stage."""
+        (reason "homography gate"), without the pose stage. A frame of the wrong size gives
+        ``found=False`` (:meth:`frame_reason`)."""
         t0 = time.perf_counter() if t0 is None else t0
         timings = {} if timings is None else timings
         o = self.options
+        why = self.frame_reason(np.shape(gray))
+        if why:
+            return self._fail(why, timings, t0, mode=mode)
         n_matches = len(src_tmpl_px)
         t = time.perf_counter()
         w, h = self.template_size_px
@@ -687,6 +729,9 @@ def detect_all(estimators, rgb, depth_m=None) -> list[PoseEstimate]:
     depth, why = check_depth(depth_m, gray.shape)
     if why:
         return [e._fail(why, {}, t0) for e in ests]
+    reasons = [e.frame_reason(gray.shape) for e in ests]
+    if all(reasons):  # no estimator can use this frame: skip the SIFT pass
+        return [e._fail(r, {}, t0) for e, r in zip(ests, reasons)]
     t = time.perf_counter()
     frame = ests[0].detector.detect(gray)
     tf = time.perf_counter() - t

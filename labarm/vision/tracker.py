@@ -5,8 +5,9 @@ Shi-Tomasi corners inside the projected quad) with a forward-backward check, a r
 homography from the template to the tracked points, the same pose stage as detection, and an
 SE(3) temporal filter.
 
-The tracker never raises for a bad frame (wrong size or dtype, NaN depth, nothing to see): it
-returns ``found=False`` with a reason and carries on with the next frame.
+The tracker never raises for a bad frame (wrong dtype or channels, a size other than the
+estimator's intrinsics, depth of the wrong shape, NaN depth, nothing to see): it returns
+``found=False`` with a reason ("bad frame: …") and carries on with the next frame.
 """
 
 from __future__ import annotations
@@ -135,6 +136,11 @@ class PlanarTracker:
         need_detect = []
         o = self.options
         for i, tg in enumerate(self.targets):
+            why = tg.est.frame_reason(gray.shape)
+            if why:  # a frame of another size than this target's intrinsics: no detection, no track
+                tg.reset()
+                out[i] = self._fail(tg, f"bad frame: {why}", t0, t_s)
+                continue
             forced = o.redetect_every and tg.since_detect >= o.redetect_every
             if tg.tmpl_px is not None and prev is not None and not forced:
                 try:
