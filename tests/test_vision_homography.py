@@ -85,3 +85,35 @@ def test_corner_error_px():
     T = np.array([[1, 0, 2.0], [0, 1, 0], [0, 0, 1]])
     assert corner_error_px(T @ H, H, 300, 200) == pytest.approx(2.0, abs=1e-9)
     assert corner_error_px(None, H, 300, 200) == float("inf")
+
+
+def test_corner_error_px_is_projective():
+    """Issue 11: a reference stored with a negative overall scale (leuven H1to5p has H[2, 2] < 0)
+    scored a correct estimate as a failure (inf)."""
+    H = _H(0.5, 0.3, 0.2, 0.1)
+    T = np.array([[1, 0, 2.0], [0, 1, 0], [0, 0, 1]])
+    for s in (-1.0, -3.7, 0.02, 250.0):
+        assert corner_error_px(H, s * H, 300, 200) == pytest.approx(0.0, abs=1e-9)
+        assert corner_error_px(s * H, H, 300, 200) == pytest.approx(0.0, abs=1e-9)
+        assert corner_error_px(s * (T @ H), H, 300, 200) == pytest.approx(2.0, abs=1e-9)
+        assert corner_error_px(T @ H, s * H, 300, 200) == pytest.approx(2.0, abs=1e-9)
+    # Oxford graf H1to5p (800×640 images), stored negated the way leuven's H1to5p is
+    graf5 = np.array([[6.2544644e-01, 5.7759174e-02, 2.2201217e+02], [2.2240536e-01, 1.1652147e+00, -2.5605611e+01],
+                      [4.9212545e-04, -3.6542424e-05, 1.0000000e+00]])
+    assert corner_error_px(graf5, -graf5, 800, 640) == pytest.approx(0.0, abs=1e-9)
+    shifted = np.array([[1, 0, 0], [0, 1, 3.0], [0, 0, 1]]) @ graf5
+    assert corner_error_px(shifted, -graf5, 800, 640) == pytest.approx(3.0, abs=1e-9)
+
+
+def test_corner_error_px_corner_at_infinity_is_an_error_not_a_crash():
+    H = _H(0.5, 0.3, 0.2, 0.1)
+    # the line at infinity of H_bad passes through the template: w = 1 − x/150 is 0 at x = 150
+    H_bad = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1 / 150, 0, 1.0]])
+    assert corner_error_px(H_bad, H, 300, 200) == float("inf")
+    H_inf = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1 / 299.5, 0, 1.0]])  # a right corner exactly at infinity
+    assert corner_error_px(H_inf, H, 300, 200) == float("inf")
+    assert corner_error_px(np.full((3, 3), np.nan), H, 300, 200) == float("inf")
+    with pytest.raises(InputError, match="H_true: not finite, or maps a template corner to infinity"):
+        corner_error_px(H, H_bad, 300, 200)
+    with pytest.raises(InputError, match=r"H_est: expected a \(3, 3\) homography or None, got shape \(2, 3\)"):
+        corner_error_px(H[:2], H, 300, 200)

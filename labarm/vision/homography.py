@@ -8,6 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from labarm._validate import as_float_array
 from labarm.errors import InputError
 
 __all__ = ["HOMOGRAPHY_METHODS", "find_homography", "apply_homography", "quad_reason", "corner_error_px",
@@ -141,11 +142,44 @@ def quad_reason(corners_px, template_aspect: float = 1.0, *, min_area_px: float 
     return ""
 
 
+def _corners_through(H: np.ndarray, corners: np.ndarray):
+    """Corners (4, 2) mapped by H compared projectively (any overall scale or sign of H), or None
+    when the corners do not all lie on the same side of H's line at infinity (a corner maps to
+    infinity or across the horizon) or H is not finite."""
+    abc = corners @ H[:, :2].T + H[:, 2]
+    if not np.isfinite(abc).all():
+        return None
+    w = abc[:, 2]
+    eps = 1e-12 * float(np.abs(abc).max(initial=0.0))
+    if not (np.all(w > eps) or np.all(w < -eps)):
+        return None
+    return abc[:, :2] / w[:, None]
+
+
 def corner_error_px(H_est, H_true, width_px: int, height_px: int) -> float:
     """Mean distance (px) between the template's corners mapped by ``H_est`` and ``H_true``
-    (the Oxford-benchmark homography error); inf when ``H_est`` is None."""
+    (the Oxford-benchmark homography error).
+
+    Homographies are compared projectively: H and s·H give the same points for any s ≠ 0, so a
+    reference stored with a negative scale (Oxford's leuven ``H1to5p`` has H[2, 2] < 0) is fine.
+    ``inf`` when ``H_est`` is None, not finite, or maps a corner to infinity (its corners straddle
+    the horizon). ``InputError`` when a matrix is not (3, 3), or ``H_true`` is not finite or maps a
+    corner to infinity (the reference must be a valid view of the whole template)."""
+    Ht = as_float_array("H_true", H_true)
+    if Ht.shape != (3, 3):
+        raise InputError(f"H_true: expected a (3, 3) homography, got shape {Ht.shape}")
+    c = template_corners_px(width_px, height_px)
+    pt = _corners_through(Ht, c)
+    if pt is None:
+        raise InputError("H_true: not finite, or maps a template corner to infinity (corners on both sides of its "
+                         "horizon); expected the reference homography of a view of the whole template")
     if H_est is None:
         return float("inf")
-    c = template_corners_px(width_px, height_px)
-    d = np.linalg.norm(apply_homography(H_est, c) - apply_homography(H_true, c), axis=1)
+    He = as_float_array("H_est", H_est)
+    if He.shape != (3, 3):
+        raise InputError(f"H_est: expected a (3, 3) homography or None, got shape {He.shape}")
+    pe = _corners_through(He, c)
+    if pe is None:
+        return float("inf")
+    d = np.linalg.norm(pe - pt, axis=1)
     return float(np.mean(d)) if np.isfinite(d).all() else float("inf")
