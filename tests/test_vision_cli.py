@@ -60,3 +60,56 @@ def test_bench_vision_smoke(capsys):
     for k in ("precision", "recall"):
         v = s["labarm"][k]
         assert v is None or 0.0 <= v <= 1.0
+
+
+def _estimate_args(d, **over):
+    a = {"--template": d / "t.png", "--rgb": d / "rgb.png", "--depth": d / "depth.png", "--intrinsics": d / "K.json"}
+    a.update(over)
+    out = ["estimate", "--size", "0.2", "0.134"]
+    for k, v in a.items():
+        out += [k, str(v)]
+    return out
+
+
+def test_estimate_names_the_bad_input_file(files, capsys, tmp_path):
+    """Issue 11: a missing template was reported as "rgb: … does not exist"; each input file now
+    names its own argument, exit code 2, one line on stderr, no traceback."""
+    d, _ = files
+    (tmp_path / "text.png").write_text("not an image")
+    (tmp_path / "latin1.json").write_bytes(b'{"fx": 615, "name": "cam\xe9ra"}')
+    small = cv2.resize(cv2.imread(str(d / "rgb.png")), (320, 240))
+    cv2.imwrite(str(tmp_path / "small.png"), small)
+    cv2.imwrite(str(tmp_path / "small_depth.png"), np.zeros((240, 320), np.uint16))
+    cases = [
+        ({"--template": tmp_path / "no.png"}, f"--template: '{tmp_path / 'no.png'}' does not exist"),
+        ({"--template": tmp_path / "text.png"},
+         f"--template: OpenCV cannot decode '{tmp_path / 'text.png'}' as an image (PNG, JPEG, TIFF, ...)"),
+        ({"--rgb": tmp_path / "no.png"}, f"--rgb: '{tmp_path / 'no.png'}' does not exist"),
+        ({"--rgb": tmp_path}, f"--rgb: '{tmp_path}' is a folder, not an image file"),
+        ({"--rgb": tmp_path / "small.png"}, "--rgb: image is 320×240 px but the intrinsics are for 640×480 px"),
+        ({"--depth": tmp_path / "no.png"}, f"--depth: '{tmp_path / 'no.png'}' does not exist"),
+        ({"--depth": tmp_path / "text.png"},
+         f"--depth: OpenCV cannot decode '{tmp_path / 'text.png'}' as an image (16-bit PNG or TIFF)"),
+        ({"--depth": tmp_path / "small_depth.png"},
+         "--depth: image 320×240 px differs from the RGB image's 640×480 px; expected aligned frames"),
+        ({"--intrinsics": tmp_path / "no.json"}, f"--intrinsics: {tmp_path / 'no.json'} does not exist"),
+        ({"--intrinsics": tmp_path / "latin1.json"},
+         f"--intrinsics: {tmp_path / 'latin1.json'} is not UTF-8 text (byte 0xe9 at offset 24)"),
+    ]
+    for over, msg in cases:
+        rc = main(_estimate_args(d, **over))
+        cap = capsys.readouterr()
+        assert rc == 2, (over, cap.err)
+        assert cap.err == f"labarm: error: {msg}\n", over
+        assert cap.out == ""
+
+
+def test_estimate_useless_template_names_the_argument(files, capsys, tmp_path):
+    d, _ = files
+    cv2.imwrite(str(tmp_path / "flat.png"), np.full((100, 100, 3), 90, np.uint8))
+    rc = main(_estimate_args(d, **{"--template": tmp_path / "flat.png"}))
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2
+    assert err[-1] == (f"labarm: error: --template: {tmp_path / 'flat.png'}: the template is (nearly) uniform; "
+                       "a textured template is needed")
+    assert not any("Traceback" in ln for ln in err)

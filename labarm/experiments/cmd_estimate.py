@@ -31,15 +31,20 @@ def run(args) -> int:
     from labarm.lie import quat_from_matrix, rpy_from_matrix
     from labarm.vision import Intrinsics, PlanarPoseEstimator, load_rgbd
 
-    K = Intrinsics.from_file(args.intrinsics)
-    tmpl = load_rgbd(args.template).rgb
-    frame = load_rgbd(args.rgb, args.depth, depth_scale=args.depth_scale)
-    if frame.rgb.shape[:2] != (K.height, K.width):
-        raise InputError(f"--rgb: image is {frame.rgb.shape[1]}×{frame.rgb.shape[0]} px but the intrinsics are for "
-                         f"{K.width}×{K.height}")
+    # each input file's problem (missing, folder, unreadable, undecodable, wrong size) names its own argument
+    K = Intrinsics.from_file(args.intrinsics, name="--intrinsics")
+    tmpl = load_rgbd(args.template, rgb_name="--template").rgb
+    frame = load_rgbd(args.rgb, args.depth, depth_scale=args.depth_scale, intrinsics=K, rgb_name="--rgb",
+                      depth_name="--depth")
     print("[estimate] building the template's features", file=sys.stderr, flush=True)
-    est = PlanarPoseEstimator(tmpl, tuple(args.size), K, pose_method=args.method if args.depth else "pnp",
-                              homography_method=args.homography)
+    try:
+        est = PlanarPoseEstimator(tmpl, tuple(args.size), K, pose_method=args.method if args.depth else "pnp",
+                                  homography_method=args.homography)
+    except InputError as exc:
+        msg = str(exc)
+        if msg.startswith("template_rgb: "):
+            msg = f"--template: {args.template}: " + msg.removeprefix("template_rgb: ")
+        raise InputError(msg) from None
     r = est.estimate(frame.rgb, frame.depth_m)
     if args.json:
         d = r.as_dict()
