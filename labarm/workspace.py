@@ -54,6 +54,7 @@ __all__ = [
     "jacobian_measures",
     "sample_workspace",
     "voxel_volume",
+    "check_voxel_size",
     "volume_convergence",
     "convex_hull_volume",
     "section_grid",
@@ -66,6 +67,10 @@ REFERENCE_POINTS = ("wrist", "flange", "tcp")
 DEFAULT_VOXEL_M = 0.04
 DEFAULT_SINGULAR_CONDITION = 100.0
 DEFAULT_CHUNK = 100_000
+# what volume_convergence needs before it calls a volume converged
+MIN_CONVERGENCE_SAMPLES = 1000
+MIN_VOXELS_ACROSS = 20
+MAX_BOUNDARY_FRACTION = 0.5
 
 
 # ------------------------------------------------------------------------------------------
@@ -332,12 +337,31 @@ def voxel_volume(points, voxel_m: float = DEFAULT_VOXEL_M) -> VoxelVolume:
     return VoxelVolume(h, int(P.shape[0]), occ, bnd, occ * h**3, (occ - 0.5 * bnd) * h**3)
 
 
+def check_voxel_size(model: RobotModel, voxel_m, name: str = "voxel_m") -> float:
+    """``voxel_m`` as a float in (0, model.chain_length_m], or an `InputError` naming ``name``.
+
+    The chain length (base → flange → tool point) bounds the distance of every reference
+    point from the base, so a larger voxel holds the whole workspace in a few cells."""
+    h = _check_positive(name, voxel_m)
+    reach = model.chain_length_m
+    if h > reach:
+        raise InputError(
+            f"{name}: {h:g} m is larger than the arm's reach ({model.name}: chain length {reach:.3f} m bounds it); "
+            f"expected a voxel edge in (0, {reach:.3f}] m, well below it for a meaningful volume (default {DEFAULT_VOXEL_M} m)"
+        )
+    return h
+
+
 def volume_convergence(
     points,
     voxel_m: float = DEFAULT_VOXEL_M,
     voxel_sizes_m: Sequence[float] = (0.02, 0.03, 0.04, 0.05, 0.08, 0.10),
     n_halvings: int = 4,
     tolerance: float = 0.02,
+    hull_volume_m3: float | None = None,
+    min_samples: int = MIN_CONVERGENCE_SAMPLES,
+    min_voxels_across: float = MIN_VOXELS_ACROSS,
+    max_boundary_fraction: float = MAX_BOUNDARY_FRACTION,
 ) -> dict:
     """Convergence check of :func:`voxel_volume`.
 
@@ -345,31 +369,74 @@ def volume_convergence(
       ``vs_samples``: volume at ``voxel_m`` for the first N/2^k points, k = n_halvings..0;
       ``vs_voxel``: volume of all points at each size in ``voxel_sizes_m``;
       ``relative_change_last_doubling``: (V(N) − V(N/2)) / V(N) of the corrected volume;
-      ``converged``: |relative change| ≤ ``tolerance``.
+      ``reasons``: why the volume cannot be called converged (empty when it can);
+      ``converged``: no reasons, i.e. all of
+        * N ≥ ``min_samples`` (fewer cannot be judged: the prefixes repeat or hold noise);
+        * the points span at least ``min_voxels_across`` voxels along their longest
+          bounding-box edge (a coarser voxel measures the voxel, not the workspace);
+        * at most ``max_boundary_fraction`` of the occupied voxels are boundary voxels
+          (more: the samples are too sparse for the voxel, or the voxel too coarse for the
+          shape, and the boundary correction is no longer a small correction);
+        * the volume does not exceed the convex hull volume (``hull_volume_m3``, computed
+          when not given), which bounds it, by more than ``tolerance`` (the voxel estimate
+          of a convex set lies slightly above its hull: ~0.5 % for a cube at 25 voxels across);
+        * |relative change over the last doubling| ≤ ``tolerance``.
     (The points are i.i.d. draws, so a prefix is itself a Monte Carlo sample.)
     """
     P = _check_points(points)
     n_halvings = _check_count("n_halvings", n_halvings, minimum=1)
     tol = _check_positive("tolerance", tolerance)
+    min_samples = _check_count("min_samples", min_samples)
+    across = _check_positive("min_voxels_across", min_voxels_across)
+    max_bnd = _check_positive("max_boundary_fraction", max_boundary_fraction)
+    hull = convex_hull_volume(P) if hull_volume_m3 is None else float(hull_volume_m3)
     N = P.shape[0]
     vs_n = []
     for k in range(n_halvings, -1, -1):
         m = max(1, N >> k)
-        v = voxel_volume(P[:m], voxel_m)
-        vs_n.append({"samples": m, "volume_m3": v.volume_m3, "occupied_m3": v.occupied_m3})
+        full = voxel_volume(P[:m], voxel_m)  # the last one (k = 0) is all N points
+        vs_n.append({"samples": m, "volume_m3": full.volume_m3, "occupied_m3": full.occupied_m3})
     vs_h = []
     for h in voxel_sizes_m:
         v = voxel_volume(P, h)
         vs_h.append({"voxel_m": float(h), "volume_m3": v.volume_m3, "occupied_m3": v.occupied_m3})
     last, prev = vs_n[-1]["volume_m3"], vs_n[-2]["volume_m3"]
     rel = (last - prev) / last if last > 0 else math.inf
+    h = full.voxel_m
+    reasons = []
+    if N < min_samples:
+        reasons.append(f"{N:,} sample(s): at least {min_samples:,} are needed to judge convergence")
+    extent = float((P.max(axis=0) - P.min(axis=0)).max())
+    if extent == 0:
+        reasons.append("all points coincide: they span no volume to resolve")
+    elif h * across > extent:
+        reasons.append(
+            f"voxel {h:g} m is coarse for points spanning {extent:.3g} m ({extent / h:.3g} voxels across, "
+            f"at least {across:g} needed: voxel ≤ {extent / across:.3g} m)"
+        )
+    frac = full.n_boundary / full.n_occupied
+    if frac > max_bnd:
+        reasons.append(
+            f"{100 * frac:.0f} % of the {full.n_occupied:,} occupied voxels are boundary voxels (at most "
+            f"{100 * max_bnd:.0f} %): too few samples for the voxel, or a voxel too coarse for the shape"
+        )
+    if last > hull * (1 + tol):  # a converged convex set sits within O(voxel²) of its hull
+        reasons.append(
+            f"the voxel volume {last:.4g} m³ exceeds the convex hull volume {hull:.4g} m³, its upper bound, by more than {100 * tol:g} %"
+        )
+    if not abs(rel) <= tol:
+        reasons.append(f"the volume changed by {100 * rel:+.1f} % over the last doubling of N (at most ±{100 * tol:g} %)")
     return {
         "voxel_m": float(voxel_m),
         "vs_samples": vs_n,
         "vs_voxel": vs_h,
         "relative_change_last_doubling": float(rel),
         "tolerance": tol,
-        "converged": bool(abs(rel) <= tol),
+        "boundary_fraction": float(frac),
+        "voxels_across": extent / h,
+        "convex_hull_volume_m3": hull,
+        "reasons": reasons,
+        "converged": not reasons,
     }
 
 
@@ -543,7 +610,7 @@ def analyze_workspace(
     ``manipulability_6d``, ``condition_pos``, ``condition_6d`` (statistics),
     ``near_singular`` (threshold and fractions), ``radial_profile``.
     """
-    voxel_m = _check_positive("voxel_m", voxel_m)
+    voxel_m = check_voxel_size(model, voxel_m)
     kth = _check_positive("singular_condition", singular_condition)
     if kth < 1:
         raise InputError(f"singular_condition: a condition number is ≥ 1, got {singular_condition}")
@@ -551,6 +618,7 @@ def analyze_workspace(
     P = s.positions
     r_sh = np.linalg.norm(P - s.shoulder_m, axis=1)
     vol = voxel_volume(P, voxel_m)
+    hull = convex_hull_volume(P)
     summary = {
         "robot": model.name,
         "tool": model.tool_name,
@@ -567,8 +635,8 @@ def analyze_workspace(
         "voxel_m": voxel_m,
         "voxels_occupied": vol.n_occupied,
         "voxels_boundary": vol.n_boundary,
-        "convex_hull_volume_m3": convex_hull_volume(P),
-        "volume_convergence": volume_convergence(P, voxel_m),
+        "convex_hull_volume_m3": hull,
+        "volume_convergence": volume_convergence(P, voxel_m, hull_volume_m3=hull),
         "manipulability_pos": _stats(s.manipulability_pos),
         "manipulability_6d": _stats(s.manipulability_6d),
         "condition_pos": _stats(s.condition_pos),

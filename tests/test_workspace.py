@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -273,3 +275,103 @@ def test_cli_bad_arguments(argv, message, capsys):
 def test_cli_tcp_without_tool(capsys):
     assert cli.main(["workspace", "--point", "tcp", "--tool", "none", "--no-plots"]) == 2
     assert "--point tcp needs a tool" in capsys.readouterr().err
+
+
+# -- honest convergence, absurd voxels, the output folder (issue 11) ------------------------
+
+
+def test_one_sample_is_not_converged(iiwa, rng):
+    # used to report volume 0 and "converged" (the 1-point prefixes repeat: change 0 %)
+    conv = ws.analyze_workspace(iiwa, 1, rng).summary["volume_convergence"]
+    assert conv["relative_change_last_doubling"] == 0.0
+    assert [r["samples"] for r in conv["vs_samples"]] == [1, 1, 1, 1, 1]
+    assert conv["converged"] is False
+    assert conv["reasons"] == [
+        "1 sample(s): at least 1,000 are needed to judge convergence",
+        "all points coincide: they span no volume to resolve",
+        "100 % of the 1 occupied voxels are boundary voxels (at most 50 %): too few samples for the voxel, or a voxel too coarse for the shape",
+        "the voxel volume 3.2e-05 m³ exceeds the convex hull volume 0 m³, its upper bound, by more than 2 %",
+    ]
+
+
+def test_coarse_voxel_is_not_converged(iiwa):
+    P = ws.sample_workspace(iiwa, 20_000, np.random.default_rng(3)).positions
+    hull = ws.convex_hull_volume(P)
+    conv = ws.volume_convergence(P, voxel_m=1.0, voxel_sizes_m=(1.0,))
+    vol = conv["vs_samples"][-1]["volume_m3"]
+    assert vol > hull  # the voxel measures itself: more than the bound
+    assert abs(conv["relative_change_last_doubling"]) <= 0.02  # the old criterion alone said "converged"
+    assert conv["converged"] is False
+    extent = float((P.max(axis=0) - P.min(axis=0)).max())
+    assert conv["voxels_across"] == pytest.approx(extent)
+    assert conv["reasons"][0] == f"voxel 1 m is coarse for points spanning {extent:.3g} m ({extent:.3g} voxels across, at least 20 needed: voxel ≤ {extent / 20:.3g} m)"
+    assert f"the voxel volume {vol:.4g} m³ exceeds the convex hull volume {hull:.4g} m³, its upper bound, by more than 2 %" in conv["reasons"]
+
+
+def test_dense_uniform_box_converges():
+    # positive control: 400k uniform points in a 1 m cube at 4 cm voxels pass every check
+    P = np.random.default_rng(5).uniform(0.013, 1.013, size=(400_000, 3))
+    conv = ws.volume_convergence(P, voxel_m=0.04, voxel_sizes_m=(0.04,))
+    assert conv["reasons"] == [] and conv["converged"] is True
+    assert conv["voxels_across"] == pytest.approx(25.0, rel=1e-3)
+    assert 0.2 < conv["boundary_fraction"] < 0.3  # ≈ 1 − (24/26)³ for a 26-voxel-wide grid
+    assert abs(conv["relative_change_last_doubling"]) < 0.01
+    vol, hull = conv["vs_samples"][-1]["volume_m3"], conv["convex_hull_volume_m3"]
+    assert vol == pytest.approx(1.0, rel=0.01) and hull == pytest.approx(1.0, rel=0.01)
+    assert hull < vol < 1.02 * hull  # slightly above the hull: why the hull check has a tolerance
+
+
+def test_voxel_larger_than_the_reach_is_rejected(iiwa, rng):
+    with pytest.raises(InputError) as exc:
+        ws.analyze_workspace(iiwa, 10, rng, voxel_m=10.0)
+    assert str(exc.value) == (
+        f"voxel_m: 10 m is larger than the arm's reach (kuka_iiwa14_r820: chain length {iiwa.chain_length_m:.3f} m bounds it); "
+        f"expected a voxel edge in (0, {iiwa.chain_length_m:.3f}] m, well below it for a meaningful volume (default 0.04 m)"
+    )
+    assert ws.check_voxel_size(iiwa, iiwa.chain_length_m) == iiwa.chain_length_m
+
+
+def test_cli_voxel_10_is_an_error_before_sampling(capsys):
+    assert cli.main(["workspace", "--samples", "20000", "--voxel", "10", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("labarm: error: --voxel: 10 m is larger than the arm's reach (kuka_iiwa14_r820: chain length 1.452 m")
+    assert "sampling" not in err and err.count("\n") == 1
+
+
+def test_cli_one_sample_says_not_converged(capsys):
+    assert cli.main(["workspace", "--samples", "1", "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "  converged (|change| ≤ 2 %)" in out and out.split("converged (|change| ≤ 2 %)")[1].split("\n")[0].strip() == "NO"
+    assert "    not converged: 1 sample(s): at least 1,000 are needed to judge convergence" in out
+
+
+def _out_path(case: str, tmp_path: Path) -> tuple[Path, str]:
+    """(--out, the expected error line) for a file, a path under a file, an unwritable folder."""
+    f = tmp_path / "a_file"
+    if case == "file":
+        return f, f"output folder '{f}' is an existing file, not a folder; give a folder path (it is created if missing)"
+    if case == "under_file":
+        return f / "sub", f"cannot create output folder '{f / 'sub'}': a part of the path is a file, not a folder"
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    if os.access(d, os.W_OK):  # root ignores permission bits; sysfs refuses even root
+        d = Path("/sys/kernel")
+        if not d.is_dir():
+            pytest.skip("running as root without /sys: no unwritable folder to test with")
+    return d, f"cannot write into output folder '{d}': Permission denied; give a folder you can write"
+
+
+@pytest.mark.parametrize("case", ["file", "under_file", "unwritable"])
+def test_cli_bad_out_fails_before_sampling(case, tmp_path, capsys):
+    (tmp_path / "a_file").write_text("not a folder")
+    out, message = _out_path(case, tmp_path)
+    try:
+        rc = cli.main(["workspace", "--samples", "50000", "--out", str(out)])
+    finally:
+        if (tmp_path / "ro").exists():
+            (tmp_path / "ro").chmod(0o755)
+    assert rc == 2
+    # one line, and no "sampling ..." progress before it: the folder is checked first
+    assert capsys.readouterr().err == f"labarm: error: {message}\n"
+    assert (tmp_path / "a_file").read_text() == "not a folder"

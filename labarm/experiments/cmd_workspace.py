@@ -14,12 +14,14 @@ import json
 import math
 import sys
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 
 from labarm import workspace as ws
 from labarm.errors import InputError
+from labarm.experiments.outdir import prepare_out_dir
 
 DEFAULT_OUT = "./labarm-workspace"
 DEFAULT_SAMPLES = 1_000_000
@@ -117,6 +119,14 @@ def run(args: argparse.Namespace) -> int:
     if args.point == "tcp" and args.tool == "none":
         raise InputError("--point tcp needs a tool; use --tool hand_e or --point wrist|flange")
     model = iiwa14(None if args.tool == "none" else args.tool)
+    ws.check_voxel_size(model, args.voxel, "--voxel")
+    # the folder is checked (file, under a file, unwritable, in use) and locked before the
+    # Monte Carlo run; without plots nothing is written, so it is left alone
+    with nullcontext() if args.no_plots else prepare_out_dir(args.out, outputs=()):
+        return _run(args, model)
+
+
+def _run(args: argparse.Namespace, model) -> int:
     progress = _Progress()
     t0 = time.perf_counter()
     analysis = ws.analyze_workspace(
@@ -139,7 +149,6 @@ def run(args: argparse.Namespace) -> int:
     plots: list[str] = []
     if not args.no_plots:
         progress.note(f"writing plots to {out}/")
-        out.mkdir(parents=True, exist_ok=True)
         plots = write_plots(analysis, out, analytic)
     summary["plots"] = plots
     if plots:
@@ -177,6 +186,7 @@ def format_summary(s: dict) -> str:
     lines += [
         row("volume change over the last doubling of N", f"{100 * conv['relative_change_last_doubling']:+.1f} %"),
         row(f"converged (|change| ≤ {100 * conv['tolerance']:.0f} %)", "yes" if conv["converged"] else "NO"),
+        *(f"    not converged: {r}" for r in conv.get("reasons", ())),
         row("manipulability (position), median / max, m³", f"{s['manipulability_pos']['median']:.3f} / {s['manipulability_pos']['max']:.3f}"),
         row("manipulability (6-D), median / max", f"{s['manipulability_6d']['median']:.3f} / {s['manipulability_6d']['max']:.3f}"),
         row("condition number (6-D), median / p95", f"{s['condition_6d']['median']:.1f} / {s['condition_6d']['p95']:.0f}"),
