@@ -5,13 +5,15 @@ These are cheap (a few microseconds) so the hot paths can afford them.
 
 from __future__ import annotations
 
+import math
+import numbers
 from pathlib import Path
 
 import numpy as np
 
 from labarm.errors import InputError, LabarmError
 
-__all__ = ["as_float_array", "check_trailing_shape", "check_finite", "check_rigid", "check_q", "read_text"]
+__all__ = ["as_float_array", "check_trailing_shape", "check_finite", "check_rigid", "check_q", "read_text", "check_number", "check_int", "check_bool"]
 
 
 def as_float_array(name: str, x) -> np.ndarray:
@@ -86,3 +88,51 @@ def read_text(path, what: str, error: type[LabarmError] = InputError) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise error(f"{what}: {p} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
+
+
+def _interval(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    def fmt(v: float) -> str:
+        return "∞" if v == math.inf else "−∞" if v == -math.inf else f"{v:g}"
+
+    return f"{'(' if lo_open or lo == -math.inf else '['}{fmt(lo)}, {fmt(hi)}{')' if hi_open or hi == math.inf else ']'}"
+
+
+def check_number(name: str, x, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False, hi_open: bool = False, unit: str = "", allow_inf: bool = False) -> float:
+    """A real scalar (Python or numpy, not bool) in the interval lo … hi as a float, or an
+    `InputError` naming ``name`` and the allowed interval. NaN is never allowed; ±inf only
+    with ``allow_inf`` (and then only if the interval holds it)."""
+    unit_s = f" {unit}" if unit else ""
+    iv = _interval(lo, hi, lo_open, hi_open)
+    if allow_inf and hi == math.inf and not hi_open:
+        iv = iv[:-1] + "]"
+    want = f"a {'' if allow_inf else 'finite '}number in {iv}{unit_s}"
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (numbers.Real, np.floating, np.integer)):
+        raise InputError(f"{name}: expected {want}, got {type(x).__name__} {x!r}")
+    try:
+        v = float(x)
+    except OverflowError:  # an int beyond float range
+        v = math.inf if x > 0 else -math.inf
+    ok = not math.isnan(v) and (allow_inf or math.isfinite(v))
+    ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        raise InputError(f"{name}: expected {want}, got {x!r}")
+    return v
+
+
+def check_int(name: str, x, lo: int | None = None, hi: int | None = None) -> int:
+    """An integer (Python or numpy, not bool) in lo … hi, or an `InputError` naming ``name``
+    and the allowed range."""
+    rng = f"{'−∞' if lo is None else lo} … {'∞' if hi is None else hi}"
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (numbers.Integral, np.integer)):
+        raise InputError(f"{name}: expected an integer in {rng}, got {type(x).__name__} {x!r}")
+    v = int(x)
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise InputError(f"{name}: expected an integer in {rng}, got {v}")
+    return v
+
+
+def check_bool(name: str, x) -> bool:
+    """True or False (Python or numpy bool), or an `InputError` naming ``name``."""
+    if not isinstance(x, (bool, np.bool_)):
+        raise InputError(f"{name}: expected True or False, got {type(x).__name__} {x!r}")
+    return bool(x)

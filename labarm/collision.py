@@ -30,13 +30,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 from numba import njit
 
 from labarm import kinematics, lie
-from labarm._validate import as_float_array, check_finite, check_q, check_rigid
+from labarm._validate import as_float_array, check_bool, check_finite, check_number, check_q, check_rigid
 from labarm.errors import InputError, ScenarioError
 from labarm.robot import RobotModel
 
@@ -74,6 +74,12 @@ def _positive(name: str, x) -> float:
     return v
 
 
+def _name(cls: str, name) -> str:
+    if not isinstance(name, str):
+        raise InputError(f"{cls}: name: expected a string, got {type(name).__name__} {name!r}")
+    return name
+
+
 def _pose(name: str, T) -> np.ndarray:
     T = check_rigid(name, T)
     if T.shape != (4, 4):
@@ -92,6 +98,7 @@ class Sphere:
     name: str = "sphere"
 
     def __post_init__(self) -> None:
+        _name("Sphere", self.name)
         object.__setattr__(self, "center", _vec3(f"Sphere {self.name!r}: center", self.center))
         object.__setattr__(self, "radius", _positive(f"Sphere {self.name!r}: radius", self.radius))
 
@@ -109,6 +116,7 @@ class Box:
     name: str = "box"
 
     def __post_init__(self) -> None:
+        _name("Box", self.name)
         object.__setattr__(self, "T_base_box", _pose(f"Box {self.name!r}: T_base_box", self.T_base_box))
         h = _vec3(f"Box {self.name!r}: half_extents", self.half_extents)
         if np.any(h <= 0):
@@ -137,6 +145,7 @@ class Cylinder:
     name: str = "cylinder"
 
     def __post_init__(self) -> None:
+        _name("Cylinder", self.name)
         object.__setattr__(self, "T_base_cyl", _pose(f"Cylinder {self.name!r}: T_base_cyl", self.T_base_cyl))
         object.__setattr__(self, "radius", _positive(f"Cylinder {self.name!r}: radius", self.radius))
         object.__setattr__(self, "half_length", _positive(f"Cylinder {self.name!r}: half_length", self.half_length))
@@ -156,6 +165,7 @@ class HalfSpace:
     name: str = "halfspace"
 
     def __post_init__(self) -> None:
+        _name("HalfSpace", self.name)
         nrm = _vec3(f"HalfSpace {self.name!r}: normal", self.normal)
         ln = float(np.linalg.norm(nrm))
         if ln < 1e-9:
@@ -163,7 +173,7 @@ class HalfSpace:
         u = nrm / ln
         u.setflags(write=False)
         object.__setattr__(self, "normal", u)
-        off = float(self.offset) / ln
+        off = check_number(f"HalfSpace {self.name!r}: offset", self.offset, unit="m") / ln
         if not math.isfinite(off):
             raise InputError(f"HalfSpace {self.name!r}: offset must be finite, got {self.offset!r}")
         object.__setattr__(self, "offset", off)
@@ -187,12 +197,22 @@ class Scene:
     _packed: tuple = field(default=(), init=False, repr=False)
 
     def __post_init__(self) -> None:
+        if isinstance(self.obstacles, (str, bytes, Mapping)) or not isinstance(self.obstacles, Iterable):
+            raise InputError(f"Scene: obstacles: expected a sequence of Sphere, Box, Cylinder or HalfSpace, got {type(self.obstacles).__name__}")
+        if not isinstance(self.name, str):
+            raise InputError(f"Scene: name: expected a string, got {type(self.name).__name__}")
         obs = tuple(self.obstacles)
+        seen: dict[str, int] = {}
         for i, o in enumerate(obs):
             if not isinstance(o, _PRIMITIVES):
                 raise InputError(
                     f"Scene {self.name!r}: obstacle {i} is {type(o).__name__}; allowed: Sphere, Box, Cylinder, HalfSpace"
                 )
+            if o.name in seen:
+                raise InputError(
+                    f"Scene {self.name!r}: obstacles {seen[o.name]} and {i} are both named {o.name!r}; every obstacle needs its own name"
+                )
+            seen[o.name] = i
         object.__setattr__(self, "obstacles", obs)
         object.__setattr__(self, "_packed", _pack_scene(obs))
 
@@ -209,6 +229,8 @@ class Scene:
 
     def without(self, *names: str) -> "Scene":
         """A new scene without the obstacles called ``names``."""
+        if not all(isinstance(x, str) for x in names):
+            raise InputError(f"Scene {self.name!r}: without: expected obstacle names (strings), got {names!r}")
         unknown = set(names) - set(self.names)
         if unknown:
             raise InputError(f"Scene {self.name!r}: no obstacle named {sorted(unknown)}; known: {self.names}")
@@ -470,8 +492,9 @@ def capsule_primitive_distance(a, b, radius: float, primitive) -> float:
     b = _vec3("b", b)
     if not isinstance(primitive, _PRIMITIVES):
         raise InputError(f"primitive: expected Sphere, Box, Cylinder or HalfSpace, got {type(primitive).__name__}")
+    r = check_number("radius", radius, 0.0, unit="m")
     kind, T_inv, par = _prim_arrays(primitive)
-    return float(_seg_prim(kind, T_inv, par, a[0], a[1], a[2], b[0], b[1], b[2], np.inf)) - float(radius)
+    return float(_seg_prim(kind, T_inv, par, a[0], a[1], a[2], b[0], b[1], b[2], np.inf)) - r
 
 
 def segment_segment_distance(p1, q1, p2, q2) -> float:
@@ -543,14 +566,12 @@ class CollisionChecker:
         if not robot.capsules:
             raise InputError(f"robot: {robot.name} has no collision capsules")
         if not isinstance(scene, Scene):
-            scene = Scene(tuple(scene))
-        m = float(margin_m)
-        if not math.isfinite(m):
-            raise InputError(f"margin_m: expected a finite distance in m, got {margin_m!r}")
+            scene = Scene(scene)
+        m = check_number("margin_m", margin_m, 0.0, unit="m")
         self.robot = robot
         self.scene = scene
         self.margin_m = m
-        self.self_collision = bool(self_collision)
+        self.self_collision = check_bool("self_collision", self_collision)
         caps = robot.capsules
         self._cf = np.array([c.frame for c in caps], np.int64)
         self._ca = np.array([c.a for c in caps], float)
@@ -562,7 +583,14 @@ class CollisionChecker:
         elif self_pairs is None:
             self.pairs = default_self_pairs(robot)
         else:
-            p = np.asarray(self_pairs, dtype=np.int64)
+            try:
+                p = np.asarray(self_pairs)
+                ok = p.size == 0 or np.issubdtype(p.dtype, np.integer)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InputError(f"self_pairs: expected (P, 2) integer capsule indices in 0..{len(caps) - 1}, got {type(self_pairs).__name__}")
+            p = p.astype(np.int64).reshape(p.shape if p.size else (0, 2))
             if p.ndim != 2 or p.shape[1] != 2 or (p.size and (p.min() < 0 or p.max() >= len(caps))):
                 raise InputError(f"self_pairs: expected (P, 2) capsule indices in 0..{len(caps) - 1}, got shape {p.shape}")
             self.pairs = np.ascontiguousarray(p)
@@ -622,6 +650,12 @@ def scene_from_scenario(scenario, include_objects: bool = True, floor: bool = Tr
         T_world_base = np.asarray(scenario.T_world_base, float)
     except AttributeError:
         raise InputError(f"scenario: expected a labarm.scenario.Scenario, got {type(scenario).__name__}") from None
+    if isinstance(exclude, str):
+        exclude = (exclude,)
+    if isinstance(exclude, Iterable):
+        exclude = tuple(exclude)
+    if not isinstance(exclude, tuple) or not all(isinstance(x, str) for x in exclude):
+        raise InputError(f"exclude: expected a sequence of primitive names (strings), got {exclude!r}")
     known = [p.name for p in prims]
     unknown = set(exclude) - set(known)
     if unknown:

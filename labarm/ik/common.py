@@ -103,6 +103,8 @@ _POSITIVE = ("tol_position_m", "tol_rotation_rad", "max_step_rad", "time_budget_
 _NONNEG = ("damping_gain", "pinv_cutoff", "adaptive_lambda", "adaptive_lambda_min", "nullspace_gain", "limit_gain")
 
 
+MAX_COUNT = 10_000_000  # max_iterations, restarts, stall_window (the kernels count in int64)
+MAX_TRACE = 100_000  # iterations a trace may keep
 _DEFAULT: IKOptions | None = None
 
 
@@ -144,13 +146,17 @@ def _make_options(options: dict) -> IKOptions:
             raise InputError(f"{name}: expected a finite number ≥ 0, got {x!r}")
     for name in ("max_iterations", "restarts", "stall_window"):
         x = getattr(o, name)
-        if not isinstance(x, (int, np.integer)) or isinstance(x, bool) or x < 0:
-            raise InputError(f"{name}: expected an integer ≥ 0, got {x!r}")
-    if o.budget_clock not in ("wall", "cpu"):
+        if not isinstance(x, (int, np.integer)) or isinstance(x, bool) or not 0 <= x <= MAX_COUNT:
+            raise InputError(f"{name}: expected an integer in 0 … {MAX_COUNT}, got {x!r}")
+    if not isinstance(o.trace, bool):
+        raise InputError(f"trace: expected True or False, got {o.trace!r}")
+    if o.trace and o.max_iterations > MAX_TRACE:
+        raise InputError(f"max_iterations: at most {MAX_TRACE} with trace=True (every iteration is kept), got {o.max_iterations}")
+    if not isinstance(o.budget_clock, str) or o.budget_clock not in ("wall", "cpu"):
         raise InputError(f"budget_clock: expected 'wall' or 'cpu', got {o.budget_clock!r}")
     if not isinstance(o.limit_clamping, bool):
         raise InputError(f"limit_clamping: expected True or False, got {o.limit_clamping!r}")
-    if o.damping not in DAMPING_MODES:
+    if not isinstance(o.damping, str) or o.damping not in DAMPING_MODES:
         raise InputError(f"damping: expected one of {DAMPING_MODES}, got {o.damping!r}")
     if o.damping_constant is not None:
         x = o.damping_constant
@@ -160,8 +166,9 @@ def _make_options(options: dict) -> IKOptions:
         x = o.polish_below
         if not isinstance(x, (int, float)) or isinstance(x, bool) or not (x >= 0) or not math.isfinite(x):
             raise InputError(f"polish_below: expected a finite number ≥ 0 or None, got {x!r}")
-    if not (0.0 <= o.min_progress < 1.0):
-        raise InputError(f"min_progress: expected 0 ≤ min_progress < 1, got {o.min_progress!r}")
+    x = o.min_progress
+    if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, bool) or not (0.0 <= x < 1.0):
+        raise InputError(f"min_progress: expected 0 ≤ min_progress < 1, got {x!r}")
     if o.rng is not None and not isinstance(o.rng, np.random.Generator):
         raise InputError(f"rng: expected numpy.random.Generator or None, got {type(o.rng).__name__}")
     return o

@@ -12,13 +12,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from labarm._validate import as_float_array, check_finite
+from labarm._validate import as_float_array, check_finite, check_int, check_rigid
 from labarm.collision import CollisionChecker
 from labarm.errors import InputError
 from labarm.planning.space import path_length
 from labarm.robot import RobotModel
 
-__all__ = ["PlanStatus", "PlanResult", "GoalSet", "resolve_goals"]
+__all__ = ["PlanStatus", "PlanResult", "GoalSet", "resolve_goals", "MAX_IK_GOALS"]
+
+MAX_IK_GOALS = 4096  # IK attempts for a pose goal (one batch)
 
 
 class PlanStatus(enum.Enum):
@@ -93,10 +95,26 @@ def resolve_goals(
     (4, 4) end-effector pose T_base_ee (then up to ``n_ik`` IK solutions, seeded from
     ``q_seed`` and random configurations, de-duplicated). Only those within the limits and
     collision-free are kept; ``reason`` explains an empty set."""
+    if not isinstance(robot, RobotModel):
+        raise InputError(f"robot: expected a RobotModel, got {type(robot).__name__}")
+    if not isinstance(checker, CollisionChecker):
+        raise InputError(f"checker: expected a CollisionChecker, got {type(checker).__name__}")
     n = robot.dof
     g = check_finite("goal", as_float_array("goal", goal))
     is_pose = g.shape == (4, 4) and (n != 4 or _looks_rigid(g))  # a 4-joint arm: (4, 4) could be 4 configurations
     if is_pose:
+        with np.errstate(over="ignore", invalid="ignore"):
+            g = check_rigid("goal", g)
+        n_ik = check_int("n_ik", n_ik, 1, MAX_IK_GOALS)
+        if not isinstance(rng, np.random.Generator):
+            raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
+        if q_seed is not None:
+            q_seed = check_finite("q_seed", as_float_array("q_seed", q_seed))
+            if q_seed.shape != (n,):
+                raise InputError(f"q_seed: expected a ({n},) configuration, got shape {q_seed.shape}")
+            q_seed = robot.clip(q_seed)  # an IK seed must lie within the limits
+        if ik_options is not None and not isinstance(ik_options, dict):
+            raise InputError(f"ik_options: expected a dict of labarm.ik options or None, got {type(ik_options).__name__}")
         cands = _ik_goals(robot, g, rng, n_ik, q_seed, ik_options or {})
         if len(cands) == 0:
             return GoalSet(np.zeros((0, n)), 0, f"IK found no configuration for the goal pose ({n_ik} attempts)")

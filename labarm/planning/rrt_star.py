@@ -36,12 +36,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from labarm.collision import CollisionChecker
+from labarm._validate import check_bool, check_int, check_number
 from labarm.errors import InputError
-from labarm.planning.problem import PlanResult, PlanStatus, resolve_goals
+from labarm.planning.problem import MAX_IK_GOALS, PlanResult, PlanStatus, resolve_goals
 from labarm.planning.shortcut import perturb as perturb_path
 from labarm.planning.shortcut import shortcut as shortcut_path
-from labarm.planning.space import JointSpace, path_length
-from labarm.planning.validity import MotionValidator
+from labarm.planning.space import RESOLUTION_RANGE_RAD, JointSpace, path_length
+from labarm.planning.validity import MODES, MotionValidator
 from labarm.robot import RobotModel
 
 __all__ = ["RRTStarOptions", "plan_rrt_star"]
@@ -95,20 +96,22 @@ class RRTStarOptions:
     n_ik: int = 8
 
     def __post_init__(self) -> None:
-        for name in ("range_rad", "resolution_rad", "gamma_factor", "shortcut_time_s", "local_sigma_rad"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"{name}: expected a positive number, got {v!r}")
-        if not (isinstance(self.k_max, int) and self.k_max >= 1):
-            raise InputError(f"k_max: expected an integer ≥ 1, got {self.k_max!r}")
-        if not (0.0 <= self.optimize_fraction <= 1.0):
-            raise InputError(f"optimize_fraction: expected a fraction in [0, 1], got {self.optimize_fraction!r}")
-        if not (self.optimize_time_s >= 0):
-            raise InputError(f"optimize_time_s: expected ≥ 0 s, got {self.optimize_time_s!r}")
-        if not (self.optimality_tol >= 0):
-            raise InputError(f"optimality_tol: expected ≥ 0, got {self.optimality_tol!r}")
-        if self.max_iterations is not None and not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
-            raise InputError(f"max_iterations: expected None or an integer ≥ 0, got {self.max_iterations!r}")
+        # every tunable: type and allowed range, named (InputError)
+        for name in ("range_rad", "gamma_factor", "shortcut_time_s", "local_sigma_rad"):
+            check_number(name, getattr(self, name), 0.0, lo_open=True)
+        check_number("resolution_rad", self.resolution_rad, *RESOLUTION_RANGE_RAD, unit="rad")
+        if not isinstance(self.motion_check, str) or self.motion_check not in MODES:
+            raise InputError(f"motion_check: expected one of {MODES}, got {self.motion_check!r}")
+        check_int("k_max", self.k_max, 1)
+        for name in ("bidirectional", "informed", "shortcut", "partial_extend", "stop_on_first"):
+            check_bool(name, getattr(self, name))
+        check_number("optimize_time_s", self.optimize_time_s, 0.0, unit="s")
+        check_number("optimize_fraction", self.optimize_fraction, 0.0, 1.0)
+        check_number("optimality_tol", self.optimality_tol, 0.0)
+        if self.max_iterations is not None:
+            check_int("max_iterations", self.max_iterations, 0)
+        check_int("max_nodes", self.max_nodes, 2)
+        check_int("n_ik", self.n_ik, 1, MAX_IK_GOALS)
 
 
 class _Tree:
@@ -224,9 +227,9 @@ def plan_rrt_star(
         rng = np.random.default_rng()
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
-    budget = float(time_budget_s)
-    if not (math.isfinite(budget) and budget > 0):
-        raise InputError(f"time_budget_s: expected a positive number of seconds, got {time_budget_s!r}")
+    budget = check_number("time_budget_s", time_budget_s, 0.0, lo_open=True, unit="s")
+    if progress is not None and not callable(progress):
+        raise InputError(f"progress: expected None or a callable progress(t_s, best_cost_rad), got {type(progress).__name__}")
     opt = _options(options)
     space = JointSpace(robot)
     n = space.dim

@@ -11,7 +11,9 @@ import time
 
 import numpy as np
 
+from labarm._validate import check_int, check_number
 from labarm.errors import InputError
+from labarm.planning.space import check_path
 from labarm.planning.validity import MotionValidator
 
 __all__ = ["shortcut", "reduce_vertices", "perturb"]
@@ -32,7 +34,9 @@ def _clean(P: np.ndarray, tol: float = 1e-9) -> np.ndarray:
 def reduce_vertices(path, validator: MotionValidator) -> np.ndarray:
     """From each kept waypoint, jump to the farthest later waypoint reachable in a straight
     valid line (all candidates of one waypoint checked in one batch)."""
-    P = np.asarray(path, float)
+    if not isinstance(validator, MotionValidator):
+        raise InputError(f"validator: expected a MotionValidator, got {type(validator).__name__}")
+    P = check_path("path", path, validator.robot.dof)
     if len(P) <= 2:
         return P.copy()
     out = [P[0]]
@@ -74,11 +78,15 @@ def shortcut(
     Returns:
         (K', n) path, same end points, length ≤ the input's.
     """
+    if not isinstance(validator, MotionValidator):
+        raise InputError(f"validator: expected a MotionValidator, got {type(validator).__name__}")
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
-    P = np.asarray(path, float)
-    if P.ndim != 2 or P.shape[1] != validator.robot.dof:
-        raise InputError(f"path: expected shape (K, {validator.robot.dof}), got {P.shape}")
+    P = check_path("path", path, validator.robot.dof)
+    time_budget_s = check_number("time_budget_s", time_budget_s, 0.0, unit="s")
+    max_rounds = check_int("max_rounds", max_rounds, 0)
+    batch = check_int("batch", batch, 1, 100_000)
+    min_gain_rad = check_number("min_gain_rad", min_gain_rad, 0.0, unit="rad")
     P = _clean(P)
     if len(P) <= 2:
         return P.copy()

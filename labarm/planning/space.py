@@ -10,10 +10,22 @@ import math
 
 import numpy as np
 
+from labarm._validate import as_float_array, check_finite
 from labarm.errors import InputError
 from labarm.robot import RobotModel
 
-__all__ = ["JointSpace", "path_length", "unit_ball_volume"]
+__all__ = ["JointSpace", "path_length", "unit_ball_volume", "check_path", "RESOLUTION_RANGE_RAD", "MAX_MOTION_SAMPLES"]
+
+RESOLUTION_RANGE_RAD = (1e-4, math.pi)  # allowed motion-check resolutions (rad)
+MAX_MOTION_SAMPLES = 10_000_000  # configurations one discretized check may take (memory bound)
+
+
+def check_path(name: str, path, n: int, min_len: int = 1) -> np.ndarray:
+    """A finite (K, n) joint path with K ≥ ``min_len``, or an `InputError` naming ``name``."""
+    P = check_finite(name, as_float_array(name, path))
+    if P.ndim != 2 or P.shape[1] != n or P.shape[0] < min_len:
+        raise InputError(f"{name}: expected a ({'K' if min_len <= 1 else f'K ≥ {min_len}'}, {n}) path of {n}-joint configurations with K ≥ {min_len}, got shape {P.shape}")
+    return P
 
 
 def unit_ball_volume(d: int) -> float:
@@ -23,7 +35,7 @@ def unit_ball_volume(d: int) -> float:
 
 def path_length(path) -> float:
     """Σ ‖q_{k+1} − q_k‖ (rad) of a (K, n) path; 0 for fewer than two points."""
-    P = np.asarray(path, float)
+    P = as_float_array("path", path)
     if P.ndim != 2 or len(P) < 2:
         return 0.0
     return float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
@@ -33,6 +45,8 @@ class JointSpace:
     """The box of joint limits of ``robot`` (unlimited joints are taken as ±π)."""
 
     def __init__(self, robot: RobotModel):
+        if not isinstance(robot, RobotModel):
+            raise InputError(f"robot: expected a RobotModel, got {type(robot).__name__}")
         self.robot = robot
         self.dim = robot.dof
         self.lower = np.where(np.isfinite(robot.q_lower), robot.q_lower, -math.pi)
@@ -103,7 +117,7 @@ class JointSpace:
         return 2.0 * (1.0 + 1.0 / d) ** (1.0 / d) * (self.measure * free_fraction / unit_ball_volume(d)) ** (1.0 / d)
 
     def check(self, name: str, q) -> np.ndarray:
-        q = np.asarray(q, dtype=float)
+        q = as_float_array(name, q)
         if q.shape != (self.dim,) or not np.isfinite(q).all():
             raise InputError(f"{name}: expected a finite ({self.dim},) configuration, got shape {q.shape}")
         return q

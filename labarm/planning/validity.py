@@ -24,12 +24,33 @@ import math
 
 import numpy as np
 
+from labarm._validate import as_float_array, check_bool, check_finite, check_number
 from labarm.collision import CollisionChecker
 from labarm.errors import InputError
+from labarm.planning.space import MAX_MOTION_SAMPLES, RESOLUTION_RANGE_RAD, check_path
 
 __all__ = ["MotionValidator", "displacement_bounds", "dense_check", "MODES"]
 
 MODES = ("certified", "discrete")
+
+
+def _norms(D: np.ndarray) -> np.ndarray:
+    """Row norms of (K, n) without overflow for huge finite entries (inf only when ‖·‖ is)."""
+    D = np.asarray(D, float)
+    if D.size == 0:
+        return np.zeros(D.shape[0])
+    s = np.max(np.abs(D), axis=1)
+    safe = np.where(s > 0, s, 1.0)
+    with np.errstate(over="ignore"):
+        return s * np.linalg.norm(D / safe[:, None], axis=1)
+
+
+def _check_samples(name: str, count: float, resolution_rad: float) -> None:
+    if not count <= MAX_MOTION_SAMPLES:
+        raise InputError(
+            f"{name}: checking this motion at {resolution_rad:g} rad takes {count:.3g} configurations; at most "
+            f"{MAX_MOTION_SAMPLES:g} are allowed (is it a joint-space path in rad? else raise resolution_rad)"
+        )
 
 
 def displacement_bounds(checker: CollisionChecker) -> np.ndarray:
@@ -76,9 +97,8 @@ class MotionValidator:
     def __init__(self, checker: CollisionChecker, resolution_rad: float = 0.01, mode: str = "certified"):
         if not isinstance(checker, CollisionChecker):
             raise InputError(f"checker: expected a CollisionChecker, got {type(checker).__name__}")
-        if not (isinstance(resolution_rad, (int, float)) and math.isfinite(resolution_rad) and resolution_rad > 0):
-            raise InputError(f"resolution_rad: expected a positive number of radians, got {resolution_rad!r}")
-        if mode not in MODES:
+        check_number("resolution_rad", resolution_rad, *RESOLUTION_RANGE_RAD, unit="rad")
+        if not isinstance(mode, str) or mode not in MODES:
             raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
         self.checker = checker
         self.robot = checker.robot
@@ -101,16 +121,24 @@ class MotionValidator:
     # -- motions --------------------------------------------------------------------------
     def check_motion(self, a, b, assume_ends_valid: bool = False) -> bool:
         """Is the straight segment a → b (each (n,)) valid?"""
-        return bool(self.check_motions(np.asarray(a)[None], np.asarray(b)[None], assume_ends_valid)[0])
+        a, b = self._config("a", a), self._config("b", b)
+        return bool(self.check_motions(a[None], b[None], assume_ends_valid)[0])
+
+    def _config(self, name: str, q) -> np.ndarray:
+        q = check_finite(name, as_float_array(name, q))
+        if q.shape != (self.robot.dof,):
+            raise InputError(f"{name}: expected a ({self.robot.dof},) configuration, got shape {q.shape}")
+        return q
 
     def check_motions(self, A, B, assume_ends_valid: bool = False) -> np.ndarray:
         """(K,) bool: validity of the K segments A[k] → B[k] ((K, n) each), in batches.
 
         With ``assume_ends_valid`` the end points are taken as already checked (tree nodes)."""
-        A = np.atleast_2d(np.asarray(A, float))
-        B = np.atleast_2d(np.asarray(B, float))
-        if A.shape != B.shape or A.shape[-1] != self.robot.dof:
+        A = np.atleast_2d(check_finite("A", as_float_array("A", A)))
+        B = np.atleast_2d(check_finite("B", as_float_array("B", B)))
+        if A.shape != B.shape or A.ndim != 2 or A.shape[-1] != self.robot.dof:
             raise InputError(f"A, B: expected two (K, {self.robot.dof}) arrays, got {A.shape} and {B.shape}")
+        check_bool("assume_ends_valid", assume_ends_valid)
         K = A.shape[0]
         self.n_motions += K
         if K == 0:
@@ -122,7 +150,9 @@ class MotionValidator:
     def _discrete(self, A, B, assume_ends_valid) -> np.ndarray:
         K = A.shape[0]
         D = B - A
-        steps = np.maximum(1, np.ceil(np.linalg.norm(D, axis=1) / self.resolution_rad).astype(np.int64))
+        steps_f = np.ceil(_norms(D) / self.resolution_rad)
+        _check_samples("A, B", float(steps_f.sum()), self.resolution_rad)
+        steps = np.maximum(1, steps_f.astype(np.int64))
         ok = np.ones(K, bool)
         if not assume_ends_valid:
             ok &= np.asarray(self.checker.is_valid(np.concatenate([A, B]))).reshape(2, K).all(axis=0)
@@ -198,9 +228,9 @@ class MotionValidator:
     def last_valid(self, a, b) -> float:
         """The largest s ∈ [0, 1] (on the discrete grid of the resolution) such that
         a → a + s (b − a) is valid; 0 if only a is (a is assumed valid)."""
-        a = np.asarray(a, float)
-        b = np.asarray(b, float)
-        L = float(np.linalg.norm(b - a))
+        a, b = self._config("a", a), self._config("b", b)
+        L = float(_norms((b - a)[None])[0])
+        _check_samples("a, b", L / self.resolution_rad, self.resolution_rad)
         steps = max(1, int(math.ceil(L / self.resolution_rad)))
         s = np.arange(1, steps + 1) / steps
         v = self.checker.is_valid(a + s[:, None] * (b - a))
@@ -211,7 +241,7 @@ class MotionValidator:
 
     def check_path(self, path) -> bool:
         """All states and all segments of a (K, n) path valid."""
-        P = np.atleast_2d(np.asarray(path, float))
+        P = check_path("path", np.atleast_2d(as_float_array("path", path)), self.robot.dof)
         if len(P) == 1:
             return bool(self.checker.is_valid(P[0]))
         return bool(self.check_motions(P[:-1], P[1:]).all())
@@ -222,10 +252,15 @@ def dense_check(checker: CollisionChecker, path, resolution_rad: float = 0.005) 
 
     Every segment is sampled at ≤ ``resolution_rad`` (Euclidean) spacing including both
     ends; limits and collisions via ``checker.is_valid``."""
-    P = np.atleast_2d(np.asarray(path, float))
+    if not isinstance(checker, CollisionChecker):
+        raise InputError(f"checker: expected a CollisionChecker, got {type(checker).__name__}")
+    resolution_rad = check_number("resolution_rad", resolution_rad, *RESOLUTION_RANGE_RAD, unit="rad")
+    P = check_path("path", np.atleast_2d(as_float_array("path", path)), checker.robot.dof)
+    seg = _norms(np.diff(P, axis=0))
+    _check_samples("path", float(np.ceil(seg / resolution_rad).sum()), resolution_rad)
     pts = [P[:1]]
-    for a, b in zip(P[:-1], P[1:]):
-        m = max(1, int(math.ceil(np.linalg.norm(b - a) / resolution_rad)))
+    for a, b, L in zip(P[:-1], P[1:], seg):
+        m = max(1, int(math.ceil(L / resolution_rad)))
         s = np.arange(1, m + 1) / m
         pts.append(a + s[:, None] * (b - a))
     Q = np.concatenate(pts)
