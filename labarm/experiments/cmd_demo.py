@@ -1,11 +1,13 @@
 """``labarm demo``: the whole pipeline in simulation, then a report.
 
-    labarm demo [--scenario FILE] [--out DIR] [--seed N] [--quick] [--no-video] [--json]
+    labarm demo [--scenario FILE] [--out DIR] [--force] [--seed N] [--quick] [--no-video] [--json]
 
 Progress goes to stderr while it runs; a summary table of the goals (ours beside the
 paper's) ends the run; ``--json`` prints the metrics as JSON on stdout instead. The output
 folder (default ``./labarm-demo/``) gets log.jsonl (written as the run goes), metrics.json,
-tables.md, plots, demo.mp4 and report.html — also when the run is interrupted.
+tables.md, plots, demo.mp4 and report.html — also when the run is interrupted (SIGINT or
+SIGTERM). The folder is checked and locked before any long work
+(:mod:`labarm.experiments.outdir`); see ``EXIT_CODES`` for what the command returns.
 """
 
 from __future__ import annotations
@@ -18,12 +20,36 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["add_arguments", "run", "print_summary"]
+__all__ = ["add_arguments", "run", "print_summary", "exit_code", "EXIT_CODES"]
+
+EXIT_CODES = """\
+output folder:
+  --out is locked while a run writes into it (a lock on DIR/.labarm.lock, dropped by the
+  system when the process ends, kill -9 included): a second run into the same folder stops
+  at once with exit code 2. A folder holding an earlier run's output (log.jsonl,
+  metrics.json, report.html, ...) is not overwritten unless --force is given; --force
+  removes those files first and leaves other files alone.
+
+exit codes:
+  0    the run completed and every goal passed (goals that do not apply, e.g. the grasp
+       with --no-grasp, are n/a)
+  1    the run ended and a goal failed or was not reached, or a phase failed
+  2    a usage error: bad arguments, a malformed --scenario, an --out that is a file, lies
+       under a file, cannot be written, is in use by another run or holds an earlier run
+       (without --force); one line "labarm: error: ..." on stderr
+  130  interrupted by SIGINT (Ctrl-C)
+  143  interrupted by SIGTERM
+  An interrupted run stops at the next safe point (at most about one simulated second)
+  and still writes metrics.json, the report and a complete log.jsonl; its summary says
+  INTERRUPTED and the goals of the phases it did not finish are NOT REACHED."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=Path, default=None, help="scenario file (TOML or YAML); default: the shipped lab scene")
-    p.add_argument("--out", type=Path, default=Path("labarm-demo"), help="output folder (default: ./labarm-demo/)")
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EXIT_CODES
+    p.add_argument("--out", type=Path, default=Path("labarm-demo"), help="output folder, created if missing (default: ./labarm-demo/); locked while the run writes")
+    p.add_argument("--force", action="store_true", help="replace the output of an earlier run in --out (only its files are removed)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the planner (default 0)")
     p.add_argument("--speed", type=float, default=0.05, help="speed of the book while tracking, m/s (default 0.05)")
     p.add_argument("--quick", action="store_true", help="half-resolution cameras and a shorter motion (a fast check)")
@@ -52,57 +78,87 @@ def print_summary(m: dict, out: Path, file=sys.stdout) -> None:
     for r in rows:
         print("  ".join(str(c).ljust(x) for c, x in zip(r, w)), file=file)
     print(line, file=file)
-    run = m["run"]
-    print(f"run: {run['status']} ({run.get('reason') or ''}); report: {out / 'report.html'}", file=file)
+    from labarm.experiments.report import run_line
+
+    print(f"run: {run_line(m)}; report: {out / 'report.html'}", file=file)
+
+
+def exit_code(m: dict | None, signals: list[int] = ()) -> int:
+    """The command's exit code (see ``EXIT_CODES``) from the metrics and the signals received."""
+    from labarm.experiments.report import failed_goals
+
+    run = (m or {}).get("run", {})
+    if signals or run.get("status") == "interrupted":
+        return 143 if signal.SIGTERM in signals else 130
+    if m is None or not run.get("completed", run.get("status") == "completed") or failed_goals(m):
+        return 1
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    from labarm.experiments.report import write_report
+    from labarm.experiments.outdir import prepare_out_dir
+
+    # the folder first: a file, an unwritable path or a folder in use ends here, at once
+    with prepare_out_dir(args.out, force=args.force) as od:
+        return _run(args, od.path)
+
+
+def _run(args: argparse.Namespace, out: Path) -> int:
+    from labarm.experiments.log import RunLog
+    from labarm.experiments.report import failed_goals, write_report
     from labarm.experiments.runner import DemoConfig, run_demo
 
     t0 = time.perf_counter()
     say = _progress(t0)
-    # Ctrl-C: a KeyboardInterrupt can be swallowed when it lands inside a finalizer
-    # (Python prints "Exception ignored in ..."), so the request is also kept in a flag and
-    # raised again at the next progress report (at least once per simulated second).
-    interrupted = [False]
+    # SIGINT (Ctrl-C) and SIGTERM (a process manager, a cluster) stop the run the same way:
+    # a KeyboardInterrupt the runner turns into status "interrupted" at once. It can be
+    # swallowed when it lands inside a finalizer (Python prints "Exception ignored in ..."),
+    # so the request is also kept and raised again at the next progress report (at least
+    # once per simulated second).
+    received: list[int] = []
 
-    def on_sigint(signum, frame):
-        interrupted[0] = True
+    def on_signal(signum, frame):
+        received.append(signum)
         raise KeyboardInterrupt
 
     def progress(phase: str, msg: str) -> None:
         say(phase, msg)
-        if interrupted[0]:
+        if received:
             raise KeyboardInterrupt
 
     main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
     kw = dict(seed=args.seed, speed_m_s=args.speed, video=not args.no_video, grasp=not args.no_grasp)
     if args.quick:
         kw.update(render_scale=0.5, travel_m=0.04)
-    cfg = DemoConfig(**kw)
-    out = Path(args.out)
-    res = None
     try:
-        res = run_demo(args.scenario, out, cfg, progress=progress)
+        cfg = DemoConfig(**kw)
+        try:
+            run_demo(args.scenario, out, cfg, progress=progress)
+        except KeyboardInterrupt:  # landed outside the runner's own handler
+            if not received:
+                received.append(signal.SIGINT)
     finally:
-        if main_thread:
-            signal.signal(signal.SIGINT, previous)
-        # the report is written for whatever ran — also after Ctrl-C
-        if (out / "log.jsonl").is_file():
+        for s_, h in previous.items():
+            signal.signal(s_, h)
+        log_path = out / "log.jsonl"
+        m = None
+        if log_path.is_file():
+            if received:
+                with RunLog(log_path, append=True) as log:
+                    log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
+            # the report is written for whatever ran — also after SIGINT/SIGTERM
             say("report", f"writing the report into {out}/")
             m = write_report(out, video=not args.no_video)
+    if m is not None:
+        if args.json:
+            json.dump(m, sys.stdout, indent=1)
+            print()
         else:
-            m = None
-    if m is None:
-        return 1
-    if args.json:
-        json.dump(m, sys.stdout, indent=1)
-        print()
-    else:
-        print_summary(m, out)
-    if res.status == "interrupted" or interrupted[0]:
-        return 130
-    ok = res.status == "completed"
-    return 0 if ok else 1
+            print_summary(m, out)
+    code = exit_code(m, received)
+    if code == 1 and m is not None:
+        bad = failed_goals(m)
+        what = f"goals failed or not reached: {', '.join(bad)}" if bad else f"the run {m['run']['status']} ({m['run'].get('reason') or ''})"
+        print(f"labarm demo: {what} (exit code 1)", file=sys.stderr)
+    return code

@@ -17,6 +17,7 @@ import base64
 import html
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ import numpy as np
 from labarm import lie
 from labarm.experiments.log import events_array, read_log, to_jsonable
 
-__all__ = ["GOALS", "compute_metrics", "write_report", "draw_axes", "goal_rows"]
+__all__ = ["GOALS", "compute_metrics", "write_report", "draw_axes", "goal_rows", "failed_goals", "run_line"]
 
 # (key, label, threshold, direction, unit for printing, paper value text)
 GOALS = (
@@ -39,6 +40,10 @@ GOALS = (
     ("snap_below_paper", "approach: per-joint snap below the paper's table (same definition)", 1.0, ">=", "bool", "0.24–0.46 deg/s⁴"),
     ("wall_min", "whole demo wall-clock time", 3.0, "<=", "min", "—"),
 )
+
+# the phase whose end record a goal needs in a run that did not complete ("run": the whole run)
+_GOAL_PHASE = {"approach_position_mm": "approach", "approach_rotation_deg": "approach", "tracking_rmse_mm": "track", "tracking_accuracy_pct": "track",
+               "lift_cm": "grasp", "held_s": "grasp", "jerk_below_paper": "approach", "snap_below_paper": "approach", "wall_min": "run"}
 
 _AXIS_COLORS = ((230, 40, 40), (40, 200, 40), (40, 90, 240))  # x red, y green, z blue (RGB)
 
@@ -248,6 +253,7 @@ def compute_metrics(events: list[dict]) -> dict:
     meta = (kinds.get("meta") or [{}])[0]
     ctl = kinds.get("control", [])
     res = (kinds.get("result") or [None])[-1]
+    sig = (kinds.get("signal") or [None])[-1]
     m: dict[str, Any] = {
         "run": {"status": res["status"] if res else "incomplete (no result record: the run was killed)", "reason": res.get("reason") if res else "", "phase_reached": res.get("phase") if res else (events[-1].get("phase") if events else None),
                 "wall_s": res.get("wall_s") if res else None, "sim_s": res.get("sim_s") if res else (events[-1].get("t") if events else None), "events": len(events), "scenario": meta.get("scenario")},
@@ -261,6 +267,14 @@ def compute_metrics(events: list[dict]) -> dict:
         "limits": _safe(_limits_section, ctl, meta) if meta else {"unavailable": "no meta record"},
         "paper": metrics.PAPER_VALUES,
     }
+    run = m["run"]
+    run["signal"] = sig.get("signal") if sig else None
+    if run["signal"] and run["signal"] != "SIGINT":
+        run["reason"] = str(run["reason"]).replace("Ctrl-C", run["signal"])  # the runner calls every interrupt "Ctrl-C"
+    run["interrupted"] = run["status"] == "interrupted" or run["signal"] is not None
+    run["completed"] = run["status"] == "completed" and not run["interrupted"]
+    # phases that ran to their end (a tracking phase cut short logs an end record "interrupted")
+    run["phases_ended"] = [e["phase"] for e in events if e.get("kind") == "phase" and e.get("event") == "end" and e.get("status") != "interrupted"]
     m["goals"] = _goals(m)
     return to_jsonable(m)
 
@@ -290,12 +304,41 @@ def _goals(m: dict) -> dict:
         vals["snap_below_paper"] = float(all(x < p for x, p in zip(mo["paper_deg"]["snap"], pv["snap"])))
     if m["run"].get("wall_s") is not None:
         vals["wall_min"] = m["run"]["wall_s"] / 60
+    run = m["run"]
+    completed = run.get("completed", run.get("status") == "completed")
+    ended = set(run.get("phases_ended", ()))
     out = {}
     for key, label, thr, op, unit, paper in GOALS:
         val = vals.get(key)
-        ok = None if val is None else (val <= thr if op == "<=" else val >= thr)
-        out[key] = {"label": label, "value": val, "threshold": thr, "op": op, "unit": unit, "paper": paper, "pass": ok}
+        need = _GOAL_PHASE.get(key, "run")
+        if not completed and (need == "run" or need not in ended):
+            # a run that stopped early (interrupted, failed, killed) did not reach this goal:
+            # a partial figure (the wall clock of half a run, the RMSE of half a motion) is no pass
+            ok, verdict = False, "NOT REACHED"
+        elif val is None:
+            ok, verdict = None, "n/a"
+        else:
+            ok = bool(val <= thr if op == "<=" else val >= thr)
+            verdict = "PASS" if ok else "FAIL"
+        out[key] = {"label": label, "value": val, "threshold": thr, "op": op, "unit": unit, "paper": paper, "pass": ok, "verdict": verdict}
     return out
+
+
+def failed_goals(m: dict) -> list[str]:
+    """Keys of the goals that failed or were not reached (``pass`` is False); n/a goals
+    (e.g. the grasp with ``--no-grasp``) are not failures."""
+    return [k for k, g in m["goals"].items() if g.get("pass") is False]
+
+
+def run_line(m: dict) -> str:
+    """One line about how the run ended, e.g. "interrupted by SIGTERM during track: goals
+    after it not reached" or "completed (all phases completed)"."""
+    r = m["run"]
+    reason = r.get("reason") or ""
+    if r.get("interrupted"):
+        by = f" by {r['signal']}" if r.get("signal") else ""
+        return f"INTERRUPTED{by} ({reason}): goals of the phases it did not finish are NOT REACHED"
+    return f"{r['status']} ({reason})"
 
 
 def goal_rows(m: dict) -> list[tuple[str, str, str, str, str]]:
@@ -310,7 +353,7 @@ def goal_rows(m: dict) -> list[tuple[str, str, str, str, str]]:
         else:
             ours = f"{v:.4g} {g['unit']}"
         tgt = ("yes" if g["unit"] == "bool" else f"{g['op']} {g['threshold']:g} {g['unit']}")
-        verdict = "n/a" if g["pass"] is None else ("PASS" if g["pass"] else "FAIL")
+        verdict = g.get("verdict") or ("n/a" if g["pass"] is None else ("PASS" if g["pass"] else "FAIL"))
         rows.append((g["label"], ours, tgt, g["paper"], verdict))
     return rows
 
@@ -335,7 +378,7 @@ def _f(x, nd=3):
 def tables_markdown(m: dict) -> str:
     P = m["paper"]
     parts = ["# labarm demo — results beside the paper's", ""]
-    parts += ["## Goals", "", _md_table(["goal", "ours", "target", "paper", ""], [list(r) for r in goal_rows(m)]), ""]
+    parts += ["## Goals", "", f"run: {run_line(m)}", "", _md_table(["goal", "ours", "target", "paper", ""], [list(r) for r in goal_rows(m)]), ""]
     # Table 5: pose errors
     pe = P["pose_errors"]
     parts += ["## Cartesian pose errors (paper Table 5: DLS motions; ours: the tool vs the target offset while tracking)", ""]
@@ -498,13 +541,23 @@ def _video(out: Path, fps: float = 15.0) -> str | None:
         return "demo.gif"
 
 
+_VERDICT_CLASS = {"PASS": "pass", "FAIL": "fail", "NOT REACHED": "fail"}
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write all of ``text`` or nothing: a run killed while writing keeps the old file (or none)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
 def _html(m: dict, tables_md: str, images: list[str], video: str | None, out: Path) -> None:
     def img(name):
         data = base64.b64encode((out / name).read_bytes()).decode()
         return f'<figure><img src="data:image/png;base64,{data}" style="max-width:100%"><figcaption>{html.escape(name)}</figcaption></figure>'
 
     rows = "".join(
-        f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td><td>{html.escape(c)}</td><td>{html.escape(d)}</td><td class='{e.lower()}'>{e}</td></tr>" for a, b, c, d, e in goal_rows(m)
+        f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td><td>{html.escape(c)}</td><td>{html.escape(d)}</td><td class='{_VERDICT_CLASS.get(e, '')}'>{e}</td></tr>" for a, b, c, d, e in goal_rows(m)
     )
     vid = ""
     if video:
@@ -512,10 +565,11 @@ def _html(m: dict, tables_md: str, images: list[str], video: str | None, out: Pa
             f'<video src="{video}" controls style="max-width:100%"></video>' if video.endswith(".mp4") else f'<img src="{video}" style="max-width:100%">'
         )
     r = m["run"]
+    banner = f'<p class="fail">{html.escape(run_line(m))}</p>' if r.get("interrupted") else ""
     doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>labarm demo report</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}} table{{border-collapse:collapse}} td,th{{border:1px solid #ccc;padding:3px 8px}}
 .pass{{color:#080;font-weight:bold}} .fail{{color:#b00;font-weight:bold}} pre{{background:#f6f6f6;padding:1em;overflow-x:auto}}</style></head><body>
-<h1>labarm demo</h1><p>status: <b>{html.escape(str(r['status']))}</b> — {html.escape(str(r.get('reason') or ''))}; scenario {html.escape(str(r.get('scenario')))};
+<h1>labarm demo</h1>{banner}<p>status: <b>{html.escape(str(r['status']))}</b> — {html.escape(str(r.get('reason') or ''))}; scenario {html.escape(str(r.get('scenario')))};
 simulated {_f(r.get('sim_s'), 1)} s in {_f((r.get('wall_s') or math.nan) / 60, 2)} min wall clock.</p>
 <h2>Goals</h2><table><tr><th>goal</th><th>ours</th><th>target</th><th>paper</th><th></th></tr>{rows}</table>
 {vid}
@@ -523,7 +577,7 @@ simulated {_f(r.get('sim_s'), 1)} s in {_f((r.get('wall_s') or math.nan) / 60, 2
 <h2>Tables (Markdown, also in tables.md)</h2><pre>{html.escape(tables_md)}</pre>
 <p>All figures: <a href="metrics.json">metrics.json</a>; the raw record: <a href="log.jsonl">log.jsonl</a>.</p>
 </body></html>"""
-    (out / "report.html").write_text(doc, encoding="utf-8")
+    _write_text(out / "report.html", doc)
 
 
 def write_report(out_dir: str | Path, video: bool = True) -> dict:
@@ -531,9 +585,9 @@ def write_report(out_dir: str | Path, video: bool = True) -> dict:
     out = Path(out_dir)
     events = read_log(out / "log.jsonl")
     m = compute_metrics(events)
-    (out / "metrics.json").write_text(json.dumps(m, indent=1, allow_nan=False), encoding="utf-8")
+    _write_text(out / "metrics.json", json.dumps(m, indent=1, allow_nan=False))
     md = tables_markdown(m)
-    (out / "tables.md").write_text(md, encoding="utf-8")
+    _write_text(out / "tables.md", md)
     images = _plots(events, m, out)
     vid = _video(out) if video else None
     _html(m, md, images, vid, out)
