@@ -64,3 +64,55 @@ def test_killed_writer_leaves_a_readable_log(tmp_path):
     assert len(ks) > 200 and ks == list(range(len(ks)))  # complete, in order, no gap
     assert ev[-1]["q"] == [float(ks[-1])] * 7
     json.loads(p.read_text().splitlines()[0])
+
+
+def test_append_extends_a_closed_log_and_every_line_is_whole(tmp_path):
+    p = tmp_path / "log.jsonl"
+    with RunLog(p) as log:
+        for k in range(3):
+            log({"kind": "control", "k": k})
+        log({"kind": "result", "status": "interrupted"})
+    assert log.closed
+    with RunLog(p, append=True) as log2:  # what `labarm demo` does after SIGTERM/SIGINT
+        log2({"kind": "signal", "signal": "SIGTERM"})
+    ev = read_log(p)
+    assert [e["kind"] for e in ev] == ["control"] * 3 + ["result", "signal"]
+    assert [json.loads(x)["kind"] for x in p.read_text().splitlines()] == [e["kind"] for e in ev]
+    with RunLog(p) as log3:  # without append the log is replaced
+        log3({"kind": "meta"})
+    assert read_log(p) == [{"kind": "meta"}]
+
+
+def test_a_handler_raising_between_events_leaves_only_whole_lines(tmp_path):
+    # SIGTERM handled as in `labarm demo`: the handler raises, the writer records a result
+    p = tmp_path / "log.jsonl"
+    code = (
+        "import signal, numpy as np\n"
+        "from labarm.experiments.log import RunLog\n"
+        "def stop(s, f): raise KeyboardInterrupt\n"
+        "signal.signal(signal.SIGTERM, stop)\n"
+        f"log = RunLog({str(p)!r})\n"
+        "k = 0\n"
+        "try:\n"
+        "    while True:\n"
+        "        log({'kind': 'control', 'k': k, 'q': np.full(7, k, float)})\n"
+        "        if k == 200: print('ready', flush=True)\n"
+        "        k += 1\n"
+        "except KeyboardInterrupt:\n"
+        "    log({'kind': 'result', 'status': 'interrupted', 'k': k})\n"
+        "log.close()\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env={**os.environ})
+    try:
+        assert proc.stdout.readline().strip() == b"ready"
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    lines = p.read_text().splitlines()
+    ev = [json.loads(x) for x in lines]  # no half line anywhere
+    assert ev[-1]["kind"] == "result" and [e["k"] for e in ev[:-1]] == list(range(len(ev) - 1))
+    assert ev[-1]["k"] in (len(ev) - 1, len(ev) - 2)  # the event being written when the signal came is whole or absent
