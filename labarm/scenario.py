@@ -82,6 +82,7 @@ MOUNTS = ("world", "flange")
 CAMERA_MAX_PX = 8192  # width/height of one camera image; MuJoCo's offscreen buffer is the largest camera
 CAMERA_FOV_DEG = (1.0, 170.0)  # horizontal and vertical field of view from fx/fy and the image size
 DEPTH_NEAREST_M = 0.001  # lowest depth_min_m (the renderer's near plane sits below every camera's)
+MAX_WALK_KNOTS = 1_000_000  # a random walk's knots (rate_hz × horizon_s), drawn at load
 DEPTH_FARTHEST_M = 60.0  # highest depth_max_m = the renderer's far plane (labarm.sim.mjcf)
 # Names: a short identifier (it becomes a MuJoCo name, and a collision obstacle name). Names the
 # scene builds itself (floor, bench, pedestal) and its prefixes for generated names are reserved.
@@ -540,6 +541,16 @@ class Scenario:
 # ------------------------------------------------------------------------------------------
 
 
+def _finite_number(x) -> bool:
+    """An int or float (not bool) that is finite as a float (huge ints overflow)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
+
+
 class _Section:
     """A dict being parsed: every key must be consumed; errors name the field path."""
 
@@ -567,7 +578,7 @@ class _Section:
             self.used.add(key)
             return default
         v = self.raw(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not _finite_number(v):
             raise ScenarioError(f"{self.path(key)}: expected a finite number, got {v!r}")
         if positive and not v > 0:
             raise ScenarioError(f"{self.path(key)}: must be > 0, got {v!r}")
@@ -575,7 +586,7 @@ class _Section:
             raise ScenarioError(f"{self.path(key)}: must be ≥ 0, got {v!r}")
         return float(v)
 
-    def integer(self, key: str, default=None, positive=False, at_most: int | None = None) -> int:
+    def integer(self, key: str, default=None, positive=False, at_most: int | None = None, nonneg=False) -> int:
         if key not in self.data:
             if default is None:
                 raise ScenarioError(f"{self.path(key)}: required (an integer)")
@@ -586,6 +597,8 @@ class _Section:
             raise ScenarioError(f"{self.path(key)}: expected an integer, got {v!r}")
         if positive and v <= 0:
             raise ScenarioError(f"{self.path(key)}: must be > 0, got {v!r}")
+        if nonneg and v < 0:
+            raise ScenarioError(f"{self.path(key)}: must be ≥ 0, got {v!r}")
         if at_most is not None and v > at_most:
             raise ScenarioError(f"{self.path(key)}: {v!r} is too large; allowed: {1 if positive else 0} … {at_most}")
         return int(v)
@@ -599,8 +612,9 @@ class _Section:
             self.used.add(key)
             return tuple(default)
         v = self.raw(key)
-        bad_len = (len(v) not in ns) if ns else (len(v) == 0) if isinstance(v, (list, tuple)) else True
-        if not isinstance(v, (list, tuple)) or bad_len or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in v):
+        is_list = isinstance(v, (list, tuple))
+        bad_len = not is_list or ((len(v) not in ns) if ns else len(v) == 0)
+        if bad_len or not all(_finite_number(x) for x in v):
             raise ScenarioError(f"{self.path(key)}: expected a list of {' or '.join(map(str, ns)) or 'one or more'} finite numbers, got {v!r}")
         if positive and any(x <= 0 for x in v):
             raise ScenarioError(f"{self.path(key)}: every entry must be > 0 (sizes are positive), got {v!r}")
@@ -739,13 +753,17 @@ def _motion(s: _Section | None) -> Motion | None:
             rotate=s.boolean("rotate", False),
         )
     else:
+        rate = s.number("rate_hz", default=2.0, positive=True)
+        horizon = s.number("horizon_s", default=300.0, positive=True)
+        if rate * horizon > MAX_WALK_KNOTS:
+            raise ScenarioError(f"{s.path('horizon_s')}: {horizon:g} s at rate_hz {rate:g} is {rate * horizon:.3g} knots; allowed: rate_hz × horizon_s ≤ {MAX_WALK_KNOTS:g}")
         m = RandomWalk(
             speed_mps=s.number("speed_mps", default=0.02, nonneg=True),
             bound_m=s.number("bound_m", default=0.05, nonneg=True),
-            rate_hz=s.number("rate_hz", default=2.0, positive=True),
+            rate_hz=rate,
             axes=s.vector("axes", 3, default=(0.0, 1.0, 1.0)),
-            seed=s.integer("seed", default=0),
-            horizon_s=s.number("horizon_s", default=300.0, positive=True),
+            seed=s.integer("seed", default=0, nonneg=True),
+            horizon_s=horizon,
             start_s=s.number("start_s", default=0.0, nonneg=True),
         )
     s.done()

@@ -246,3 +246,105 @@ def test_scene_from_default_scenario_is_in_the_base_frame(iiwa_hand_e):
     assert "bench" not in without.names and "book" not in without.names and "floor" not in without.names
     with pytest.raises(InputError, match="no primitive"):
         scene_from_scenario(sc, exclude=("nope",))
+
+
+# -- issue 11: validation gaps ---------------------------------------------------------------
+
+from hypothesis import settings  # noqa: E402
+
+from labarm.errors import LabarmError  # noqa: E402
+
+JUNK = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.text(max_size=5),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**30), 10**30),
+    st.complex_numbers(max_magnitude=10),
+    st.lists(st.floats(-1e300, 1e300), max_size=8),
+    st.builds(lambda n, v: np.full(n, v), st.integers(0, 8), st.floats(allow_nan=True, allow_infinity=True)),
+)
+
+
+def test_negative_margin_is_refused(iiwa_hand_e):
+    with pytest.raises(InputError, match=r"margin_m: expected a finite number in \[0, ∞\) m, got -1"):
+        CollisionChecker(iiwa_hand_e, Scene(()), margin_m=-1)
+    with pytest.raises(InputError, match=r"margin_m: expected a finite number in \[0, ∞\) m, got str 'abc'"):
+        CollisionChecker(iiwa_hand_e, Scene(()), margin_m="abc")
+    assert CollisionChecker(iiwa_hand_e, Scene(()), margin_m=0.02).margin_m == 0.02
+
+
+def test_duplicate_obstacle_names_are_refused(iiwa_hand_e):
+    a = Sphere((0.5, 0.0, 0.5), 0.1, "ball")
+    b = Box.axis_aligned((0.6, 0.0, 0.1), (0.2, 0.2, 0.2), "ball")
+    with pytest.raises(InputError, match=r"Scene 'scene': obstacles 0 and 1 are both named 'ball'; every obstacle needs its own name"):
+        Scene((a, b))
+    with pytest.raises(InputError, match=r"obstacles 0 and 1 are both named 'ball'"):
+        CollisionChecker(iiwa_hand_e, [a, b])
+    with pytest.raises(InputError, match=r"both named 'ball'"):
+        Scene((a,)).with_obstacles(b)
+    with pytest.raises(InputError, match=r"Sphere: name: expected a string, got int 3"):
+        Sphere((0, 0, 0), 0.1, 3)
+
+
+def test_scene_and_scenario_arguments_name_the_problem(iiwa_hand_e):
+    from labarm.collision import scene_from_scenario
+    from labarm.scenario import default_scenario
+
+    with pytest.raises(InputError, match=r"Scene: obstacles: expected a sequence of Sphere, Box, Cylinder or HalfSpace, got NoneType"):
+        CollisionChecker(iiwa_hand_e, None)
+    with pytest.raises(InputError, match=r"self_pairs: expected \(P, 2\) integer capsule indices"):
+        CollisionChecker(iiwa_hand_e, (), self_pairs="abc")
+    with pytest.raises(InputError, match=r"self_collision: expected True or False, got str 'no'"):
+        CollisionChecker(iiwa_hand_e, (), self_collision="no")
+    with pytest.raises(InputError, match=r"radius: expected a finite number in \[0, ∞\) m, got str 'abc'"):
+        capsule_primitive_distance((0, 0, 0), (0, 0, 1), "abc", Sphere((1, 0, 0), 0.1))
+    with pytest.raises(InputError, match=r"HalfSpace 'halfspace': offset: expected a finite number"):
+        HalfSpace((0, 0, 1), None)
+    with pytest.raises(InputError, match=r"exclude: expected a sequence of primitive names \(strings\), got 5"):
+        scene_from_scenario(default_scenario(), exclude=5)
+    assert "bench" not in scene_from_scenario(default_scenario(), exclude="bench").names  # one name as a string
+    with pytest.raises(InputError, match=r"without: expected obstacle names \(strings\)"):
+        Scene(()).without([1, 2])
+
+
+def _only_labarm_errors(f):
+    try:
+        return f()
+    except LabarmError:
+        return None
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(["scene", "margin_m", "self_collision", "self_pairs", "q", "radius", "a", "center", "half_extents", "offset", "normal", "name"]), JUNK)
+def test_collision_entry_points_raise_only_labarm_errors(iiwa_hand_e, where, junk):
+    """Any value in any argument: a result or a LabarmError naming it, never another exception."""
+    q = np.zeros(7)
+    if where in ("scene", "margin_m", "self_collision", "self_pairs"):
+        kw = {"scene": (), where: junk}
+        ch = _only_labarm_errors(lambda: CollisionChecker(iiwa_hand_e, **kw))
+        if ch is not None:
+            assert isinstance(ch.clearance(q), float)
+    elif where == "q":
+        ch = CollisionChecker(iiwa_hand_e, lab_scene())
+        _only_labarm_errors(lambda: ch.clearance(junk))
+        _only_labarm_errors(lambda: ch.is_valid(junk))
+        _only_labarm_errors(lambda: ch.in_collision(junk))
+    elif where in ("radius", "a"):
+        args = {"a": (0, 0, 0), "b": (0, 0, 1), "radius": 0.1, where: junk}
+        d = _only_labarm_errors(lambda: capsule_primitive_distance(args["a"], args["b"], args["radius"], Sphere((1, 0, 0), 0.1)))
+        assert d is None or isinstance(d, float)
+        _only_labarm_errors(lambda: segment_segment_distance(args["a"], (0, 0, 1), (1, 0, 0), (1, 1, 1)))
+    elif where == "center":
+        _only_labarm_errors(lambda: Sphere(junk, 0.1))
+        _only_labarm_errors(lambda: Box.axis_aligned(junk, (0.1, 0.1, 0.1)))
+    elif where == "half_extents":
+        _only_labarm_errors(lambda: Box(np.eye(4), junk))
+        _only_labarm_errors(lambda: Cylinder(np.eye(4), junk, junk))
+        _only_labarm_errors(lambda: Box(junk, (0.1, 0.1, 0.1)))
+    elif where in ("offset", "normal"):
+        _only_labarm_errors(lambda: HalfSpace((0, 0, 1) if where == "offset" else junk, junk if where == "offset" else 0.0))
+    else:
+        _only_labarm_errors(lambda: Scene((Sphere((0, 0, 0), 0.1, junk),)))
+        _only_labarm_errors(lambda: Scene((), junk))
+        _only_labarm_errors(lambda: lab_scene().without(junk))

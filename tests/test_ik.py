@@ -320,3 +320,85 @@ def test_damping_modes_change_the_iteration(iiwa, targets):
     b = ik.solve(iiwa, T_s, q0=q0, restarts=0, time_budget_s=math.inf, polish_below=None, stall_window=0, max_iterations=20000)
     assert a.success and b.success
     assert b.iterations > a.iterations
+
+
+# -- issue 11: any argument gives a result or a LabarmError ---------------------------------
+
+from hypothesis import settings  # noqa: E402
+
+from labarm.errors import LabarmError  # noqa: E402
+
+IK_JUNK = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.text(max_size=4),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**30), 10**30),
+    st.complex_numbers(max_magnitude=10),
+    st.lists(st.floats(-1e3, 1e3), max_size=8),
+    st.builds(lambda n, v: np.full(n, v), st.integers(0, 8), st.floats(allow_nan=True, allow_infinity=True)),
+)
+IK_OPTIONS = sorted(ik.IKOptions.__dataclass_fields__)
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"min_progress": "abc"}, r"min_progress: expected 0 ≤ min_progress < 1, got 'abc'"),
+        ({"min_progress": None}, r"min_progress: expected 0 ≤ min_progress < 1, got None"),
+        ({"max_iterations": 10**30}, r"max_iterations: expected an integer in 0 … 10000000, got 10{30}"),
+        ({"restarts": 10**30}, r"restarts: expected an integer in 0 … 10000000, got 10{30}"),
+        ({"trace": np.zeros(3)}, r"trace: expected True or False, got array"),
+        ({"trace": True, "max_iterations": 10**6}, r"max_iterations: at most 100000 with trace=True"),
+        ({"damping": np.zeros(3)}, r"damping: expected one of \('paper', 'fixed'\), got array"),
+        ({"budget_clock": ["wall"]}, r"budget_clock: expected 'wall' or 'cpu', got \['wall'\]"),
+    ],
+)
+def test_ik_options_name_the_option_and_range(options, message):
+    from labarm.robots import iiwa14
+
+    robot = iiwa14()
+    with pytest.raises(InputError, match=message):
+        ik.solve(robot, robot.fk(robot.q_mid), **options)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.sampled_from(["T_target", "q0", "method"] + IK_OPTIONS), IK_JUNK)
+def test_ik_solve_any_argument_gives_a_result_or_a_labarm_error(where, junk):
+    from labarm.robots import iiwa14
+
+    robot = iiwa14()
+    args = {"T_target": robot.fk(np.full(7, 0.3)), "q0": None, "method": "dls"}
+    kw = {"time_budget_s": 0.01}
+    if where in args:
+        args[where] = junk
+    else:
+        kw[where] = junk
+        if where == "time_budget_s" and isinstance(junk, (int, float)) and not isinstance(junk, bool) and junk > 0.01:
+            kw[where] = 0.01
+        if where in ("max_iterations", "restarts") and isinstance(junk, int) and not isinstance(junk, bool):
+            kw["time_budget_s"] = 0.01
+    for call in (
+        lambda: ik.solve(robot, args["T_target"], q0=args["q0"], method=args["method"], **kw),
+        lambda: ik.solve_batch(robot, np.asarray(args["T_target"])[None] if isinstance(args["T_target"], np.ndarray) else args["T_target"],
+                               q0=args["q0"], method=args["method"], **{k: v for k, v in kw.items() if k != "trace"}),
+    ):
+        try:
+            res = call()
+        except LabarmError:
+            continue
+        assert np.isfinite(res.q).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(["q", "twist", "dt_s"]), IK_JUNK)
+def test_differential_step_any_argument_gives_a_result_or_a_labarm_error(where, junk):
+    from labarm.robots import iiwa14
+
+    robot = iiwa14()
+    args = {"q": np.full(7, 0.3), "twist": np.zeros(6), "dt_s": 0.01} | {where: junk}
+    try:
+        qd = ik.differential_step(robot, args["q"], args["twist"], args["dt_s"])
+    except LabarmError:
+        return
+    assert np.asarray(qd).shape == (7,)

@@ -291,3 +291,125 @@ def test_benchmark_problems_are_valid_and_face_the_book(robot):
             assert T[:3, 2] @ T_base_book[:3, 2] == pytest.approx(-1.0, abs=1e-3)
     narrow = probs[2]
     assert not MotionValidator(narrow.checker(robot)).check_motion(narrow.q_start, narrow.q_goal)
+
+
+# -- issue 11: every parameter of the public planning functions is checked ------------------
+
+from labarm.errors import LabarmError  # noqa: E402
+from labarm.planning import resolve_goals  # noqa: E402
+
+PLAN_JUNK = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.text(max_size=4),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**30), 10**30),
+    st.lists(st.floats(-1e3, 1e3), max_size=8),
+    st.builds(lambda n, v: np.full(n, v), st.integers(0, 8), st.floats(allow_nan=True, allow_infinity=True)),
+)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"time_budget_s": "abc"}, r"time_budget_s: expected a finite number in \(0, ∞\) s, got str 'abc'"),
+        ({"time_budget_s": 0.0}, r"time_budget_s: expected a finite number in \(0, ∞\) s, got 0.0"),
+        ({"time_budget_s": math.inf}, r"time_budget_s: .*got inf"),
+        ({"rng": 7}, r"rng: expected numpy.random.Generator, got int"),
+        ({"range_rad": -1.0}, r"range_rad: expected a finite number in \(0, ∞\), got -1.0"),
+        ({"resolution_rad": 1e-12}, r"resolution_rad: expected a finite number in \[0.0001, 3.14159\] rad, got 1e-12"),
+        ({"motion_check": "exact"}, r"motion_check: expected one of \('certified', 'discrete'\), got 'exact'"),
+        ({"k_max": 2.5}, r"k_max: expected an integer in 1 … ∞, got float 2.5"),
+        ({"bidirectional": "yes"}, r"bidirectional: expected True or False, got str 'yes'"),
+        ({"optimize_time_s": "abc"}, r"optimize_time_s: expected a finite number in \[0, ∞\) s, got str 'abc'"),
+        ({"optimize_fraction": 1.5}, r"optimize_fraction: expected a finite number in \[0, 1\], got 1.5"),
+        ({"optimality_tol": None}, r"optimality_tol: expected a finite number in \[0, ∞\), got NoneType None"),
+        ({"max_iterations": -3}, r"max_iterations: expected an integer in 0 … ∞, got -3"),
+        ({"max_nodes": "many"}, r"max_nodes: expected an integer in 2 … ∞, got str 'many'"),
+        ({"n_ik": 10**9}, r"n_ik: expected an integer in 1 … 4096, got 1000000000"),
+        ({"progress": 3}, r"progress: expected None or a callable"),
+    ],
+)
+def test_rrt_star_parameters_name_the_parameter_and_range(robot, sphere_checker, kwargs, message):
+    kw = {"time_budget_s": 0.2, "rng": np.random.default_rng(0), "max_iterations": 10} | kwargs
+    with pytest.raises(InputError, match=message):
+        plan_rrt_star(robot, sphere_checker, SPHERE_START, SPHERE_GOAL, **kw)
+
+
+def test_path_tools_name_the_parameter_and_range(robot, sphere_checker):
+    rng = np.random.default_rng(0)
+    path = np.stack([SPHERE_START, np.zeros(7), SPHERE_GOAL])
+    mv = MotionValidator(sphere_checker)
+    cases = [
+        (lambda: shortcut(path, sphere_checker, rng, time_budget_s="abc"), r"time_budget_s: expected a finite number in \[0, ∞\) s, got str 'abc'"),
+        (lambda: shortcut(path, sphere_checker, rng, max_rounds=math.nan), r"max_rounds: expected an integer in 0 … ∞, got float nan"),
+        (lambda: shortcut(path, sphere_checker, rng, batch=0), r"batch: expected an integer in 1 … 100000, got 0"),
+        (lambda: shortcut(path, sphere_checker, rng, min_gain_rad=[1, 2]), r"min_gain_rad: expected a finite number in \[0, ∞\) rad, got list"),
+        (lambda: shortcut(path, sphere_checker, rng, resolution_rad=0), r"resolution_rad: expected a finite number in \[0.0001, 3.14159\] rad, got 0"),
+        (lambda: shortcut("abc", sphere_checker, rng), r"path: expected a numeric array, got str"),
+        (lambda: shortcut(np.zeros((0, 7)), sphere_checker, rng), r"path: expected a \(K, 7\) path .* got shape \(0, 7\)"),
+        (lambda: reduce_vertices(path, sphere_checker), r"validator: expected a MotionValidator, got CollisionChecker"),
+        (lambda: dense_check(sphere_checker, path, resolution_rad=None), r"resolution_rad: expected a finite number in \[0.0001, 3.14159\] rad, got NoneType None"),
+        (lambda: dense_check(sphere_checker, np.stack([np.zeros(7), np.full(7, 1e300)])), r"path: checking this motion at 0.005 rad takes 5.29e\+302 configurations; at most 1e\+07"),
+        (lambda: mv.last_valid(np.zeros(7), "abc"), r"b: expected a numeric array, got str"),
+        (lambda: mv.check_motion(np.zeros(7), np.full(7, np.nan)), r"b: contains 7 NaN/inf value\(s\)"),
+        (lambda: mv.check_motions(np.zeros((2, 7)), np.zeros((2, 7)), assume_ends_valid="yes"), r"assume_ends_valid: expected True or False"),
+        (lambda: path_length("abc"), r"path: expected a numeric array, got str"),
+        (lambda: resolve_goals(robot, sphere_checker, robot.fk(SPHERE_START), rng, n_ik="abc"), r"n_ik: expected an integer in 1 … 4096, got str 'abc'"),
+        (lambda: resolve_goals(robot, sphere_checker, np.eye(4) * 2, rng), r"goal: not a rigid transform"),
+        (lambda: JointSpace("iiwa"), r"robot: expected a RobotModel, got str"),
+    ]
+    for f, message in cases:
+        with pytest.raises(InputError, match=message):
+            f()
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.sampled_from(["time_budget_s", "rng", "q_start", "goal", "range_rad", "resolution_rad", "motion_check", "k_max", "bidirectional",
+                     "optimize_time_s", "optimize_fraction", "optimality_tol", "max_iterations", "max_nodes", "n_ik", "local_sigma_rad"]),
+    PLAN_JUNK,
+)
+def test_plan_rrt_star_any_argument_gives_a_result_or_a_labarm_error(robot, sphere_checker, where, junk):
+    args = {"q_start": SPHERE_START, "goal": SPHERE_GOAL}
+    kw = {"time_budget_s": 0.05, "rng": np.random.default_rng(0), "max_iterations": 5, "shortcut_time_s": 0.01, "optimize_time_s": 0.0}
+    if where in args:
+        args[where] = junk
+    else:
+        kw[where] = junk
+    if where == "time_budget_s" and isinstance(junk, (int, float)) and not isinstance(junk, bool) and junk > 0.2:
+        kw[where] = 0.2  # any valid budget is a valid call; keep the test short
+    try:
+        res = plan_rrt_star(robot, sphere_checker, args["q_start"], args["goal"], **kw)
+    except LabarmError:
+        return
+    assert isinstance(res.status, PlanStatus)
+    if len(res.path):
+        assert res.path.shape[1] == 7 and np.isfinite(res.path).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(["path", "time_budget_s", "max_rounds", "batch", "min_gain_rad", "resolution_rad", "dense", "last_valid", "check_path"]), PLAN_JUNK)
+def test_path_tools_any_argument_gives_a_result_or_a_labarm_error(sphere_checker, where, junk):
+    rng = np.random.default_rng(0)
+    path = np.stack([SPHERE_START, np.zeros(7), SPHERE_GOAL])
+    mv = MotionValidator(sphere_checker)
+    try:
+        if where == "path":
+            out = shortcut(junk, sphere_checker, rng, time_budget_s=0.02)
+        elif where == "dense":
+            out = dense_check(sphere_checker, junk)
+        elif where == "last_valid":
+            out = mv.last_valid(np.zeros(7), junk)
+        elif where == "check_path":
+            out = mv.check_path(junk)
+        else:
+            kw = {"time_budget_s": 0.02, where: junk}
+            if where == "max_rounds" and isinstance(junk, int) and not isinstance(junk, bool):
+                kw[where] = min(junk, 5)
+            if where == "time_budget_s" and isinstance(junk, (int, float)) and not isinstance(junk, bool) and junk > 0.02:
+                kw[where] = 0.02
+            out = shortcut(path, sphere_checker, rng, **kw)
+    except LabarmError:
+        return
+    assert out is not None

@@ -8,7 +8,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import least_squares
 
@@ -400,3 +400,60 @@ def test_three_value_home_q_file_is_a_scenario_error(raw, tmp_path):
     p.write_text(yaml.safe_dump(d))
     with pytest.raises(ScenarioError, match=r"scenario three\.yaml: robot\.home_q: expected 7 values \(one per joint of kuka_iiwa14_r820\), got 3"):
         load_scenario(p)
+
+
+def _leaf_paths(d, prefix=()):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _leaf_paths(v, prefix + (k,))
+    elif isinstance(d, list) and d and isinstance(d[0], dict):
+        for i, v in enumerate(d):
+            yield from _leaf_paths(v, prefix + (i,))
+    else:
+        yield prefix
+
+
+_RAW = tomllib.loads(DEFAULT_SCENARIO_PATH.read_text())
+_LEAVES = sorted(_leaf_paths(_RAW), key=str)
+_JUNK = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.text(max_size=6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**30), 10**30),
+    st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-(10**20), 10**20), st.text(max_size=2)), max_size=8),
+    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(_LEAVES), _JUNK)
+def test_any_value_in_any_field_gives_a_scenario_or_a_scenario_error(path, junk):
+    """Every field of the shipped scene replaced by any value: a Scenario, or a ScenarioError
+    naming that field — never a TypeError, OverflowError or KeyError."""
+    d = _set(path, junk)(copy.deepcopy(_RAW))
+    try:
+        sc = scenario_from_dict(d)
+    except ScenarioError as exc:
+        head = str(path[0])
+        assert head in str(exc) or "name" in str(exc), (path, str(exc))
+        return
+    assert isinstance(sc.name, str) and sc.primitives()
+
+
+def test_random_walk_horizon_is_bounded(raw, tmp_path):
+    d = _set(("objects", 0, "motion"), {"type": "random_walk", "horizon_s": 1e300})(copy.deepcopy(raw))
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.motion\.horizon_s: 1e\+300 s at rate_hz 2 is 2e\+300 knots; allowed: rate_hz × horizon_s ≤ 1e\+06"):
+        scenario_from_dict(d, base_dir=tmp_path)
+    d = _set(("objects", 0, "motion"), {"type": "random_walk", "seed": -1})(copy.deepcopy(raw))
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.motion\.seed: must be ≥ 0, got -1"):
+        scenario_from_dict(d, base_dir=tmp_path)
+
+
+def test_huge_integer_is_a_scenario_error(raw, tmp_path):
+    d = _set(("bench", "body_rgba"), None)(copy.deepcopy(raw))
+    with pytest.raises(ScenarioError, match=r"bench\.body_rgba: expected a list of 4 finite numbers, got None"):
+        scenario_from_dict(d, base_dir=tmp_path)
+    d = _set(("bench", "height"), 10**400)(copy.deepcopy(raw))
+    with pytest.raises(ScenarioError, match=r"bench\.height: expected a finite number, got 1000"):
+        scenario_from_dict(d, base_dir=tmp_path)
