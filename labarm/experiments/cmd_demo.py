@@ -41,7 +41,8 @@ exit codes:
   143  interrupted by SIGTERM
   An interrupted run stops at the next safe point (at most about one simulated second)
   and still writes metrics.json, the report and a complete log.jsonl; its summary says
-  INTERRUPTED and the goals of the phases it did not finish are NOT REACHED."""
+  INTERRUPTED and the goals of the phases it did not finish are NOT REACHED. Signals
+  that arrive while the report is written are noted on stderr; the report is finished."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -114,10 +115,15 @@ def _run(args: argparse.Namespace, out: Path) -> int:
     # a KeyboardInterrupt the runner turns into status "interrupted" at once. It can be
     # swallowed when it lands inside a finalizer (Python prints "Exception ignored in ..."),
     # so the request is also kept and raised again at the next progress report (at least
-    # once per simulated second).
+    # once per simulated second). Once the run has returned, signals are only noted: the
+    # report (a few seconds) is finished first.
     received: list[int] = []
+    reporting = [False]
 
     def on_signal(signum, frame):
+        if reporting[0]:
+            print(f"labarm: {signal.Signals(signum).name} while writing the report: finishing it first", file=sys.stderr, flush=True)
+            return
         received.append(signum)
         raise KeyboardInterrupt
 
@@ -131,25 +137,30 @@ def _run(args: argparse.Namespace, out: Path) -> int:
     kw = dict(seed=args.seed, speed_m_s=args.speed, video=not args.no_video, grasp=not args.no_grasp)
     if args.quick:
         kw.update(render_scale=0.5, travel_m=0.04)
+    m = None
     try:
         cfg = DemoConfig(**kw)
         try:
             run_demo(args.scenario, out, cfg, progress=progress)
+            reporting[0] = True
         except KeyboardInterrupt:  # landed outside the runner's own handler
+            reporting[0] = True
             if not received:
                 received.append(signal.SIGINT)
     finally:
-        for s_, h in previous.items():
-            signal.signal(s_, h)
-        log_path = out / "log.jsonl"
-        m = None
-        if log_path.is_file():
-            if received:
-                with RunLog(log_path, append=True) as log:
-                    log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
-            # the report is written for whatever ran — also after SIGINT/SIGTERM
-            say("report", f"writing the report into {out}/")
-            m = write_report(out, video=not args.no_video)
+        reporting[0] = True
+        try:
+            log_path = out / "log.jsonl"
+            if log_path.is_file():
+                if received:
+                    with RunLog(log_path, append=True) as log:
+                        log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
+                # the report is written for whatever ran — also after SIGINT/SIGTERM
+                say("report", f"writing the report into {out}/")
+                m = write_report(out, video=not args.no_video)
+        finally:
+            for s_, h in previous.items():
+                signal.signal(s_, h)
     if m is not None:
         if args.json:
             json.dump(m, sys.stdout, indent=1)
