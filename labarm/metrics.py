@@ -90,6 +90,7 @@ __all__ = [
     "precision_recall",
     "latency_report",
     "wrap_angle",
+    "command_limits",
 ]
 
 # ------------------------------------------------------------------------------------------
@@ -285,6 +286,66 @@ def joint_motion_metrics(t, q, qd=None, qdd=None) -> dict:
         out[pk] = successive_max_difference(d[i])
         out[f"max_{name}"] = np.abs(d[i]).max(axis=0)
         out[f"rms_{name}"] = _rms(t, d[i])
+    return out
+
+
+def command_limits(t, q, q_lower, q_upper, qd_max, qdd_max, qddd_max, rtol: float = 1e-6) -> dict:
+    """Limit check of a commanded joint stream from the stream itself: positions, and the
+    velocity, acceleration and jerk of the commanded positions by backward divided
+    differences on the timestamps (v_k = Δq/Δt, a_k = Δv/Δt between the interval midpoints,
+    j_k likewise) — independent of any generator's own velocity arrays.
+
+    Args:
+        t: (M,) command times [s]; must be strictly increasing (one timestamp per command;
+            a repeated or decreasing one is reported, not raised).
+        q: (M, n) commanded positions [rad]; limits (n,) each.
+        rtol: relative tolerance of the ratios (rounding).
+
+    Returns a JSON-ready dict: ``samples``, ``monotonic`` (bool) and ``non_increasing_steps``,
+    ``min_margin_to_position_limit_rad``, ``max_velocity_fraction``,
+    ``max_acceleration_fraction``, ``max_jerk_fraction`` (max over samples and joints of
+    |x| / limit), per joint (``*_fraction_per_joint``), the time and joint of the worst jerk,
+    the four ``*_respected`` booleans and ``ok`` (all of them and monotonic).
+    """
+    t = check_finite("t", as_float_array("t", t))
+    q = check_finite("q", as_float_array("q", q))
+    if t.ndim != 1 or q.ndim != 2 or q.shape[0] != t.shape[0] or t.shape[0] < 4:
+        raise InputError(f"t, q: expected shapes (M,) and (M, n) with M ≥ 4, got {t.shape} and {q.shape}")
+    n = q.shape[1]
+    lim = {}
+    for name, x in (("q_lower", q_lower), ("q_upper", q_upper), ("qd_max", qd_max), ("qdd_max", qdd_max), ("qddd_max", qddd_max)):
+        a = check_finite(name, as_float_array(name, x))
+        if a.shape != (n,):
+            raise InputError(f"{name}: expected shape ({n},) like q's columns, got {a.shape}")
+        lim[name] = a
+    dt = np.diff(t)
+    bad = int(np.count_nonzero(dt <= 0))
+    keep = np.concatenate([[True], dt > 0])
+    tk, qk = t[keep], q[keep]
+    out: dict = {"samples": int(t.shape[0]), "monotonic": bad == 0, "non_increasing_steps": bad}
+    margin = np.minimum(q - lim["q_lower"], lim["q_upper"] - q)
+    out["min_margin_to_position_limit_rad"] = float(margin.min())
+    out["position_limits_respected"] = bool(margin.min() >= 0.0)
+    x, tm = qk, tk
+    ok = out["monotonic"] and out["position_limits_respected"]
+    for name, key in (("velocity", "qd_max"), ("acceleration", "qdd_max"), ("jerk", "qddd_max")):
+        if len(tm) < 2:
+            break
+        h = np.diff(tm)
+        x = np.diff(x, axis=0) / h[:, None]
+        tm = 0.5 * (tm[1:] + tm[:-1])
+        r = np.abs(x) / lim[key]
+        out[f"max_{name}_fraction"] = float(r.max())
+        out[f"max_{name}_fraction_per_joint"] = r.max(axis=0)
+        resp = bool(r.max() <= 1.0 + rtol)
+        out[f"{name}_limits_respected"] = resp
+        ok = ok and resp
+        if name == "jerk":
+            k, j = np.unravel_index(int(np.argmax(r)), r.shape)
+            out["max_jerk_rad_s3"] = float(np.abs(x).max())
+            out["max_jerk_at_s"] = float(tm[k])
+            out["max_jerk_joint"] = int(j) + 1
+    out["ok"] = bool(ok)
     return out
 
 

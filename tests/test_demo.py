@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from labarm.errors import ScenarioError  # noqa: E402
+from labarm.errors import InputError, ScenarioError  # noqa: E402
 from labarm.experiments.log import read_log  # noqa: E402
 from labarm.experiments.report import write_report  # noqa: E402
 from labarm.experiments.runner import DemoConfig, book_motion, run_demo  # noqa: E402
@@ -38,6 +38,93 @@ def _limits_ok(events):
     assert np.all(qm >= lo - 1e-3) and np.all(qm <= hi + 1e-3)  # measured joints too
     assert np.all(np.abs(qd) <= vmax * (1 + 1e-9))
     return q, qd, ctl
+
+
+def _jerk_ok(events, res):
+    """Issue 11: the whole commanded stream (every phase and hand-over) within the model's
+    velocity, acceleration and jerk limits, recomputed here from the logged set-points."""
+    meta = next(e for e in events if e["kind"] == "meta")
+    ctl = [e for e in events if e["kind"] == "control"]
+    t = np.array([e["t"] for e in ctl])
+    q = np.array([e["q_cmd"] for e in ctl])
+    assert np.all(np.diff(t) > 0)  # one monotonic timestamp per command
+    v = np.diff(q, axis=0) / np.diff(t)[:, None]
+    a = np.diff(v, axis=0) / np.diff(t)[1:, None]
+    j = np.diff(a, axis=0) / np.diff(t)[2:, None]
+    assert np.all(np.abs(v) <= np.array(meta["qd_max"]) * (1 + 1e-6))
+    assert np.all(np.abs(a) <= np.array(meta["qdd_max"]) * (1 + 1e-6))
+    assert np.all(np.abs(j) <= np.array(meta["qddd_max"]) * (1 + 1e-6)), np.abs(j).max(axis=0)
+    chk = res.phases["command_limits"]  # the run's own check (every command sent)
+    assert chk["ok"] and chk["monotonic"] and chk["samples"] >= len(ctl) - 1
+    assert chk["max_jerk_fraction"] <= 1.0 + 1e-6
+    assert chk["max_jerk_rad_s3"] == pytest.approx(np.abs(j).max(), rel=1e-6)
+
+
+def test_demo_config_checks_every_field():
+    bad = {"drop_rate": "0.5", "motion_axis": (0.0, 1.0), "speed_m_s": float("nan"), "seed": 1.5, "video": 1, "occlusion_s": (3.0, 2.0),
+           "track_s": -1.0, "target": "", "camera_fps": 0.0, "render_scale": float("inf"), "grasp_confirm_frames": 0, "grasp_min_confidence": 1.5,
+           "servo": {}, "travel_m": -0.1, "control_dt_s": "0.01"}
+    for name, value in bad.items():
+        with pytest.raises(InputError, match=rf"DemoConfig\.{name}: expected .+, got"):
+            DemoConfig(**{name: value})
+    DemoConfig(motion_axis=[1, 0, 0], occlusion_s=(0, 1), seed=np.int64(3), drop_rate=np.float64(0.2))  # numpy scalars and lists are fine
+
+
+def test_printed_speed_is_the_speed_the_motion_reaches():
+    from labarm.experiments.runner import motion_message, peak_speed
+
+    # --quick --speed 0.3: 4 cm legs (8 cm the middle one) are too short for 30 cm/s with 0.5 s ramps;
+    # the middle leg lasts 1 s and peaks at L/(T − ramp) = 0.08/0.5 = 0.16 m/s
+    f, t_end = book_motion(np.eye(4), 1.0, (0, 1, 0), 0.3, 0.04)
+    v = peak_speed(f, 1.0, t_end)
+    assert v == pytest.approx(0.16, rel=2e-3)
+    msg = motion_message("book", 0.3, v)
+    assert "up to 16.0 cm/s" in msg and "asked for 30.0 cm/s" in msg
+    f, t_end = book_motion(np.eye(4), 1.0, (0, 1, 0), 0.05, 0.08)  # the default reaches its speed
+    assert motion_message("book", 0.05, peak_speed(f, 1.0, t_end)) == "the book moves at 5.0 cm/s"
+
+
+def test_cartesian_line_through_the_wrist_singularity_is_refused(iiwa_hand_e):
+    from labarm import kinematics
+    from labarm.planning.cartesian import check_cartesian_line, wrist_condition_number
+
+    model = iiwa_hand_e
+    q_a = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.5, 0.0])
+    q_b = q_a.copy()
+    q_b[5] = -0.5  # the tool swings about joint 6 through q6 = 0 (joints 5 and 7 aligned)
+    assert wrist_condition_number(model, q_a) == pytest.approx(1 / math.tan(0.25), rel=1e-9)  # cot(|q6|/2)
+    chk = check_cartesian_line(model, q_a, kinematics.fk(model, q_b))
+    assert chk.status == "singular" and not chk.ok and chk.speed_scale == 0.0
+    assert chk.max_condition > 30 and "wrist singularity" in chk.reason
+    q6 = np.array(chk.path)[:, 5]
+    assert np.abs(q6).min() < math.atan(1 / 30) * 2 + 1e-9  # it did walk up to |q6| < 3.8°
+    T_up = kinematics.fk(model, q_a)
+    T_up[2, 3] += 0.05  # 5 cm straight up, far from the singularity
+    ok = check_cartesian_line(model, q_a, T_up)
+    assert ok.ok and ok.speed_scale == 1.0 and ok.max_condition < 17
+
+
+def test_grasp_refused_on_a_stale_pose(tmp_path):
+    # wrist camera covered from 2.2 s after the start of tracking until after it ends: the
+    # watchdog holds; the arm holds and re-detects for grasp_redetect_s, then refuses
+    cfg = DemoConfig(**QUICK, travel_m=0.03, occlusion_s=(2.2, 30.0), grasp_redetect_s=1.0)
+    res = run_demo(None, tmp_path, cfg)
+    assert res.status == "failed"
+    g = res.phases["grasp"]
+    assert g["status"] == "failed" and "no fresh, confirmed pose" in g["reason"] and "holding" in g["reason"]
+    assert res.phases["confirm"]["redetect_s"] == pytest.approx(1.0, abs=0.02)
+    assert res.phases["confirm"]["last_pose_age_s"] > 3.0
+    ev = read_log(tmp_path / "log.jsonl")
+    _jerk_ok(ev, res)
+    truth = [e for e in ev if e["kind"] == "truth"]
+    t_end_track = next(e["t"] for e in ev if e["kind"] == "phase" and e["phase"] == "track" and e["event"] == "end")
+    book = np.array([e["T_base_obj"] for e in truth if e["t"] >= t_end_track])
+    assert np.abs(book[:, :3, 3] - book[0, :3, 3]).max() < 1e-4  # the book was not touched
+    tcp = np.array([e["T_base_tcp"] for e in truth if e["t"] >= t_end_track])
+    assert np.linalg.norm(tcp[:, :3, 3] - tcp[0, :3, 3], axis=1).max() < 0.01  # the arm stayed where it held
+    m = write_report(tmp_path, video=False)
+    assert m["grasp"]["status"] == "failed" and "no fresh" in m["grasp"]["reason"]
+    assert m["goals"]["lift_cm"]["pass"] is False and m["goals"]["lift_cm"]["value"] == 0.0
 
 
 def test_book_motion_profile():
@@ -62,6 +149,7 @@ def test_demo_end_to_end_meets_the_goals(tmp_path):
     assert m["tracking"]["target_travel_m"] > 0.09  # the book really moved ±5 cm
     ev = read_log(tmp_path / "log.jsonl")
     _limits_ok(ev)
+    _jerk_ok(ev, res)
     for f in ("log.jsonl", "metrics.json", "tables.md", "report.html", "joints.png", "path.png", "pose_error.png"):
         assert (tmp_path / f).is_file(), f
     assert "| JERK paper (deg/s³) | 0.39 |" in (tmp_path / "tables.md").read_text()

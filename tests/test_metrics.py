@@ -365,3 +365,21 @@ def test_chunked_stencils_equal_one_pass(rng):
     for a, b in zip(one, many):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_allclose(one[0][:, 1], -2 * np.sin(2 * t), atol=1e-8)
+
+
+def test_command_limits_from_the_commanded_positions_alone():
+    t = np.arange(0.0, 1.0, 0.01)
+    q = np.stack([t**3, 0.5 * t**2], axis=1)  # jerk 6 and 0, acceleration ≤ 6 and 1, speed ≤ 3 and 1
+    lim = dict(q_lower=[-1, -1], q_upper=[1, 1], qd_max=[3.0, 1.0], qdd_max=[6.0, 1.0], qddd_max=[5.0, 1.0])
+    r = M.command_limits(t, q, **lim)
+    assert r["max_jerk_rad_s3"] == pytest.approx(6.0, rel=1e-6)  # divided differences of a cubic: exact
+    assert r["max_jerk_joint"] == 1 and not r["jerk_limits_respected"] and not r["ok"]
+    assert r["max_jerk_fraction"] == pytest.approx(6.0 / 5.0, rel=1e-6)
+    assert r["velocity_limits_respected"] and r["acceleration_limits_respected"] and r["monotonic"]
+    assert r["max_acceleration_fraction_per_joint"][1] == pytest.approx(1.0, rel=1e-6)
+    t2 = t.copy()
+    t2[50] = t2[49]  # two commands sharing one timestamp
+    r2 = M.command_limits(t2, q, **{**lim, "qddd_max": [7.0, 1.0]})
+    assert not r2["monotonic"] and r2["non_increasing_steps"] == 1 and not r2["ok"]
+    with pytest.raises(InputError, match="qd_max"):
+        M.command_limits(t, q, **{**lim, "qd_max": [1.0]})

@@ -83,6 +83,7 @@ class LoopResult:
     T_base_obj: np.ndarray | None = None
     errors: tuple = ()
     wall_s: float = 0.0
+    qdd_cmd: np.ndarray | None = None  # the stream's last acceleration (hand it to the next phase)
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,11 @@ def follow_trajectory(
     progress: Callable[[str, float, Mapping[str, Any]], None] | None = None,
 ) -> TrajectoryResult:
     """Play a timed joint trajectory (``duration_s`` and ``sample(t) → (q, qd, qdd)``, e.g.
-    :class:`labarm.trajectory.Trajectory`) on the robot at ``control_dt_s``."""
+    :class:`labarm.trajectory.Trajectory`) on the robot at ``control_dt_s``.
+
+    The samples are sent as they are: the trajectory must start in the state the previous
+    command stream ended in (at rest for the rest-to-rest generators) for the limits to hold
+    across the hand-over."""
     n = robot.model.dof
     T_dur = float(trajectory.duration_s)
     t0 = robot.read().t_s
@@ -121,7 +126,8 @@ def follow_trajectory(
     errors: list = []
     st = robot.read()
     q, qd = st.q, np.zeros(n)
-    _safe_record(recorder, {"kind": "control", "phase": phase, "t": st.t_s, "q_cmd": np.asarray(trajectory.sample(0.0)[0], float).reshape(n), "qd_cmd": np.zeros(n), "q": st.q, "qd": st.qd}, errors)
+    # one "control" event per command, stamped when it applies (no event before the first:
+    # it would repeat the previous phase's last timestamp)
     try:
         for k in range(1, k_end + 1):
             tk = min(k * control_dt_s, T_dur)
@@ -154,6 +160,7 @@ def run_servo(
     watchdog: Watchdog | None = None,
     q_start=None,
     qd_start=None,
+    qdd_start=None,
     recorder: Recorder | None = None,
     stop: Callable[[float, str], bool] | None = None,
     phase: str = "track",
@@ -167,7 +174,9 @@ def run_servo(
         servo: the PBVS law with its target offset T_obj_tcp.
         duration_s: run length [s]; ``stop(t_s, state)`` returning True ends it earlier.
         target_filter, watchdog: pass existing ones to keep their state across phases.
-        q_start, qd_start: set-point and joint velocity at hand-over (default: measured q, 0).
+        q_start, qd_start, qdd_start: set-point, joint velocity and acceleration of the
+            command stream at the hand-over (default: measured q, rest); pass the previous
+            phase's (``LoopResult.q_cmd``, ``qd_cmd``, ``qdd_cmd``) to keep the jerk limit.
         recorder: receives "control" events every period and "frame" events per frame.
         progress: ``progress(phase, t_s, info)`` about every ``config.progress_every_s``.
 
@@ -184,7 +193,8 @@ def run_servo(
     st = robot.read()
     q_cmd = st.q.copy() if q_start is None else check_q("q_start", q_start, n).copy()
     qd0 = np.zeros(n) if qd_start is None else check_q("qd_start", qd_start, n)
-    servo.reset(qd0=qd0, q_rest=q_cmd if servo.q_rest is None else None)
+    qdd0 = np.zeros(n) if qdd_start is None else check_q("qdd_start", qdd_start, n)
+    servo.reset(qd0=qd0, q_rest=q_cmd if servo.q_rest is None else None, qdd0=qdd0)
     dt = cfg.control_dt_s
     t0 = st.t_s
     t = t0
@@ -311,4 +321,5 @@ def run_servo(
         T_base_obj=filt.predict(t, cfg.horizon_s)[0] if filt.initialized else None,
         errors=tuple(errors),
         wall_s=time.perf_counter() - wall0,
+        qdd_cmd=servo.qdd_prev.copy(),
     )

@@ -27,6 +27,7 @@ import numpy as np
 
 from labarm import lie
 from labarm._validate import check_q, check_rigid
+from labarm.control.limits import jerk_limited_velocity, stop_speed
 from labarm.errors import InputError
 from labarm.robot import RobotModel
 
@@ -63,6 +64,10 @@ class ServoConfig:
         (:class:`ReachLimit`; None = off): a target out of reach is followed to the
         boundary, where the arm comes to rest instead of straining at the singularity.
     smoothing_s: time constant of the jerk-limited first-order filter on q̇ (0 = off).
+    qddd_fraction: fraction of the robot's jerk limits the command stream may use: every
+        step (tracking, braking, hand-overs) ends in :func:`~labarm.control.limits.jerk_limited_velocity`,
+        so the finite differences of the commanded positions stay within qd_fraction,
+        qdd_fraction and qddd_fraction of the model's limits by construction.
     """
 
     kp_lin_1_s: float = 3.0
@@ -80,13 +85,14 @@ class ServoConfig:
     smoothing_s: float = 0.03
     reference_hz: float = 2.0
     reach_fraction: float | None = 0.95
+    qddd_fraction: float = 0.95
 
     def __post_init__(self) -> None:
         for name in ("kp_lin_1_s", "kp_ang_1_s", "v_max_m_s", "w_max_rad_s", "a_max_m_s2", "alpha_max_rad_s2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"ServoConfig.{name}: expected a finite value > 0, got {v}")
-        for name in ("qd_fraction", "qdd_fraction"):
+        for name in ("qd_fraction", "qdd_fraction", "qddd_fraction"):
             v = getattr(self, name)
             if not 0 < v <= 1:
                 raise InputError(f"ServoConfig.{name}: expected 0 < value <= 1, got {v}")
@@ -304,12 +310,14 @@ class PBVSServo:
             self._step_fn = _default_step_fn()
         return self._step_fn
 
-    def reset(self, qd0=None, twist0=None, q_rest=None) -> None:
-        """Start from joint velocity ``qd0`` and twist ``twist0`` (hand-over state; default rest)."""
+    def reset(self, qd0=None, twist0=None, q_rest=None, qdd0=None) -> None:
+        """Start from joint velocity ``qd0``, acceleration ``qdd0`` and twist ``twist0`` (the
+        previous phase's full command state at the hand-over; default rest). The jerk limit
+        holds across the hand-over only when qd0 and qdd0 are the previous stream's own."""
         n = self.robot.dof
         self.qd_prev = np.zeros(n) if qd0 is None else check_q("qd0", qd0, n).copy()
         self.twist_prev = np.zeros(6) if twist0 is None else np.asarray(twist0, float).copy()
-        self.qdd_prev = np.zeros(n)
+        self.qdd_prev = np.zeros(n) if qdd0 is None else check_q("qdd0", qdd0, n).copy()
         self._ref = None  # (p (3,), R (3, 3), V (6,)) of the smoothed object reference
         if q_rest is not None:
             self.q_rest = check_q("q_rest", q_rest, n).copy()
@@ -338,16 +346,26 @@ class PBVSServo:
         """T_base_tcp* = T_base_obj · T_obj_tcp (4, 4)."""
         return np.asarray(T_base_obj, float) @ self.T_obj_tcp
 
-    def _finish(self, q, qd_des, dt_s, twist, e) -> ServoStep:
+    def _finish(self, q, qd_des, dt_s, twist, e, smooth: bool = True) -> ServoStep:
         c = self.config
         r = self.robot
-        qd_s, _ = smooth_joint_velocity(qd_des, self.qd_prev, self.qdd_prev, dt_s, c.smoothing_s, c.qdd_fraction * r.qdd_max)
+        vmax, amax, jmax = c.qd_fraction * r.qd_max, c.qdd_fraction * r.qdd_max, c.qddd_fraction * r.qddd_max
+        # braking goes straight to the jerk-limited step (it reaches rest in finite time;
+        # the first-order filter would only approach it exponentially)
+        qd_s = smooth_joint_velocity(qd_des, self.qd_prev, self.qdd_prev, dt_s, c.smoothing_s, amax)[0] if smooth else np.asarray(qd_des, float)
         qd = limit_joint_velocity(r, q, qd_s, self.qd_prev, dt_s, c.qd_fraction, c.qdd_fraction, c.joint_margin_rad)
         # keep-out band inside the limits; a joint already inside the band is not pushed out
         # in one jump (that would fake a velocity), it just may not go further in
         lo = np.minimum(q, self.robot.q_lower + 0.5 * c.joint_margin_rad)
         hi = np.maximum(q, self.robot.q_upper - 0.5 * c.joint_margin_rad)
-        q_next = np.clip(q + qd * dt_s, lo, hi)
+        qd = (np.clip(q + qd * dt_s, lo, hi) - q) / dt_s
+        # jerk-limited stop before the keep-out band (one period of travel and the current
+        # acceleration's wind-down included), then the jerk-limited step itself
+        d_up = r.q_upper - c.joint_margin_rad - q - np.abs(self.qd_prev) * dt_s - np.maximum(self.qdd_prev, 0.0) ** 3 / (6.0 * jmax * jmax)
+        d_lo = q - (r.q_lower + c.joint_margin_rad) - np.abs(self.qd_prev) * dt_s - np.maximum(-self.qdd_prev, 0.0) ** 3 / (6.0 * jmax * jmax)
+        qd = np.clip(qd, -stop_speed(d_lo, amax, jmax), stop_speed(d_up, amax, jmax))
+        qd, qdd = jerk_limited_velocity(qd, self.qd_prev, self.qdd_prev, dt_s, vmax, amax, jmax)
+        q_next = np.clip(q + qd * dt_s, r.q_lower, r.q_upper)  # the hard limits: never reached in practice
         qd = (q_next - q) / dt_s
         self.qdd_prev = (qd - self.qd_prev) / dt_s
         self.qd_prev = qd
@@ -395,7 +413,8 @@ class PBVSServo:
         return self._finish(q, qd_des, dt_s, V, e)
 
     def brake(self, q, dt_s: float) -> ServoStep:
-        """Decelerate toward rest within the acceleration limits (the watchdog's hold)."""
+        """Decelerate to rest within the velocity, acceleration and jerk limits (the
+        watchdog's hold; from any state of the stream, in finite time)."""
         q = check_q("q", q, self.robot.dof)
         c = self.config
         lim_v = c.a_max_m_s2 * dt_s
@@ -404,4 +423,4 @@ class PBVSServo:
         nv, nw = np.linalg.norm(V[:3]), np.linalg.norm(V[3:])
         V[:3] *= max(nv - lim_v, 0.0) / nv if nv > 0 else 0.0
         V[3:] *= max(nw - lim_w, 0.0) / nw if nw > 0 else 0.0
-        return self._finish(q, np.zeros(self.robot.dof), dt_s, V, np.zeros(6))
+        return self._finish(q, np.zeros(self.robot.dof), dt_s, V, np.zeros(6), smooth=False)

@@ -13,7 +13,16 @@ Phases (the paper's §4 experiment, extended with the grasp):
    "hand"), without re-planning.
 4. **grasp** — the arm swings above the book's top edge (fingers across the thickness),
    descends, closes the Hand-E, the scene hand lets go, the arm lifts the book ≥ 5 cm and
-   holds it for 2 s. The book pose for this phase is the last visual estimate.
+   holds it for 2 s. The book pose for this phase is the last visual estimate, used only
+   when it is fresh and confirmed (``DemoConfig.grasp_*``: the arm holds and re-detects for
+   a bounded time first, else the grasp is refused with the reason); every Cartesian move
+   is checked against the wrist-singularity guard along its whole line before it starts
+   (refused above condition number 30, slowed above 17).
+
+Every command of the run goes through one stream that stays within the model's velocity,
+acceleration and jerk limits (each phase starts from the previous one's full command state;
+the servo and its brake are jerk-limited); the run checks it by finite differences of the
+commanded positions (``phases["command_limits"]`` of the result and the log).
 
 The controller only sees camera images and joint encoders. Ground truth from the simulator
 is logged separately ("truth" events) for the evaluation. Everything is logged as it
@@ -33,6 +42,7 @@ import numpy as np
 
 from labarm import lie
 from labarm.control import (
+    TRACKING,
     CameraMount,
     LoopConfig,
     PBVSServo,
@@ -74,6 +84,15 @@ class DemoConfig:
     track_s: length of the tracking phase [s]; None = until ``settle_s`` after the motion ends.
     vision_latency_s: simulated time from capture until the estimate reaches the servo (the
         paper's 75 ms per frame); the target filter works on capture timestamps.
+    grasp_pose_max_age_s, grasp_min_confidence, grasp_confirm_frames: the grasp acts only on
+        a fresh, confirmed pose — the last ``grasp_confirm_frames`` delivered wrist frames
+        all accepted, each with confidence ≥ ``grasp_min_confidence``, the newest captured at
+        most ``grasp_pose_max_age_s`` before the grasp commits, and the watchdog tracking;
+    grasp_redetect_s: when that does not hold as tracking ends, the arm holds and re-detects
+        for at most this long; then the grasp is refused (status "failed" with the reason).
+
+    Every field is checked (type, range, shape, finite): :class:`~labarm.errors.InputError`
+    names the field and the allowed values.
     """
 
     target: str = "book"
@@ -99,27 +118,58 @@ class DemoConfig:
     grasp: bool = True
     track_s: float | None = None
     vision_latency_s: float = 0.075
+    grasp_pose_max_age_s: float = 0.3
+    grasp_min_confidence: float = 0.8
+    grasp_confirm_frames: int = 3
+    grasp_redetect_s: float = 2.0
     servo: ServoConfig = field(default_factory=ServoConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
     def __post_init__(self) -> None:
-        pos = ("standoff_m", "control_dt_s", "camera_fps", "plan_budget_s", "speed_m_s", "render_scale", "hold_s")
-        for name in pos:
+        def bad(name: str, allowed: str) -> InputError:
+            return InputError(f"DemoConfig.{name}: expected {allowed}, got {getattr(self, name)!r}")
+
+        for name in ("target", "scene_camera", "wrist_camera"):
+            if not (isinstance(getattr(self, name), str) and getattr(self, name)):
+                raise bad(name, "a non-empty name (str)")
+        ranges = {  # name: (low, low inclusive, high, high inclusive)
+            "standoff_m": (0.0, False, 2.0, True), "control_dt_s": (0.0, False, 0.1, True), "camera_fps": (0.0, False, 240.0, True),
+            "plan_budget_s": (0.0, False, 600.0, True), "speed_m_s": (0.0, False, 2.0, True), "render_scale": (0.0, False, 4.0, True),
+            "hold_s": (0.0, False, 600.0, True), "travel_m": (0.0, True, 2.0, True), "settle_s": (0.0, True, 60.0, True),
+            "lift_m": (0.0, True, 0.5, True), "grasp_depth_m": (0.0, True, 0.2, True), "vision_latency_s": (0.0, True, 1.0, True),
+            "drop_rate": (0.0, True, 1.0, False), "grasp_pose_max_age_s": (0.0, False, 10.0, True), "grasp_min_confidence": (0.0, True, 1.0, True),
+            "grasp_redetect_s": (0.0, True, 60.0, True),
+        }
+        for name, (lo, lo_in, hi, hi_in) in ranges.items():
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InputError(f"DemoConfig.{name}: expected a finite number > 0, got {v!r}")
-        for name in ("travel_m", "settle_s", "lift_m", "grasp_depth_m", "vision_latency_s"):
+            allowed = f"a finite number in {'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+            if not _is_real(v) or not math.isfinite(v) or not ((v >= lo) if lo_in else (v > lo)) or not ((v <= hi) if hi_in else (v < hi)):
+                raise bad(name, allowed)
+        for name, lo in (("seed", 0), ("video_scene_every", 0), ("grasp_confirm_frames", 1)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InputError(f"DemoConfig.{name}: expected a finite number >= 0, got {v!r}")
-        if not 0 <= self.drop_rate < 1:
-            raise InputError(f"DemoConfig.drop_rate: expected 0 <= rate < 1, got {self.drop_rate}")
-        if self.occlusion_s is not None and not (len(self.occlusion_s) == 2 and self.occlusion_s[0] < self.occlusion_s[1]):
-            raise InputError(f"DemoConfig.occlusion_s: expected (start, end) with start < end, got {self.occlusion_s}")
-        if self.track_s is not None and not (math.isfinite(self.track_s) and self.track_s > 0):
-            raise InputError(f"DemoConfig.track_s: expected None or a finite number > 0, got {self.track_s!r}")
-        if self.motion_axis is not None and not np.linalg.norm(self.motion_axis) > 0:
-            raise InputError(f"DemoConfig.motion_axis: expected a non-zero 3-vector or None, got {self.motion_axis}")
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo):
+                raise bad(name, f"an int >= {lo}")
+        for name in ("video", "grasp"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise bad(name, "True or False")
+        if self.motion_axis is not None:
+            ax = self.motion_axis
+            if not (isinstance(ax, (tuple, list, np.ndarray)) and len(ax) == 3 and all(_is_real(x) and math.isfinite(x) for x in ax) and math.fsum(float(x) ** 2 for x in ax) > 0):
+                raise bad("motion_axis", "None or a non-zero 3-vector (x, y, z) of finite numbers (world frame)")
+        if self.occlusion_s is not None:
+            oc = self.occlusion_s
+            if not (isinstance(oc, (tuple, list, np.ndarray)) and len(oc) == 2 and all(_is_real(x) and math.isfinite(x) for x in oc) and 0 <= oc[0] < oc[1]):
+                raise bad("occlusion_s", "None or (start, end) in s after the start of tracking, finite, 0 <= start < end")
+        if self.track_s is not None and not (_is_real(self.track_s) and math.isfinite(self.track_s) and self.track_s > 0):
+            raise bad("track_s", "None or a finite number > 0")
+        if not isinstance(self.servo, ServoConfig):
+            raise bad("servo", "a labarm.control.ServoConfig")
+        if not isinstance(self.watchdog, WatchdogConfig):
+            raise bad("watchdog", "a labarm.control.WatchdogConfig")
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
 @dataclass
@@ -218,6 +268,60 @@ class _Truth:
         self.log({"kind": "truth", "phase": self.phase[0], "t": float(self.sim.time_s), "T_base_obj": self.T_base_obj(), "T_base_tcp": self.T_base_world @ self.sim.T_world_tcp(), "gripper_m": float(self.sim.gripper_width_m)})
 
 
+class _CommandTap:
+    """The robot as the controller sees it, keeping every command actually sent — (t, q_cmd),
+    t = when the set-point applies — for the run's limit check (independent of the
+    generators' own arrays)."""
+
+    def __init__(self, robot) -> None:
+        self._robot = robot
+        self.model = robot.model
+        self.t: list[float] = []
+        self.q: list[np.ndarray] = []
+
+    def read(self):
+        return self._robot.read()
+
+    def command(self, q_cmd, qd_cmd, duration_s: float) -> None:
+        self._robot.command(q_cmd, qd_cmd, duration_s)
+        self.t.append(float(self._robot.read().t_s))
+        self.q.append(np.array(q_cmd, float))
+
+    def set_gripper(self, width_m: float) -> None:
+        self._robot.set_gripper(width_m)
+
+    @property
+    def gripper_width_m(self) -> float:
+        return self._robot.gripper_width_m
+
+    def limit_check(self) -> dict:
+        from labarm import metrics
+
+        m = self.model
+        if len(self.t) < 4:
+            return {"ok": None, "samples": len(self.t), "reason": "fewer than 4 commands"}
+        rec = metrics.command_limits(np.array(self.t), np.array(self.q), m.q_lower, m.q_upper, m.qd_max, m.qdd_max, m.qddd_max)
+        rec["definition"] = "backward divided differences of the commanded positions on their timestamps, every command of the run"
+        return rec
+
+
+def peak_speed(motion, t0_s: float, t1_s: float, dt_s: float = 1e-3) -> float:
+    """Largest speed [m/s] of a scripted object motion ``motion(t) → T`` on [t0_s, t1_s],
+    by finite differences of its positions every ``dt_s``."""
+    if not t1_s > t0_s:
+        return 0.0
+    ts = np.arange(t0_s, t1_s + dt_s, dt_s)
+    p = np.array([np.asarray(motion(float(t)))[:3, 3] for t in ts])
+    return float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1)) / dt_s)
+
+
+def motion_message(target: str, speed_m_s: float, peak_m_s: float) -> str:
+    """What the run prints about the target's motion: the speed it really reaches."""
+    if abs(peak_m_s - speed_m_s) <= 0.01 * speed_m_s:
+        return f"the {target} moves at {peak_m_s * 100:.1f} cm/s"
+    return f"the {target} moves at up to {peak_m_s * 100:.1f} cm/s (asked for {speed_m_s * 100:.1f} cm/s: its legs are too short to reach that with the 0.5 s speed ramps)"
+
+
 def _servo_path(robot: SimRobot, servo: PBVSServo, path: Callable[[float], tuple[np.ndarray, np.ndarray]], duration_s: float, dt_s: float, q_cmd, log: RunLog, phase: str):
     """Follow a Cartesian path ``path(τ) → (T_base_tcp, twist)`` with the servo (T_obj_tcp = I)."""
     t0 = robot.read().t_s
@@ -305,7 +409,7 @@ def run_demo(
             if video is not None and phase[0] in ("approach", "grasp"):
                 video.on_step_scene(phase[0])
 
-        robot = SimRobot(sim, on_step=on_step)
+        robot = tap = _CommandTap(SimRobot(sim, on_step=on_step))
         T_world_base = np.array(sim.T_world_base, float)
         T_base_world = lie.inverse(T_world_base)
         template = obj.texture.image()
@@ -323,8 +427,12 @@ def run_demo(
         est_scene = vision.PlanarPoseEstimator(template, face, K_scene, name=cfg.target)
         T_world_cam = np.array(sim.T_world_cam(cfg.scene_camera), float)
         q_home = np.array(sim.q, float)
-        for _ in range(int(round(0.3 / cfg.control_dt_s))):  # let the arm settle on its servos
-            robot.command(q_home, np.zeros(model.dof), cfg.control_dt_s)
+        def hold_home(k: int) -> None:  # every command is logged, the holds too
+            for _ in range(k):
+                robot.command(q_home, np.zeros(model.dof), cfg.control_dt_s)
+                log({"kind": "control", "phase": "detect", "t": sim.time_s, "q_cmd": q_home, "qd_cmd": np.zeros(model.dof), "q": np.array(sim.q), "qd": np.array(sim.qd)})
+
+        hold_home(int(round(0.3 / cfg.control_dt_s)))  # let the arm settle on its servos
         T_base_obj0 = None
         for attempt in range(10):
             rgb, depth = sim.render(cfg.scene_camera)
@@ -336,8 +444,7 @@ def run_demo(
             if r.found:
                 T_base_obj0 = T_base_world @ T_world_cam @ r.T_cam_obj
                 break
-            for _ in range(10):
-                robot.command(q_home, np.zeros(model.dof), cfg.control_dt_s)
+            hold_home(10)
         if T_base_obj0 is None:
             result.reason = f"the scene camera did not find {cfg.target!r} in 10 frames ({r.reason})"
             log({"kind": "phase", "phase": "detect", "event": "end", "t": sim.time_s, "status": "failed", "reason": result.reason})
@@ -355,7 +462,7 @@ def run_demo(
         checker = CollisionChecker(model, scene_from_scenario(scn))
         rng = np.random.default_rng(cfg.seed)
         w0 = time.perf_counter()
-        q_now = np.array(sim.q, float)
+        q_now = q_home.copy()  # the commanded state (the measured one differs by the servos' error)
         goal_q, goal_info = approach_goal(model, checker, T_goal, q_now, rng)
         plan = plan_rrt_star(model, checker, q_now, T_goal if goal_q is None else goal_q, time_budget_s=cfg.plan_budget_s, rng=rng)
         plan_wall = time.perf_counter() - w0
@@ -428,18 +535,28 @@ def run_demo(
                 motion, t_end_rel = book_motion(T_world_obj_start, cfg.settle_s, cfg.motion_axis, cfg.speed_m_s, cfg.travel_m)
                 sim.set_motion(cfg.target, motion)
                 t_motion_end = t_track0 + t_end_rel
+                v_peak = peak_speed(motion, cfg.settle_s, t_end_rel)
             else:
                 t_motion_end = t_motion0
+                v_peak = 0.0
             track_s = (t_motion_end - t_track0) + cfg.settle_s if cfg.track_s is None else float(cfg.track_s)
         log({"kind": "phase", "phase": "track", "event": "start", "t": t_track0, "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "speed_m_s": cfg.speed_m_s if user_motion is None else None,
+             "speed_peak_m_s": v_peak if user_motion is None else None,
              "travel_m": cfg.travel_m if user_motion is None else None, "motion": "scenario: " + type(user_motion).__name__ if user_motion is not None else "book_motion"})
-        how = f"the scenario's {type(user_motion).__name__} motion" if user_motion is not None else f"the {cfg.target} moves at {cfg.speed_m_s * 100:.0f} cm/s"
+        how = f"the scenario's {type(user_motion).__name__} motion" if user_motion is not None else (motion_message(cfg.target, cfg.speed_m_s, v_peak) if v_peak > 0 else f"the {cfg.target} stays still")
         say("track", f"wrist camera PBVS for {track_s:.1f} s of simulated time; {how}")
         filt = TargetFilter()
         wd = Watchdog(cfg.watchdog)
         servo = PBVSServo(model, T_obj_tcp, cfg.servo)
         loop_cfg = LoopConfig(control_dt_s=cfg.control_dt_s, camera_period_s=1.0 / cfg.camera_fps, latency_s=cfg.vision_latency_s)
-        lr = run_servo(robot, cam, mount, src, servo, track_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=q_goal, recorder=log, phase="track", stop=stop,
+        seen: list[tuple[float, bool, float]] = []  # delivered wrist frames: (t_capture, accepted, confidence)
+
+        def rec_track(ev: dict) -> None:
+            if ev.get("kind") == "frame" and not ev.get("dropped"):
+                seen.append((float(ev["t_capture"]), bool(ev["accepted"]), float(ev.get("confidence", 0.0))))
+            log(ev)
+
+        lr = run_servo(robot, cam, mount, src, servo, track_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=q_goal, recorder=rec_track, phase="track", stop=stop,
                        progress=lambda p, t, i: say("track", f"t = {t:4.1f}/{track_s:.1f} s  {i['state']:9s} frames {i['frames']}, poses {i['accepted']}"))
         rec = {"status": lr.status, "reason": lr.reason, "frames": lr.n_frames, "dropped": lr.n_dropped, "found": lr.n_found, "accepted": lr.n_accepted, "errors": list(lr.errors), "transitions": [list(x) for x in lr.transitions],
                "t_motion_start": t_motion0, "t_motion_end": t_motion_end, "wall_s": lr.wall_s}
@@ -455,10 +572,43 @@ def run_demo(
 
         # ---- 4. grasp from above and lift ----------------------------------------------
         if cfg.grasp:
+            # act only on a fresh, confirmed pose: hold and re-detect for a bounded time
+            def fresh(t_s: float) -> tuple[bool, str]:
+                last = seen[-cfg.grasp_confirm_frames:]
+                if wd.state != TRACKING:
+                    return False, f"the watchdog is {wd.state!r}"
+                if len(last) < cfg.grasp_confirm_frames or not all(a for _, a, _ in last):
+                    return False, f"fewer than {cfg.grasp_confirm_frames} consecutive accepted wrist frames"
+                if min(c for _, _, c in last) < cfg.grasp_min_confidence:
+                    return False, f"confidence {min(c for _, _, c in last):.2f} < {cfg.grasp_min_confidence:.2f}"
+                if t_s - last[-1][0] > cfg.grasp_pose_max_age_s:
+                    return False, f"the newest pose is {t_s - last[-1][0]:.2f} s old (limit {cfg.grasp_pose_max_age_s:.2f} s)"
+                return True, "fresh"
+
+            ok_pose, why_pose = fresh(float(sim.time_s))
+            confirm = {"status": "completed", "fresh_at_track_end": ok_pose, "reason_at_track_end": why_pose, "redetect_s": 0.0}
+            if not ok_pose:
+                phase[0] = "confirm"
+                say("grasp", f"pose not fresh ({why_pose}): holding and re-detecting for up to {cfg.grasp_redetect_s:.1f} s")
+                log({"kind": "phase", "phase": "confirm", "event": "start", "t": sim.time_s, "reason": why_pose})
+                t_c0 = float(sim.time_s)
+                lr = run_servo(robot, cam, mount, src, servo, cfg.grasp_redetect_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=lr.q_cmd, qd_start=lr.qd_cmd, qdd_start=lr.qdd_cmd,
+                               recorder=rec_track, phase="confirm", stop=lambda t_s, state: fresh(t_s)[0])
+                ok_pose, why_pose = fresh(float(sim.time_s))
+                age = float(sim.time_s) - wd.last_fresh_t if wd.last_fresh_t is not None else float("inf")
+                confirm.update({"status": "completed" if ok_pose else "failed", "reason": why_pose, "redetect_s": float(sim.time_s) - t_c0, "last_pose_age_s": age})
+                log({"kind": "phase", "phase": "confirm", "event": "end", "t": sim.time_s, **confirm})
+            result.phases["confirm"] = confirm
             phase[0] = "grasp"
             log({"kind": "phase", "phase": "grasp", "event": "start", "t": sim.time_s})
-            say("grasp", "from above onto the top edge; close the Hand-E; lift")
-            rec = _grasp(sim, robot, model, cfg, lr, truth, log, checker)
+            if not ok_pose:
+                age = confirm.get("last_pose_age_s", float("nan"))
+                rec = {"status": "failed", "reason": f"refused: no fresh, confirmed pose of the {cfg.target} after {confirm['redetect_s']:.1f} s of re-detection ({why_pose}; last accepted pose {age:.1f} s old)",
+                       "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": float(sim.gripper_width_m)}
+                _brake_to_rest(robot, servo, lr.q_cmd, cfg.control_dt_s, log, "grasp")  # and stay there
+            else:
+                say("grasp", "from above onto the top edge; close the Hand-E; lift")
+                rec = _grasp(sim, robot, model, cfg, lr, truth, log, checker)
             result.phases["grasp"] = rec
             log({"kind": "phase", "phase": "grasp", "event": "end", "t": sim.time_s, **rec})
             say("grasp", f"lifted {rec['lift_m'] * 100:.1f} cm, held {rec['held_s']:.1f} s" + ("" if rec["status"] == "completed" else f" ({rec['reason']})"))
@@ -482,6 +632,13 @@ def run_demo(
     finally:
         result.wall_s = time.perf_counter() - wall0
         result.sim_s = float(sim.time_s) if sim is not None else 0.0
+        try:  # the limit check of every command of the run (positions, v, a, j by finite differences)
+            if sim is not None and "tap" in locals():
+                chk = tap.limit_check()
+                result.phases["command_limits"] = chk
+                log({"kind": "phase", "phase": "command_limits", "event": "end", "t": float(sim.time_s), **chk})
+        except Exception as exc:
+            result.phases["command_limits"] = {"ok": None, "reason": f"{type(exc).__name__}: {exc}"}
         try:
             log({"kind": "result", "status": result.status, "reason": result.reason, "phase": phase[0], "wall_s": result.wall_s, "sim_s": result.sim_s, "phases": result.phases})
         except Exception:
@@ -615,6 +772,21 @@ def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario
     return _scaled_scenario(scn, cfg.render_scale)
 
 
+def _brake_to_rest(robot, servo: PBVSServo, q_cmd, dt_s: float, log: RunLog, phase: str, max_s: float = 3.0) -> np.ndarray:
+    """Jerk-limited brake from the servo's current command state to rest (velocity and
+    acceleration zero); returns the final set-point."""
+    q = np.array(q_cmd, float)
+    for _ in range(int(round(max_s / dt_s))):
+        if np.abs(servo.qd_prev).max() < 1e-9 and np.abs(servo.qdd_prev).max() < 1e-7:
+            break
+        st = servo.brake(q, dt_s)
+        robot.command(st.q_next, st.qd, dt_s)
+        q = st.q_next
+        js = robot.read()
+        log({"kind": "control", "phase": phase, "t": js.t_s, "q_cmd": q, "qd_cmd": st.qd, "q": js.q, "qd": js.qd, "state": "brake", "weight": 0.0})
+    return q
+
+
 def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog, checker=None) -> dict:
     """Swing above the top edge, descend, close, let the scene hand go, lift, hold.
 
@@ -623,8 +795,12 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     straight line collides — timed rest-to-rest (9th order, 40 % of the limits) and
     collision-checked every 50 ms: a Cartesian interpolation of that 90° re-orientation
     drives the iiwa's wrist through its singularity (q6 = 0). Descent and lift are
-    Cartesian; if no joint-space swing is found the Cartesian one is used."""
+    Cartesian; if no joint-space swing is found the Cartesian one is tried — every Cartesian
+    move is checked along its whole line first (:func:`~labarm.planning.cartesian.check_cartesian_line`)
+    and refused (status "failed" with the reason) when it passes a wrist singularity."""
     from labarm import ik
+    from labarm.planning.cartesian import check_cartesian_line
+
     dt = cfg.control_dt_s
     T_bo = np.array(lr.T_base_obj, float)  # last visual estimate of the (now still) book
     obj = sim.scenario.object(cfg.target) if hasattr(sim, "scenario") else None
@@ -637,17 +813,9 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     T_pre = at(h / 2 + 0.08, -thick / 2)
     T_grasp = at(h / 2 - cfg.grasp_depth_m, -thick / 2)
     servo = PBVSServo(model, np.eye(4), dataclasses.replace(cfg.servo, feedforward=True, reference_hz=0.0, v_max_m_s=0.3, reach_fraction=None))
-    servo.reset(qd0=lr.qd_cmd, q_rest=lr.q_cmd)
-    q = np.array(lr.q_cmd, float)
+    servo.reset(qd0=lr.qd_cmd, q_rest=lr.q_cmd, qdd0=lr.qdd_cmd)  # the tracking stream's full state
     robot.set_gripper(float(model.tool_stroke_m or 0.05))
-    for _ in range(int(round(1.0 / dt))):  # come to rest from the tracking motion first
-        if np.abs(servo.qd_prev).max() < 1e-6:
-            break
-        st = servo.brake(q, dt)
-        robot.command(st.q_next, st.qd, dt)
-        q = st.q_next
-        js = robot.read()
-        log({"kind": "control", "phase": "grasp", "t": js.t_s, "q_cmd": q, "qd_cmd": st.qd, "q": js.q, "qd": js.qd, "state": "brake", "weight": 0.0})
+    q = _brake_to_rest(robot, servo, lr.q_cmd, dt, log, "grasp")  # come to rest from the tracking motion first
     T_now = model.fk(q)
     swing = "cartesian"
     r1 = ik.solve(model, T_above_front, q0=q, method="dls")
@@ -663,13 +831,22 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
         if traj is not None and (checker is None or bool(np.all(checker.is_valid(traj.q[::5])))):
             tr = follow_trajectory(robot, traj, dt, recorder=log, phase="grasp")
             if tr.status != "completed":
-                return {"status": "failed", "reason": f"swing: {tr.status} ({tr.reason})", "lift_m": 0.0, "held_s": 0.0, "drift_m": float("nan"), "gripper_closed_m": float(sim.gripper_width_m)}
+                return {"status": "failed", "reason": f"swing: {tr.status} ({tr.reason})", "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": float(sim.gripper_width_m)}
             q = np.array(r2.q, float)
             servo.reset(qd0=np.zeros(model.dof), q_rest=q)
             T_now = T_pre
             swing = "joint"
     moves = ((T_grasp, 1.5, "descend"),) if swing == "joint" else ((T_above_front, 5.0, "swing"), (T_pre, 2.0, "pre-grasp"), (T_grasp, 1.5, "descend"))
+    guard = []
     for T_to, dur, name in moves:
+        # the singularity guard along the whole line, before moving (refuse, or slow down)
+        chk = check_cartesian_line(model, q, T_to)
+        guard.append({"move": name, "status": chk.status, "max_wrist_condition": chk.max_condition, "speed_scale": chk.speed_scale})
+        if not chk.ok:
+            _brake_to_rest(robot, servo, q, dt, log, "grasp")
+            return {"status": "failed", "reason": f"refused the Cartesian {name} ({swing} swing): {chk.reason}", "swing": swing, "singularity_guard": guard,
+                    "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": float(sim.gripper_width_m), "T_base_obj_estimate": T_bo}
+        dur = dur / chk.speed_scale
         q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_to, dur), dur, dt, q, log, "grasp")
         T_now = T_to
     hold = lambda T: (lambda tau: (T, np.zeros(6)))  # noqa: E731
@@ -683,7 +860,13 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
         pass  # a static object: nothing holds it
     T_lift = T_now.copy()
     T_lift[2, 3] += cfg.lift_m
-    q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0), 2.0, dt, q, log, "lift")
+    chk = check_cartesian_line(model, q, T_lift)
+    guard.append({"move": "lift", "status": chk.status, "max_wrist_condition": chk.max_condition, "speed_scale": chk.speed_scale})
+    if not chk.ok:
+        robot.set_gripper(float(model.tool_stroke_m or 0.05))
+        return {"status": "failed", "reason": f"refused the Cartesian lift: {chk.reason}", "swing": swing, "singularity_guard": guard,
+                "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": width_closed, "T_base_obj_estimate": T_bo}
+    q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0 / chk.speed_scale), 2.0 / chk.speed_scale, dt, q, log, "lift")
     t_h0 = float(sim.time_s)
     zs = []
     n_hold = int(round(cfg.hold_s / dt))
@@ -696,7 +879,7 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     drift = float(np.ptp(zs)) if len(zs) else float("nan")
     ok = lift >= 0.05 and drift < 0.01
     return {"status": "completed" if ok else "failed", "reason": "" if ok else (f"book lifted only {lift * 100:.1f} cm" if lift < 0.05 else f"book slipped {drift * 1000:.0f} mm while held"),
-            "swing": swing, "lift_m": lift, "held_s": held_s if ok else 0.0, "drift_m": drift, "gripper_closed_m": width_closed, "z_before_m": z_before, "T_base_obj_estimate": T_bo}
+            "swing": swing, "singularity_guard": guard, "lift_m": lift, "held_s": held_s if ok else 0.0, "drift_m": drift, "gripper_closed_m": width_closed, "z_before_m": z_before, "T_base_obj_estimate": T_bo}
 
 
 class _Video:

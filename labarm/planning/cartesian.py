@@ -5,7 +5,15 @@ linearly, orientation along the geodesic, i.e. :func:`labarm.lie.interpolate`), 
 that consecutive poses are at most ``step_m`` and ``step_rad`` apart. Each pose is solved by
 the paper's DLS IK seeded with the previous configuration; a waypoint is accepted when IK
 converges, the joint step stays below ``max_joint_step_rad`` (no flips between IK
-branches), and the joint-space segment to it is collision-free.
+branches), the joint-space segment to it is collision-free, and the arm is not near a
+singular configuration.
+
+Singularity guard (MoveIt Servo's, on the wrist): the measure is the condition number of the
+wrist's rotation Jacobian (the ω columns of the last three joints; for the iiwa's spherical
+wrist it is cot(|q6|/2), infinite at q6 = 0 where joints 5 and 7 align). Along the whole
+line, before anything moves: above ``cond_stop`` (30, |q6| < 3.8°) the line is refused;
+between ``cond_slowdown`` (17, |q6| < 6.7°) and ``cond_stop`` the result carries a speed
+scale falling linearly from 1 to 0 (``stats["speed_scale"]``).
 """
 
 from __future__ import annotations
@@ -25,7 +33,82 @@ from labarm.planning.space import JointSpace
 from labarm.planning.validity import MotionValidator
 from labarm.robot import RobotModel
 
-__all__ = ["CartesianOptions", "plan_cartesian"]
+__all__ = ["CartesianOptions", "LineCheck", "plan_cartesian", "check_cartesian_line", "wrist_condition_number", "singularity_speed_scale"]
+
+COND_SLOWDOWN = 17.0  # MoveIt Servo's lower_singularity_threshold
+COND_STOP = 30.0  # MoveIt Servo's hard_stop_singularity_threshold
+
+
+def wrist_condition_number(robot: RobotModel, q) -> np.ndarray:
+    """Condition number (...,) of the wrist's rotation Jacobian: σ_max/σ_min of the ω rows of
+    the last three columns of the space Jacobian at ``q`` (..., n); inf at a wrist singularity."""
+    J = kinematics.jacobian_space(robot, np.asarray(q, float))
+    Jw = J[..., 3:, -3:]
+    return kinematics.condition_number(Jw)
+
+
+def singularity_speed_scale(cond, slowdown: float = COND_SLOWDOWN, stop: float = COND_STOP) -> float:
+    """1 below ``slowdown``, 0 from ``stop`` on, linear between (MoveIt Servo's scaling)."""
+    c = float(np.max(cond)) if np.size(cond) else 0.0
+    if not math.isfinite(c) or c >= stop:
+        return 0.0
+    return float(np.clip((stop - c) / (stop - slowdown), 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class LineCheck:
+    """Outcome of :func:`check_cartesian_line`: ``status`` "ok" / "singular" / "unreachable",
+    ``reason``, ``ok``, the IK path (K, n) walked, the largest wrist condition number on it and
+    where (fraction of the line), and the speed scale (1 = full speed, 0 = refused)."""
+
+    status: str
+    reason: str
+    path: np.ndarray
+    max_condition: float
+    at_fraction: float
+    speed_scale: float
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def check_cartesian_line(robot: RobotModel, q_start, T_goal, step_m: float = 0.005, step_rad: float = 0.02, max_joint_step_rad: float = 0.15,
+                         cond_slowdown: float = COND_SLOWDOWN, cond_stop: float = COND_STOP) -> LineCheck:
+    """Walk the straight tool line from fk(q_start) to ``T_goal`` by DLS IK (seeded with the
+    previous solution, as :func:`plan_cartesian` without collisions) and check the singularity
+    guard at every waypoint, before anything moves. Never raises for an unsolvable line."""
+    from labarm import ik
+
+    if not (math.isfinite(cond_slowdown) and math.isfinite(cond_stop) and 1.0 <= cond_slowdown < cond_stop):
+        raise InputError(f"cond_slowdown, cond_stop: expected 1 <= slowdown < stop, got {cond_slowdown}, {cond_stop}")
+    q = JointSpace(robot).check("q_start", q_start)
+    T_goal = check_rigid("T_goal", T_goal)
+    T0 = kinematics.fk(robot, q)
+    p0, p1 = T0[:3, 3], T_goal[:3, 3]
+    dist = float(np.linalg.norm(p1 - p0))
+    ang = float(lie.rotation_distance(T0[:3, :3], T_goal[:3, :3]))
+    m = max(1, int(math.ceil(max(dist / step_m, ang / step_rad))))
+    path = [q]
+    conds = [float(wrist_condition_number(robot, q))]
+    for k in range(1, m + 1):
+        s = k / m
+        T_k = lie.make_transform(lie.interpolate(T0, T_goal, s)[:3, :3], p0 + s * (p1 - p0))
+        res = ik.solve(robot, T_k, q0=q, method="dls", restarts=0)
+        if not res.success or np.linalg.norm(res.q - q) > max_joint_step_rad:
+            why = f"IK did not converge at {s:.0%} of the line" if not res.success else f"IK jumped {np.linalg.norm(res.q - q):.3f} rad at {s:.0%} of the line (branch change or singularity)"
+            return LineCheck("unreachable", why, np.array(path), max(conds), s, 0.0)
+        q = res.q
+        path.append(q)
+        conds.append(float(wrist_condition_number(robot, q)))
+    c = np.array(conds)
+    i = int(np.argmax(c))
+    scale = singularity_speed_scale(c, cond_slowdown, cond_stop)
+    frac = i / m
+    if scale == 0.0:
+        q6 = float(np.array(path)[i][-2])
+        return LineCheck("singular", f"the line passes a wrist singularity: condition number {c[i]:.3g} > {cond_stop:g} at {frac:.0%} of it (q6 = {math.degrees(q6):.1f}°)", np.array(path), float(c[i]), frac, 0.0)
+    return LineCheck("ok", f"wrist condition number ≤ {c[i]:.3g} along the line" + (f" (slow-down to {scale:.0%})" if scale < 1 else ""), np.array(path), float(c[i]), frac, scale)
 
 
 @dataclass(frozen=True)
@@ -33,7 +116,8 @@ class CartesianOptions:
     """step_rad: largest rotation between waypoints [0.02 rad]; max_joint_step_rad: largest
     joint change between waypoints [0.15]; tol_pos_m / tol_rot_rad: IK tolerances
     [1e-4 m, 1e-3 rad]; resolution_rad: motion check [0.01]; max_deviation_m: largest TCP
-    distance from the line at the midpoint of each joint-space segment [0.002]."""
+    distance from the line at the midpoint of each joint-space segment [0.002];
+    cond_slowdown / cond_stop: the wrist singularity guard (module docstring) [17, 30]."""
 
     step_rad: float = 0.02
     max_joint_step_rad: float = 0.15
@@ -41,6 +125,8 @@ class CartesianOptions:
     tol_rot_rad: float = 1e-3
     resolution_rad: float = 0.01
     max_deviation_m: float = 0.002
+    cond_slowdown: float = COND_SLOWDOWN
+    cond_stop: float = COND_STOP
 
 
 def plan_cartesian(
@@ -93,6 +179,8 @@ def plan_cartesian(
             why = f"IK did not converge at {s:.0%} of the line ({res.reason})"
         elif np.linalg.norm(res.q - q) > opt.max_joint_step_rad:
             why = f"IK jumped {np.linalg.norm(res.q - q):.3f} rad at {s:.0%} of the line (branch change or singularity)"
+        elif float(wrist_condition_number(robot, res.q)) >= opt.cond_stop:
+            why = f"wrist singularity at {s:.0%} of the line (condition number {float(wrist_condition_number(robot, res.q)):.3g} >= {opt.cond_stop:g})"
         elif not mv.check_motion(q, res.q):
             why = f"collision at {s:.0%} of the line"
         else:
@@ -106,6 +194,7 @@ def plan_cartesian(
             return PlanResult(PlanStatus.APPROXIMATE, P, why, time_s=time.perf_counter() - t0, stats=dict(waypoints=m, reached_fraction=(k - 1) / m))
         q = res.q
         path.append(q)
+    speed = singularity_speed_scale(wrist_condition_number(robot, np.array(path)), opt.cond_slowdown, opt.cond_stop)
     return PlanResult(PlanStatus.EXACT, np.array(path), f"straight line of {dist * 1e3:.1f} mm / {math.degrees(ang):.1f}° in {m} steps",
                       time_to_first_s=time.perf_counter() - t0, time_s=time.perf_counter() - t0, goal_index=0,
-                      stats=dict(waypoints=m, reached_fraction=1.0))
+                      stats=dict(waypoints=m, reached_fraction=1.0, speed_scale=speed))
