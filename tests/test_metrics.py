@@ -307,10 +307,9 @@ def test_bad_poses_raise():
 
 def _paper_source() -> str:
     here = Path(__file__).resolve()
-    for root in (here.parents[1].parent / "shared", Path("/work/shared")):
-        f = root / "paper" / "000_bb6cf7f3e5e7faae.txt"
-        if f.is_file():
-            return f.read_text()
+    f = here.parents[1].parent / "shared" / "paper" / "000_bb6cf7f3e5e7faae.txt"  # shared/ lies beside the checkout, as CI lays it
+    if f.is_file():
+        return f.read_text()
     pytest.skip("the paper source (shared/paper) is not beside this checkout")
 
 
