@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
 import time
@@ -19,7 +18,7 @@ import time
 import numpy as np
 
 from labarm import kinematics
-from labarm.robots import iiwa14
+from labarm.robots import IIWA_REFERENCE_URDF, iiwa14
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -65,11 +64,10 @@ def main(argv=None) -> int:
 
     try:
         import pinocchio as pin
-        import pybullet_data
     except ImportError:
         pin = None
     if pin is not None:
-        model = pin.buildModelFromUrdf(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf"))
+        model = pin.buildModelFromUrdf(str(IIWA_REFERENCE_URDF))
         data = model.createData()
         fid = model.getFrameId("lbr_iiwa_link_7")
         Qp = Q[: min(args.n, 20_000)]

@@ -4,7 +4,6 @@ stopping criteria, restarts, null space, bad input."""
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -14,6 +13,7 @@ from hypothesis.extra.numpy import arrays
 from labarm import ik, lie
 from labarm.errors import InputError
 from labarm.kinematics import fk
+from labarm.robots import IIWA_REFERENCE_URDF
 
 STRICT_POS_M, STRICT_ROT_RAD = 1e-5, 1e-4
 
@@ -50,8 +50,7 @@ def test_solves_random_targets(iiwa, targets, method):
 
 def test_solution_checked_with_pinocchio(iiwa, targets):
     pin = pytest.importorskip("pinocchio")
-    pybullet_data = pytest.importorskip("pybullet_data")
-    m = pin.buildModelFromUrdf(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa/model.urdf"))
+    m = pin.buildModelFromUrdf(str(IIWA_REFERENCE_URDF))
     d = m.createData()
     fid = m.getFrameId("lbr_iiwa_link_7")
     T_l7_flange = np.eye(4)

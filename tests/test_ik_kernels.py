@@ -4,7 +4,6 @@ labarm.kinematics (a different kernel), pinocchio, numpy's LAPACK SVD and the cl
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ from labarm import ik, lie
 from labarm.ik import _kernels as K
 from labarm.ik.common import model_constants
 from labarm.kinematics import fk_jacobian
+from labarm.robots import IIWA_REFERENCE_URDF
 
 finite = st.floats(-3.0, 3.0, allow_nan=False, width=64)
 
@@ -42,8 +42,7 @@ def test_fk_point_matches_labarm_kinematics(tool, rng):
 
 def test_fk_point_matches_pinocchio(iiwa, rng):
     pin = pytest.importorskip("pinocchio")
-    pybullet_data = pytest.importorskip("pybullet_data")
-    m = pin.buildModelFromUrdf(os.path.join(pybullet_data.getDataPath(), "kuka_iiwa/model.urdf"))
+    m = pin.buildModelFromUrdf(str(IIWA_REFERENCE_URDF))
     parent = m.getFrameId("lbr_iiwa_link_7")
     pl = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.045]))  # labarm's flange = link 7 · Tz(0.045)
     fid = m.addFrame(pin.Frame("flange", m.frames[parent].parentJoint, parent, m.frames[parent].placement * pl, pin.FrameType.OP_FRAME))

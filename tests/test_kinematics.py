@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -14,12 +13,10 @@ from hypothesis.extra.numpy import arrays
 from labarm import kinematics, lie
 from labarm.errors import InputError
 from labarm.robot import load_urdf
-from labarm.robots import HAND_E_TCP_Z_M, iiwa14
+from labarm.robots import HAND_E_TCP_Z_M, IIWA_REFERENCE_URDF, iiwa14
 
 pin = pytest.importorskip("pinocchio")
-pybullet_data = pytest.importorskip("pybullet_data")
-
-IIWA_URDF = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf")
+IIWA_URDF = str(IIWA_REFERENCE_URDF)
 
 
 @pytest.fixture(scope="module")

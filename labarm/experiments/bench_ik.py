@@ -26,7 +26,7 @@ import numpy as np
 
 from labarm import ik, lie
 from labarm.kinematics import fk
-from labarm.robots import iiwa14
+from labarm.robots import IIWA_REFERENCE_URDF, iiwa14
 
 STRICT_POS_M = 1e-5
 STRICT_ROT_RAD = 1e-4
@@ -136,9 +136,7 @@ class _QuietStdout:
 
 
 def _urdf_path() -> str:
-    import pybullet_data
-
-    return os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf")
+    return str(IIWA_REFERENCE_URDF)
 
 
 def bench_tracik(robot, T, seeds, budget_s: float, eps: float = 1e-5) -> dict | None:
