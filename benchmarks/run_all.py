@@ -33,6 +33,17 @@ class Row:
     anchor_name: str
     goal: str = ""
     unit: str = ""
+    # the goal as a test of (labarm, ratio); None where the row has no goal
+    meets: Callable[[float | None, float | None], bool] | None = None
+
+    @property
+    def verdict(self) -> str:
+        if self.meets is None:
+            return ""
+        try:
+            return "yes" if self.meets(self.labarm, self.ratio) else "NO"
+        except TypeError:  # a figure is missing
+            return "—"
 
     @property
     def ratio(self) -> float | None:
@@ -43,8 +54,8 @@ class Row:
 
 def _kinematics(d: dict) -> list[Row]:
     return [
-        Row("batched FK + point Jacobian", d["labarm_batch_configs_per_s"], d["pinocchio_loop_configs_per_s"], "pinocchio loop", "≥ 2×", "configs/s"),
-        Row("one FK + Jacobian call", d["labarm_single_fk_jac_us"], d["pinocchio_loop_us_per_config"], "pinocchio call", "≤ 50 µs", "µs"),
+        Row("batched FK + point Jacobian", d["labarm_batch_configs_per_s"], d["pinocchio_loop_configs_per_s"], "pinocchio loop", "≥ 2×", "configs/s", lambda v, r: r >= 2),
+        Row("one FK + Jacobian call", d["labarm_single_fk_jac_us"], d["pinocchio_loop_us_per_config"], "pinocchio call", "≤ 50 µs", "µs", lambda v, r: v <= 50),
     ]
 
 
@@ -54,11 +65,11 @@ def _ik(d: dict) -> list[Row]:
     g = d["goals"]
     trac = by.get(g.get("tracik_reference") or "")
     rows = [
-        Row("DLS solve, median", dls.get("median_ms"), trac["median_ms"] if trac else None, "TRAC-IK", f"≤ {g['median_ratio_goal']:g}×", "ms"),
-        Row("DLS success rate", dls.get("success_rate"), trac["success_rate"] if trac else None, "TRAC-IK", f"≥ {g['dls_success_goal']:g}", ""),
+        Row("DLS solve, median", dls.get("median_ms"), trac["median_ms"] if trac else None, "TRAC-IK", f"≤ {g['median_ratio_goal']:g}×", "ms", lambda v, r: r <= g["median_ratio_goal"]),
+        Row("DLS success rate", dls.get("success_rate"), trac["success_rate"] if trac else None, "TRAC-IK", f"≥ {g['dls_success_goal']:g}", "", lambda v, r: v >= g["dls_success_goal"]),
     ]
     if g.get("batch_solves_per_s") is not None:
-        rows.append(Row("batched DLS solves", g["batch_solves_per_s"], None, "—", f"≥ {g['batch_goal']:g}", "solves/s"))
+        rows.append(Row("batched DLS solves", g["batch_solves_per_s"], None, "—", f"≥ {g['batch_goal']:g}", "solves/s", lambda v, r: v >= g["batch_goal"]))
     return rows
 
 
@@ -68,7 +79,7 @@ def _plan(d: dict) -> list[Row]:
     for problem, by in d["summary"].items():
         la = by.get("labarm", {})
         if "AORRTC" in by:
-            rows.append(Row(f"{problem}: path length @ {b:g} s", la.get(f"length@{b:g}s"), by["AORRTC"].get(f"length@{b:g}s"), "OMPL AORRTC", "≤ 1×", "rad"))
+            rows.append(Row(f"{problem}: path length @ {b:g} s", la.get(f"length@{b:g}s"), by["AORRTC"].get(f"length@{b:g}s"), "OMPL AORRTC", "≤ 1×", "rad", lambda v, r: r <= 1.0))
         if "RRTConnect" in by:
             rows.append(Row(f"{problem}: first solution", la.get("t_first_ms"), by["RRTConnect"].get("t_first_ms"), "OMPL RRTConnect", "", "ms"))
     return rows
@@ -80,7 +91,7 @@ def _vision(d: dict) -> list[Row]:
     if s:
         L, P = s["labarm"], s["plain"]
         rows += [
-            Row("synthetic: detection latency, median", L["latency_ms_median"], P["latency_ms_median"], "plain OpenCV", "≤ 1×", "ms"),
+            Row("synthetic: detection latency, median", L["latency_ms_median"], P["latency_ms_median"], "plain OpenCV", "≤ 1×", "ms", lambda v, r: r <= 1.0),
             Row("synthetic: recall", L["recall"], P["recall"], "plain OpenCV", "", ""),
             Row("synthetic: precision", L["precision"], P["precision"], "plain OpenCV", "", ""),
             Row("synthetic: position error, mean", L["pos_err_mm_mean"], P["pos_err_mm_mean"], "plain OpenCV", "", "mm"),
@@ -121,15 +132,15 @@ def _fmt(x: float | None) -> str:
 
 
 def table(results: dict[str, list[Row] | str]) -> str:
-    lines = ["| benchmark | figure | labarm | anchor | anchor value | ratio | goal |", "|---|---|---|---|---|---|---|"]
+    lines = ["| benchmark | figure | labarm | anchor | anchor value | ratio | goal | met |", "|---|---|---|---|---|---|---|---|"]
     for name, rows in results.items():
         if isinstance(rows, str):
-            lines.append(f"| {name} | {rows} | | | | | |")
+            lines.append(f"| {name} | {rows} | | | | | | |")
             continue
         for r in rows:
             unit = f" {r.unit}" if r.unit else ""
             ratio = f"{r.ratio:.3g}×" if r.ratio is not None else "—"
-            lines.append(f"| {name} | {r.figure} | {_fmt(r.labarm)}{unit} | {r.anchor_name} | {_fmt(r.anchor)} | {ratio} | {r.goal} |")
+            lines.append(f"| {name} | {r.figure} | {_fmt(r.labarm)}{unit} | {r.anchor_name} | {_fmt(r.anchor)} | {ratio} | {r.goal} | {r.verdict} |")
     return "\n".join(lines)
 
 

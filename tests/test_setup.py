@@ -219,3 +219,20 @@ def test_python_range_is_stated_consistently():
     assert "(3, 11) <= v <= (3, 13)" in makefile
     assert "Python 3.11, 3.12 or 3.13" in (ROOT / "README.md").read_text()
     assert (3, 11) <= sys.version_info[:2] <= (3, 13)
+
+
+def test_make_bench_names_an_existing_script_that_prints_the_ratio_table(tmp_path):
+    makefile = (ROOT / "Makefile").read_text()
+    m = re.search(r"^bench:.*\n\t\$\(PY\) (\S+)", makefile, re.M)
+    assert m and (ROOT / m.group(1)).is_file(), "make bench must run a script that exists"
+    proc = subprocess.run([sys.executable, str(ROOT / m.group(1)), "--only", "kinematics", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| kinematics |")]
+    assert len(rows) == 2
+    batch = rows[0].split("|")
+    ratio = float(batch[6].strip().rstrip("×"))
+    assert ratio > 0 and batch[8].strip() in {"yes", "NO"}
+    assert (tmp_path / "kinematics.json").is_file() and (tmp_path / "table.md").read_text().startswith("| benchmark |")
+    bad = subprocess.run([sys.executable, str(ROOT / m.group(1)), "--only", "nope"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown benchmark" in bad.stderr
