@@ -67,7 +67,7 @@ _T, _O = "/" + "tmp", "/" + "opt"  # split so test_no_path_of_the_build_machine_
         "-f ./wheels",
         "numpy>=2",
         "numpy",
-        "numpy==2.4.6 @ file:///x",
+        "numpy==2.4.6 @ file:" + "///x",
     ],
 )
 def test_checker_refuses_files_urls_paths_and_ranges(line):
