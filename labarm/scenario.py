@@ -60,6 +60,8 @@ __all__ = [
     "Obstacle",
     "CameraSpec",
     "Light",
+    "Station",
+    "NamedPose",
     "Physics",
     "Primitive",
     "Scenario",
@@ -439,6 +441,27 @@ class Light:
 
 
 @dataclass(frozen=True)
+class Station:
+    """A named place on a surface: ``pose`` = T_world_station, origin on the surface, z out
+    of it (an object placed there rests on it as it rested at its scenario pose, turned by
+    the station's yaw); ``size`` = optional (x, y) footprint [m]; ``clearance_m`` = free
+    height above it [m]."""
+
+    name: str
+    pose: Pose
+    size: tuple[float, float] | None = None
+    clearance_m: float = 0.30
+
+
+@dataclass(frozen=True)
+class NamedPose:
+    """A named joint configuration ``q`` (n,) [rad] (``q_deg`` in files)."""
+
+    name: str
+    q: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class Physics:
     """Physics settings: ``timestep_s`` of the integrator, gravity (m/s²)."""
 
@@ -473,6 +496,8 @@ class Scenario:
     physics: Physics = Physics()
     floor_rgba: tuple[float, float, float, float] = (0.45, 0.45, 0.47, 1.0)
     source: Path | None = None
+    stations: tuple[Station, ...] = ()
+    poses: tuple[NamedPose, ...] = ()
 
     @property
     def T_world_base(self) -> np.ndarray:
@@ -489,6 +514,18 @@ class Scenario:
             if c.name == name:
                 return c
         raise ScenarioError(f"camera {name!r} not in the scenario; cameras: {[c.name for c in self.cameras]}")
+
+    def station(self, name: str) -> Station:
+        for st in self.stations:
+            if st.name == name:
+                return st
+        raise ScenarioError(f"station {name!r} not in the scenario; stations: {[st.name for st in self.stations]}")
+
+    def pose(self, name: str) -> NamedPose:
+        for p in self.poses:
+            if p.name == name:
+                return p
+        raise ScenarioError(f"pose {name!r} not in the scenario; poses: {[p.name for p in self.poses]}")
 
     @property
     def object_names(self) -> tuple[str, ...]:
@@ -898,6 +935,35 @@ def _light(s: _Section, i: int, names: set[str]) -> Light:
     return lt
 
 
+def _station(s: _Section, names: set[str]) -> Station:
+    name = _name(s, names, what="station name", reserved=False)
+    pose = _pose(s)
+    size = s.vector("size", 2, positive=True) if s.has("size") else None
+    s.used.add("size")
+    st = Station(name, pose, size, s.number("clearance_m", default=0.30, positive=True))
+    s.done()
+    return st
+
+
+def _named_pose(s: _Section, names: set[str], arm) -> NamedPose:
+    name = _name(s, names, what="pose name", reserved=False)
+    if name == "home":
+        raise ScenarioError(f"{s.path('name')}: 'home' is reserved for the robot's home posture (robot.home_q_deg); choose another name")
+    if s.has("q") and s.has("q_deg"):
+        raise ScenarioError(f"{s.where}: give q (rad) or q_deg, not both")
+    if s.has("q"):
+        q = s.vector("q", None)
+        check_home_q(q, arm, s.path("q"))
+    else:
+        q = tuple(math.radians(x) for x in s.vector("q_deg", None))
+        check_home_q(q, arm, s.path("q_deg"), degrees=True)
+    s.used.update({"q", "q_deg"})
+    if len(q) == 0:
+        raise ScenarioError(f"{s.path('q_deg')}: expected {arm.dof} joint values")
+    s.done()
+    return NamedPose(name, tuple(float(x) for x in q))
+
+
 def check_home_q(home_q: Sequence[float], robot, field: str = "robot.home_q", degrees: bool = False) -> None:
     """Refuse a home posture that does not fit ``robot`` (a :class:`labarm.robot.RobotModel`):
     one value per joint, each within the joint's position limits (``field`` names the entry;
@@ -1009,9 +1075,13 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = No
     cameras = tuple(_camera(s, cam_names) for s in top.items("cameras"))
     light_names: set[str] = set()
     lights = tuple(_light(s, i, light_names) for i, s in enumerate(top.items("lights")))
+    station_names: set[str] = set()
+    stations = tuple(_station(s, station_names) for s in top.items("stations"))
+    pose_names: set[str] = set()
+    poses = tuple(_named_pose(s, pose_names, arm) for s in top.items("poses"))
     floor = top.vector("floor_rgba", 4, default=(0.45, 0.45, 0.47, 1.0), unit=True)
     top.done()
-    return Scenario(name, robot, bench, objects, obstacles, cameras, lights, physics, floor, source)
+    return Scenario(name, robot, bench, objects, obstacles, cameras, lights, physics, floor, source, stations=stations, poses=poses)
 
 
 def load_scenario(path: str | Path, robot=None) -> Scenario:

@@ -36,7 +36,7 @@ from labarm._validate import check_q
 from labarm.errors import InputError
 from labarm.robot import RobotModel
 
-__all__ = ["Trajectory", "TrajectoryCheck", "time_parameterize", "check_trajectory", "METHODS"]
+__all__ = ["Trajectory", "TrajectoryCheck", "time_parameterize", "check_trajectory", "METHODS", "RestToRest", "rest_to_rest"]
 
 METHODS = ("ruckig", "quintic", "blend")
 
@@ -371,3 +371,91 @@ def check_trajectory(traj: Trajectory, robot: RobotModel, path=None, checker=Non
         problems.append(f"collision at t = {first:.3f} s")
     ok = not problems
     return TrajectoryCheck(ok, vr, ar, jr, inside, rest, dev, free, first, "ok" if ok else "; ".join(problems))
+
+
+# max |dᵏs/dτᵏ| on [0, 1] of the 9th-order rest-to-rest blend s(τ) = 126τ⁵ − 420τ⁶ + 540τ⁷ − 315τ⁸ + 70τ⁹
+# (zero velocity, acceleration, jerk and snap at both ends), k = 1..5
+_S9 = np.array([0, 0, 0, 0, 0, 126.0, -420.0, 540.0, -315.0, 70.0])
+_S9_MAX = (2.4609375, 9.371976, 78.75, 622.5327, 15120.0)
+
+
+@dataclass(frozen=True, eq=False)
+class RestToRest:
+    """Joint trajectory through waypoints, each segment a straight joint-space line timed by
+    the 9th-order blend s(τ) (starts and ends at rest with zero acceleration, jerk and snap,
+    so the snap is continuous everywhere, also across waypoints). Sampled every ``dt_s``.
+
+    Attributes: waypoints (K, n), segment_s (K − 1,) durations, t (M,), q, qd, qdd (M, n).
+    ``sample(t)`` evaluates the polynomial (what :func:`labarm.control.follow_trajectory` plays)."""
+
+    waypoints: np.ndarray
+    segment_s: np.ndarray
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    def sample(self, t_s: float):
+        """(q, qd, qdd) (n,) each at time ``t_s`` (clamped to [0, duration])."""
+        from numpy.polynomial import polynomial as P
+
+        t_s = min(max(float(t_s), 0.0), self.duration_s)
+        if len(self.segment_s) == 0:
+            z = np.zeros_like(self.waypoints[0])
+            return self.waypoints[0].copy(), z, z.copy()
+        edges = np.concatenate([[0.0], np.cumsum(self.segment_s)])
+        i = int(min(np.searchsorted(edges, t_s, side="right") - 1, len(self.segment_s) - 1))
+        T = float(self.segment_s[i])
+        tau = (t_s - edges[i]) / T
+        D = self.waypoints[i + 1] - self.waypoints[i]
+        s0 = P.polyval(tau, _S9)
+        s1 = P.polyval(tau, P.polyder(_S9, 1)) / T
+        s2 = P.polyval(tau, P.polyder(_S9, 2)) / T ** 2
+        return self.waypoints[i] + D * s0, D * s1, D * s2
+
+
+def rest_to_rest(robot: RobotModel, path, dt_s: float = 0.01, scale: float = 1.0, sample_jerk_max=None, sample_snap_max=None) -> RestToRest:
+    """Time a (K, n) joint path with the 9th-order rest-to-rest blend per segment.
+
+    Every joint stays within ``scale`` × its velocity, acceleration and jerk limits: per
+    segment of displacement D_j the duration is the largest of c₁D/v, √(c₂D/a), ∛(c₃D/j) over
+    the joints (c_k = max |s⁽ᵏ⁾| of the blend), rounded up to whole periods. Optional bounds
+    on the jerk and snap measured as the paper does (max differences of successive samples at
+    ``dt_s``, :mod:`labarm.metrics`): ``sample_jerk_max`` / ``sample_snap_max`` (n,) or scalar
+    [rad/s³, rad/s⁴] add (c₄D·dt/J)^¼ and (c₅D·dt/S)^⅕ (max |Δx| ≤ max |ẋ|·dt).
+
+    Starts and ends at rest (zero velocity, acceleration, jerk, snap): a command stream at rest
+    hands over to it, and it to anything, within the jerk limit."""
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0):
+        raise InputError(f"dt_s: expected a positive period in s, got {dt_s!r}")
+    if not (math.isfinite(scale) and 0 < scale <= 1):
+        raise InputError(f"scale: expected a fraction in (0, 1], got {scale!r}")
+    P_ = check_q("path", path, robot.dof)
+    if P_.ndim != 2 or len(P_) < 1:
+        raise InputError(f"path: expected shape (K, {robot.dof}) with K ≥ 1, got {P_.shape}")
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(P_, axis=0), axis=1) > 1e-12])
+    P_ = P_[keep]
+    v, a, j = (scale * np.asarray(x, float) for x in (robot.qd_max, robot.qdd_max, robot.qddd_max))
+    c1, c2, c3, c4, c5 = _S9_MAX
+    segs = []
+    for qa, qb in zip(P_[:-1], P_[1:]):
+        D = np.abs(qb - qa)
+        terms = [c1 * D / v, np.sqrt(c2 * D / a), np.cbrt(c3 * D / j)]
+        if sample_jerk_max is not None:
+            terms.append((c4 * D * dt_s / np.asarray(sample_jerk_max, float)) ** 0.25)
+        if sample_snap_max is not None:
+            terms.append((c5 * D * dt_s / np.asarray(sample_snap_max, float)) ** 0.2)
+        segs.append(max(_ceil_dt(float(np.max(np.stack(terms))), dt_s), dt_s))
+    segs = np.array(segs)
+    n = robot.dof
+    if len(segs) == 0:
+        return RestToRest(P_, segs, np.array([0.0]), P_[:1].copy(), np.zeros((1, n)), np.zeros((1, n)))
+    t = np.arange(0.0, segs.sum() + 0.5 * dt_s, dt_s)
+    tr = RestToRest(P_, segs, t, np.zeros((len(t), n)), np.zeros((len(t), n)), np.zeros((len(t), n)))
+    for k, tk in enumerate(t):
+        tr.q[k], tr.qd[k], tr.qdd[k] = tr.sample(tk)
+    return tr

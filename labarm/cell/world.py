@@ -1,0 +1,293 @@
+"""The world model of a cell: what the program believes about the lab, as data plus beliefs.
+
+* :class:`ObjectSpec` — a known object: kind, geometry, how to see it (a perception spec;
+  :class:`PlanarPerception` for a textured planar face today — fiducial, plate and cylinder
+  kinds plug in here), how to grasp it (:class:`GraspSpec`) and how it rests on a surface.
+* :class:`Station` — a named place on a surface (T_base_station: z out of the surface) with an
+  optional footprint and the free space above it.
+* named joint poses (``home`` and those of the scenario).
+* beliefs (:class:`ObjectBelief`): where each object is believed to be, since when and from
+  what (the scenario, a camera, a placement), or that the gripper holds it. The skills update
+  them as they locate, pick and place: the program always knows where each thing is.
+
+All poses in the robot base frame (SI units, ``T_a_b`` maps b-coordinates into a).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from labarm import lie
+from labarm._validate import check_rigid
+from labarm.collision import Box, CollisionChecker, Cylinder, Scene, scene_from_scenario
+from labarm.errors import InputError
+from labarm.robot import Capsule, RobotModel
+
+__all__ = ["PlanarPerception", "GraspSpec", "ObjectSpec", "Station", "ObjectBelief", "WorldModel", "world_from_scenario", "known"]
+
+
+def known(what: str, name, names) -> InputError:
+    """The InputError for an unknown ``name`` among ``names`` (listing the known ones)."""
+    return InputError(f"{what}: unknown {name!r}; known: {sorted(names)}")
+
+
+@dataclass(frozen=True, eq=False)
+class PlanarPerception:
+    """A textured planar face found by :mod:`labarm.vision` (SIFT + homography + depth):
+    ``template`` (H, W, 3) uint8, ``face_size_m`` (width, height) of the printed area."""
+
+    template: np.ndarray
+    face_size_m: tuple[float, float]
+    kind: str = "planar"
+
+
+@dataclass(frozen=True, eq=False)
+class GraspSpec:
+    """How the gripper takes an object.
+
+    T_obj_tcp: (4, 4) TCP pose in the object frame when grasped.
+    approach_axis: (3,) unit vector in the object frame the tool comes from (it descends
+        along −axis onto the grasp pose); standoff_m: pre-grasp distance along it [m].
+    width_open_m: opening before the grasp; width_closed_m: the measured opening expected
+        when the object is between the fingers (its thickness), ± width_tol_m.
+    """
+
+    T_obj_tcp: np.ndarray
+    approach_axis: np.ndarray
+    standoff_m: float = 0.12
+    width_open_m: float = 0.05
+    width_closed_m: float = 0.03
+    width_tol_m: float = 0.006
+
+    def T_obj_pregrasp(self, extra_m: float = 0.0) -> np.ndarray:
+        """The pre-grasp TCP pose (4, 4): the grasp pose moved ``standoff_m + extra_m`` along
+        the approach axis (object frame)."""
+        T = np.array(self.T_obj_tcp, float)
+        T[:3, 3] += np.asarray(self.approach_axis, float) * (self.standoff_m + extra_m)
+        return T
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectSpec:
+    """A known object. ``shape`` "box" (size w, h, t) or "cylinder" (radius, height);
+    ``T_obj_center`` the geometric centre in the object frame; ``T_support_obj`` the object
+    frame in the frame of the surface point it rests on (z up), i.e. how it stands when
+    placed; ``T_obj_view`` the TCP pose from which the wrist camera watches it (the demo's
+    15 cm face to face); ``perception`` / ``grasp`` None when it cannot be seen / grasped."""
+
+    name: str
+    kind: str
+    shape: str
+    size: tuple[float, ...]
+    T_obj_center: np.ndarray
+    T_support_obj: np.ndarray
+    T_obj_view: np.ndarray | None = None
+    perception: PlanarPerception | None = None
+    grasp: GraspSpec | None = None
+    movable: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class Station:
+    """A named place: ``T_base_station`` (4, 4), origin on the surface, z out of it;
+    ``size_m`` (x, y) footprint or None; ``clearance_m`` free height above it [m]."""
+
+    name: str
+    T_base_station: np.ndarray
+    size_m: tuple[float, float] | None = None
+    clearance_m: float = 0.30
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectBelief:
+    """Where an object is believed to be: ``T_base_obj`` (None while held), since robot time
+    ``t_s``, from ``source`` ("scenario", a camera name, "placed"), with ``confidence``;
+    ``held`` by the gripper at ``T_tcp_obj``."""
+
+    T_base_obj: np.ndarray | None
+    t_s: float
+    source: str
+    confidence: float = 1.0
+    held: bool = False
+    T_tcp_obj: np.ndarray | None = None
+
+
+class WorldModel:
+    """Known objects, stations, named poses, the static collision scene, and beliefs.
+
+    Args:
+        robot: the arm model (its capsules; a held object is added to them for planning).
+        static_scene: obstacles that never move (base frame), e.g. bench, pedestal, shelf.
+        objects, stations: the known ones, by name; poses: named joint configurations (n,).
+        beliefs: initial belief per object (default: none — unknown until located).
+    """
+
+    def __init__(self, robot: RobotModel, static_scene: Scene, objects: Mapping[str, ObjectSpec], stations: Mapping[str, Station] = {}, poses: Mapping[str, np.ndarray] = {},
+                 beliefs: Mapping[str, ObjectBelief] | None = None) -> None:
+        self.robot = robot
+        self.static_scene = static_scene
+        self.objects = dict(objects)
+        self.stations = dict(stations)
+        self.poses = {k: np.array(v, float) for k, v in poses.items()}
+        self._beliefs: dict[str, ObjectBelief] = dict(beliefs or {})
+
+    # -- lookups (unknown names list the known ones) ------------------------------------------
+    def object(self, name: str) -> ObjectSpec:
+        if name not in self.objects:
+            raise known("obj", name, self.objects)
+        return self.objects[name]
+
+    def station(self, name: str) -> Station:
+        if name not in self.stations:
+            raise known("station", name, self.stations)
+        return self.stations[name]
+
+    def pose(self, name: str) -> np.ndarray:
+        if name not in self.poses:
+            raise known("pose", name, self.poses)
+        return self.poses[name].copy()
+
+    def station_goal(self, station: str, obj: str) -> np.ndarray:
+        """T_base_obj (4, 4) of ``obj`` resting at ``station``."""
+        return self.station(station).T_base_station @ self.object(obj).T_support_obj
+
+    # -- beliefs -------------------------------------------------------------------------------
+    def belief(self, name: str) -> ObjectBelief | None:
+        self.object(name)
+        return self._beliefs.get(name)
+
+    @property
+    def held(self) -> str | None:
+        """The object the gripper holds, or None."""
+        return next((k for k, b in self._beliefs.items() if b.held), None)
+
+    def believe(self, name: str, T_base_obj, t_s: float, source: str, confidence: float = 1.0) -> ObjectBelief:
+        """The object is at ``T_base_obj`` (seen by ``source`` at ``t_s``, or placed there)."""
+        self.object(name)
+        b = ObjectBelief(check_rigid("T_base_obj", T_base_obj, atol=1e-5).copy(), float(t_s), source, float(confidence))
+        self._beliefs[name] = b
+        return b
+
+    def attach(self, name: str, T_tcp_obj, t_s: float) -> ObjectBelief:
+        """The gripper holds ``name`` at ``T_tcp_obj`` (4, 4)."""
+        self.object(name)
+        if self.held not in (None, name):
+            raise InputError(f"obj: the gripper already holds {self.held!r}; cannot attach {name!r}")
+        b = ObjectBelief(None, float(t_s), "gripper", 1.0, True, check_rigid("T_tcp_obj", T_tcp_obj, atol=1e-5).copy())
+        self._beliefs[name] = b
+        return b
+
+    # -- collision models ----------------------------------------------------------------------
+    def scene(self, exclude=()) -> Scene:
+        """Static scene + every believed, not held object (except ``exclude``) at its pose."""
+        ex = {exclude} if isinstance(exclude, str) else set(exclude)
+        obs = list(self.static_scene.obstacles)
+        for name, b in self._beliefs.items():
+            if name in ex or b.held or b.T_base_obj is None:
+                continue
+            o = self.objects[name]
+            T = b.T_base_obj @ o.T_obj_center
+            if o.shape == "box":
+                obs.append(Box(T, 0.5 * np.array(o.size), name))
+            else:
+                obs.append(Cylinder(T, o.size[0], 0.5 * o.size[1], name))  # T_obj_center: cylinder z = its axis
+        return Scene(tuple(obs), self.static_scene.name)
+
+    def planning_robot(self) -> RobotModel:
+        """The arm with the held object as capsules on the flange (for planning a transfer)."""
+        name = self.held
+        if name is None:
+            return self.robot
+        b = self._beliefs[name]
+        T_flange_obj = (self.robot.T_flange_tool if self.robot.T_flange_tool is not None else np.eye(4)) @ b.T_tcp_obj
+        caps = _object_capsules(self.objects[name], T_flange_obj, self.robot.dof + 1)
+        return dataclasses.replace(self.robot, capsules=tuple(self.robot.capsules) + caps)
+
+    def checker(self, exclude=(), margin_m: float = 0.0, with_held: bool = True) -> CollisionChecker:
+        """A collision checker of the current beliefs (held object attached when ``with_held``)."""
+        robot = self.planning_robot() if with_held else self.robot
+        return CollisionChecker(robot, self.scene(exclude), margin_m=margin_m)
+
+
+def _object_capsules(o: ObjectSpec, T_flange_obj: np.ndarray, frame: int, pad_m: float = 0.005) -> tuple[Capsule, ...]:
+    """Capsules covering the object's box (along its longest side, spread over the second)
+    or cylinder (its axis), expressed in the flange frame."""
+    T = T_flange_obj @ o.T_obj_center
+    if o.shape == "box":
+        half = 0.5 * np.array(o.size, float)
+        order = np.argsort(half)[::-1]  # longest, middle, shortest
+        r = half[order[2]] + pad_m
+        k = max(1, int(math.ceil(half[order[1]] / r)))
+        offs = np.linspace(-half[order[1]] + r, half[order[1]] - r, k) if k > 1 else np.zeros(1)
+        caps = []
+        L = max(half[order[0]] - r, 0.0)
+        for i, s in enumerate(offs):
+            a = np.zeros(3)
+            b = np.zeros(3)
+            a[order[0]], b[order[0]] = -L, L
+            a[order[1]] = b[order[1]] = s
+            pa, pb = T[:3, :3] @ a + T[:3, 3], T[:3, :3] @ b + T[:3, 3]
+            caps.append(Capsule(frame, tuple(pa), tuple(pb), float(r), f"held_{o.name}_{i}"))
+        return tuple(caps)
+    r, h = o.size
+    pa, pb = T[:3, :3] @ np.array([0, 0, -h / 2]) + T[:3, 3], T[:3, :3] @ np.array([0, 0, h / 2]) + T[:3, 3]
+    return (Capsule(frame, tuple(pa), tuple(pb), float(r + pad_m), f"held_{o.name}"),)
+
+
+def _support_z(o, T_world_obj: np.ndarray) -> float:
+    """Lowest world z of the object's geometry at T_world_obj."""
+    T = T_world_obj @ o.T_obj_center
+    if o.shape == "box":
+        h = 0.5 * np.array(o.size)
+        corners = np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return float(np.min(corners @ T[:3, :3].T[:, 2] + T[2, 3]))
+    r, hh = o.size[0], 0.5 * o.size[1]
+    a = T[:3, 2]
+    ends = [T[2, 3] + s * hh * a[2] for s in (-1, 1)]
+    return float(min(ends) - r * math.sqrt(max(0.0, 1.0 - a[2] ** 2)))
+
+
+def _grasp_from_above(o, T_world_obj: np.ndarray, stroke_m: float) -> GraspSpec | None:
+    """A top-edge grasp (the demo's): tool z down along −y_obj, fingers across the thickness,
+    ``depth`` below the top edge; only for an object standing with y_obj up and thinner than
+    the gripper's stroke."""
+    if float(T_world_obj[2, 1]) < math.cos(math.radians(30.0)):
+        return None
+    h = o.size[1]
+    thick = o.size[2] if o.shape == "box" else 2.0 * o.size[0]
+    if thick > stroke_m - 0.005:
+        return None
+    depth = min(0.04, h / 3.0)
+    T = lie.make_transform(lie.rot_x(math.pi / 2), np.array([0.0, h / 2 - depth, -thick / 2]))
+    return GraspSpec(T, np.array([0.0, 1.0, 0.0]), standoff_m=0.08 + depth, width_open_m=stroke_m, width_closed_m=thick)
+
+
+def world_from_scenario(scenario, robot: RobotModel, view_standoff_m: float = 0.15) -> WorldModel:
+    """The world model of a :class:`labarm.scenario.Scenario`: the static scene (pedestal,
+    bench, obstacles, floor), every object with its perception spec (textured → planar),
+    grasp spec (standing objects thinner than the stroke: from above onto the top edge) and
+    resting pose, the stations and named poses (``home`` = the robot's home posture), and
+    beliefs at the scenario's poses (source "scenario", confidence 0: a layout, not a sighting)."""
+    T_base_world = lie.inverse(np.asarray(scenario.T_world_base, float))
+    static = scene_from_scenario(scenario, include_objects=False)
+    stroke = float(robot.tool_stroke_m or 0.0)
+    objects, beliefs = {}, {}
+    for o in scenario.objects:
+        T_wo = o.pose.matrix
+        c = T_wo @ o.T_obj_center
+        S0 = lie.make_transform(None, np.array([c[0, 3], c[1, 3], _support_z(o, T_wo)]))
+        perception = PlanarPerception(o.texture.image(), tuple(o.face_size)) if o.texture is not None else None
+        view = lie.make_transform(lie.rot_x(math.pi), np.array([0.0, 0.0, view_standoff_m])) if perception is not None else None
+        objects[o.name] = ObjectSpec(o.name, o.kind or o.shape, o.shape, tuple(o.size), o.T_obj_center, lie.inverse(S0) @ T_wo, view, perception,
+                                     _grasp_from_above(o, T_wo, stroke) if o.dynamic else None, o.dynamic)
+        beliefs[o.name] = ObjectBelief(T_base_world @ T_wo, 0.0, "scenario", 0.0)
+    stations = {s.name: Station(s.name, T_base_world @ s.pose.matrix, s.size, s.clearance_m) for s in getattr(scenario, "stations", ())}
+    home = np.array(scenario.robot.home_q, float) if len(scenario.robot.home_q) else robot.q_mid.copy()
+    poses = {"home": home}
+    poses.update({p.name: np.array(p.q, float) for p in getattr(scenario, "poses", ())})
+    return WorldModel(robot, static, objects, stations, poses, beliefs)
