@@ -359,3 +359,49 @@ def test_servo_brake_from_full_motion_reaches_rest_within_the_jerk_limit(iiwa_ha
     assert np.all(np.abs(j[1:]) <= model.qddd_max * (1 + 1e-6))
     assert np.abs(v[-50:]).max() == 0.0  # at rest in finite time (not asymptotically)
     assert np.abs(j[1:]).max() > 0.5 * model.qddd_max.min()  # it did use the jerk it has
+
+
+def test_reach_limit_is_an_elbow_band_of_the_srs_arm(iiwa_hand_e):
+    # the shoulder → wrist distance of the iiwa depends on the elbow alone: at the band's
+    # edges it is exactly fraction·reach whatever the other joints do, inside it is more
+    from labarm.control import ReachLimit
+
+    model = iiwa_hand_e
+    rl = ReachLimit.from_robot(model, 0.95)
+    i, phi, w = rl.elbow
+    assert i == 3 and abs(phi) < 1e-9
+    # law of cosines with the datasheet's 420 mm (shoulder → elbow) and 400 mm (elbow → wrist)
+    assert w == pytest.approx(math.acos(((0.95 * 0.82) ** 2 - 0.42 ** 2 - 0.40 ** 2) / (2 * 0.42 * 0.40)), abs=1e-9)
+    rng = np.random.default_rng(3)
+    for x, expect in ((-w, 0.95), (w, 0.95), (0.5 * w, None), (1.5 * w, None)):
+        q = model.clip(rng.uniform(-2.0, 2.0, 7))
+        q[3] = phi + x
+        F = model.link_frames(q)
+        r = np.linalg.norm(F[6, :3, 3] - F[2, :3, 3]) / rl.reach_m  # joint 6 origin − joint 2 origin
+        if expect is not None:
+            assert r == pytest.approx(expect, abs=1e-12)
+        else:
+            assert (r > 0.95) == (abs(x) < w)
+
+
+def test_servo_brakes_the_elbow_before_the_reach_boundary(iiwa_hand_e):
+    # a target far beyond reach along the arm: the elbow stretches, stops at the band's edge
+    # (jerk-limited, from full speed) and never enters it; without the band it would overshoot
+    model = iiwa_hand_e
+    q0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
+    T_goal = model.fk(q0)
+    T_goal[:3, 3] += 0.8 * (T_goal[:3, 3] - np.array([0.0, 0.0, 0.36])) / np.linalg.norm(T_goal[:3, 3] - np.array([0.0, 0.0, 0.36]))
+    servo = PBVSServo(model, np.eye(4), ServoConfig())
+    i, phi, w = servo.reach.elbow
+    q, qs = q0.copy(), [q0.copy()]
+    servo.reset(q_rest=q0)
+    for _ in range(400):
+        stp = servo.step(q, T_goal, np.zeros(6), 0.01)
+        q = stp.q_next
+        qs.append(q)
+    qs = np.array(qs)
+    assert np.all(np.abs(qs[:, i] - phi) >= w - 1e-3)  # never inside the band (1 mrad)
+    assert abs(abs(qs[-1, i] - phi) - w) < 0.02  # it did go to the boundary
+    assert np.abs(np.diff(qs[-50:], axis=0)).max() / 0.01 < 0.05  # and rests there
+    v, a, j = _fd(qs, 0.01)
+    assert np.all(np.abs(j[1:]) <= model.qddd_max * (1 + 1e-6))

@@ -126,12 +126,21 @@ class ReachLimit:
     r_max of the shoulder point p_s (fixed in the base frame: it lies on joint 1's axis).
 
     Attributes: shoulder_m (3,), wrist_offset_m d_w, reach_m r_max (shoulder → wrist, arm
-    straight), fraction (of r_max allowed)."""
+    straight), fraction (of r_max allowed).
+
+    When joints 1–3 turn about axes through the shoulder point and joints 5–7 about axes
+    through the wrist centre (S-R-S), the shoulder → wrist distance is a function of the
+    elbow angle alone, |r|²(θ) = C + 2R·cos(θ − φ) (law of cosines about the elbow axis), so
+    the reach boundary is a band of the elbow joint around its straight angle φ:
+    ``elbow`` = (joint index, φ, half-width) of the band |θ − φ| < w where |r| > fraction·r_max
+    (None for other arms). The servo brakes the elbow before the band like before a joint
+    limit, so the arm arrives at the boundary at rest instead of overshooting it."""
 
     shoulder_m: np.ndarray
     wrist_offset_m: float
     reach_m: float
     fraction: float = 0.97
+    elbow: tuple[int, float, float] | None = None
 
     @classmethod
     def from_robot(cls, robot: RobotModel, fraction: float = 0.97) -> "ReachLimit | None":
@@ -155,7 +164,7 @@ class ReachLimit:
         if np.linalg.norm(d - d_w * z) > 1e-6 or d_w <= 0:
             return None
         reach = float(np.linalg.norm(P[3] - P[1]) + np.linalg.norm(P[5] - P[3]))
-        return cls(P[1].copy(), d_w, reach, fraction)
+        return cls(P[1].copy(), d_w, reach, fraction, _elbow_band(robot, P[1], P[5], fraction * reach))
 
     def clamp(self, T_base_tcp) -> tuple[np.ndarray, bool]:
         """(T (4, 4), clamped): the pose translated (orientation kept) so its wrist centre is
@@ -169,6 +178,37 @@ class ReachLimit:
             return T, False
         T[:3, 3] += r * (lim / nr - 1.0)
         return T, True
+
+
+def _elbow_band(robot: RobotModel, p_shoulder, p_wrist, r_lim: float, tol: float = 1e-6) -> tuple[int, float, float] | None:
+    """(3, φ, w): the band |θ₄ − φ| < w of joint 4 (index 3) in which the shoulder → wrist
+    distance exceeds ``r_lim``, for an arm whose joints 1–3 turn about the shoulder point and
+    5–7 about the wrist centre (home geometry); None for any other arm or when no such band
+    exists. Rotating b = p_w − p_e about the elbow axis w by θ:
+    |r|² = |a|² + |b|² − 2 a·(b∥ + cos θ b⊥ + sin θ w × b⊥), a = p_s − p_e."""
+    if robot.dof != 7:
+        return None
+    S = robot.screw_axes
+    def through(i, p):  # joint i's axis passes through point p (space frame, home)
+        w, v = S[i, 3:], S[i, :3]
+        return np.linalg.norm(np.cross(w, v) - p + np.dot(p, w) * w - np.dot(np.cross(w, v), w) * w) < tol if np.linalg.norm(w) > 0.5 else False
+    if not (all(through(i, p_shoulder) for i in (0, 1, 2)) and all(through(i, p_wrist) for i in (4, 5, 6))):
+        return None
+    w = S[3, 3:] / np.linalg.norm(S[3, 3:])
+    p_e = robot.M_joints[3, :3, 3]
+    a = np.asarray(p_shoulder, float) - p_e
+    b = np.asarray(p_wrist, float) - p_e
+    b_par = np.dot(b, w) * w
+    b_perp = b - b_par
+    C = float(a @ a + b @ b - 2.0 * a @ b_par)
+    al, be = float(a @ b_perp), float(a @ np.cross(w, b_perp))
+    R = math.hypot(al, be)
+    if R < tol:
+        return None
+    c = (r_lim * r_lim - C) / (2.0 * R)  # |r|² = C + 2R cos(θ − φ) > r_lim² ⇔ cos(θ − φ) > c
+    if not -1.0 < c < 1.0:
+        return None
+    return 3, math.atan2(-be, -al), math.acos(c)
 
 
 def point_twist(twist_obj, p_obj, p_point) -> np.ndarray:
@@ -363,7 +403,9 @@ class PBVSServo:
         # acceleration's wind-down included), then the jerk-limited step itself
         d_up = r.q_upper - c.joint_margin_rad - q - np.abs(self.qd_prev) * dt_s - np.maximum(self.qdd_prev, 0.0) ** 3 / (6.0 * jmax * jmax)
         d_lo = q - (r.q_lower + c.joint_margin_rad) - np.abs(self.qd_prev) * dt_s - np.maximum(-self.qdd_prev, 0.0) ** 3 / (6.0 * jmax * jmax)
-        qd = np.clip(qd, -stop_speed(d_lo, amax, jmax), stop_speed(d_up, amax, jmax))
+        v_lo, v_up = stop_speed(d_lo, amax, jmax), stop_speed(d_up, amax, jmax)
+        self._brake_before_reach(q, dt_s, amax, jmax, v_lo, v_up)
+        qd = np.clip(qd, -v_lo, v_up)
         qd, qdd = jerk_limited_velocity(qd, self.qd_prev, self.qdd_prev, dt_s, vmax, amax, jmax)
         q_next = np.clip(q + qd * dt_s, r.q_lower, r.q_upper)  # the hard limits: never reached in practice
         qd = (q_next - q) / dt_s
@@ -371,6 +413,28 @@ class PBVSServo:
         self.qd_prev = qd
         self.twist_prev = twist
         return ServoStep(qd=qd, q_next=q_next, twist=twist, error=e)
+
+    def _brake_before_reach(self, q, dt_s: float, amax, jmax, v_lo, v_up) -> None:
+        """The reach boundary as a position limit of the elbow (:class:`ReachLimit`
+        ``elbow``): cap its speed toward the band |θ − φ| < w so that a jerk-limited stop
+        (one period of travel and the acceleration's wind-down included) ends before the
+        band; inside the band it may only leave. Updates ``v_lo``/``v_up`` (n,) in place."""
+        band = None if self.reach is None else self.reach.elbow
+        if band is None:
+            return
+        i, phi, w = band
+        x = math.remainder(float(q[i]) - phi, 2.0 * math.pi)
+        v, a = float(self.qd_prev[i]), float(self.qdd_prev[i])
+        if x <= -w:  # below the band: it is an upper limit
+            d = -w - x - abs(v) * dt_s - max(a, 0.0) ** 3 / (6.0 * jmax[i] ** 2)
+            v_up[i] = min(v_up[i], float(stop_speed(d, amax[i], jmax[i])))
+        elif x >= w:  # above the band: a lower limit
+            d = x - w - abs(v) * dt_s - max(-a, 0.0) ** 3 / (6.0 * jmax[i] ** 2)
+            v_lo[i] = min(v_lo[i], float(stop_speed(d, amax[i], jmax[i])))
+        elif x < 0.0:
+            v_up[i] = 0.0
+        else:
+            v_lo[i] = 0.0
 
     def step(self, q, T_base_obj, twist_obj, dt_s: float, weight: float = 1.0) -> ServoStep:
         """One PBVS cycle at joint set-point ``q`` (n,).
