@@ -252,27 +252,31 @@ def _support_z(o, T_world_obj: np.ndarray) -> float:
     return float(min(ends) - r * math.sqrt(max(0.0, 1.0 - a[2] ** 2)))
 
 
-def _grasp_from_above(o, T_world_obj: np.ndarray, stroke_m: float) -> GraspSpec | None:
+def _grasp_from_above(o, T_world_obj: np.ndarray, stroke_m: float, depth_m: float) -> GraspSpec | None:
     """A top-edge grasp (the demo's): tool z down along −y_obj, fingers across the thickness,
-    ``depth`` below the top edge; only for an object standing with y_obj up and thinner than
-    the gripper's stroke."""
+    the TCP ``depth_m`` below the top edge; only for an object standing with y_obj up and
+    thinner than the gripper's stroke."""
     if float(T_world_obj[2, 1]) < math.cos(math.radians(30.0)):
         return None
     h = o.size[1]
     thick = o.size[2] if o.shape == "box" else 2.0 * o.size[0]
     if thick > stroke_m - 0.005:
         return None
-    depth = min(0.04, h / 3.0)
+    depth = min(depth_m, h / 3.0)
     T = lie.make_transform(lie.rot_x(math.pi / 2), np.array([0.0, h / 2 - depth, -thick / 2]))
     return GraspSpec(T, np.array([0.0, 1.0, 0.0]), standoff_m=0.08 + depth, width_open_m=stroke_m, width_closed_m=thick)
 
 
-def world_from_scenario(scenario, robot: RobotModel, view_standoff_m: float = 0.15) -> WorldModel:
+def world_from_scenario(scenario, robot: RobotModel, view_standoff_m: float = 0.15, grasp_depth_m: float = 0.02) -> WorldModel:
     """The world model of a :class:`labarm.scenario.Scenario`: the static scene (pedestal,
     bench, obstacles, floor), every object with its perception spec (textured → planar),
     grasp spec (standing objects thinner than the stroke: from above onto the top edge) and
     resting pose, the stations and named poses (``home`` = the robot's home posture), and
-    beliefs at the scenario's poses (source "scenario", confidence 0: a layout, not a sighting)."""
+    beliefs at the scenario's poses (source "scenario", confidence 0: a layout, not a sighting).
+
+    ``grasp_depth_m``: TCP below the top edge. The Hand-E's body (its collision capsule ends
+    25 mm above the TCP) must stay clear of the edge; 20 mm leaves 30 mm of finger pad on the
+    object (the pads reach 10 mm below the TCP)."""
     T_base_world = lie.inverse(np.asarray(scenario.T_world_base, float))
     static = scene_from_scenario(scenario, include_objects=False)
     stroke = float(robot.tool_stroke_m or 0.0)
@@ -284,7 +288,7 @@ def world_from_scenario(scenario, robot: RobotModel, view_standoff_m: float = 0.
         perception = PlanarPerception(o.texture.image(), tuple(o.face_size)) if o.texture is not None else None
         view = lie.make_transform(lie.rot_x(math.pi), np.array([0.0, 0.0, view_standoff_m])) if perception is not None else None
         objects[o.name] = ObjectSpec(o.name, o.kind or o.shape, o.shape, tuple(o.size), o.T_obj_center, lie.inverse(S0) @ T_wo, view, perception,
-                                     _grasp_from_above(o, T_wo, stroke) if o.dynamic else None, o.dynamic)
+                                     _grasp_from_above(o, T_wo, stroke, grasp_depth_m) if o.dynamic else None, o.dynamic)
         beliefs[o.name] = ObjectBelief(T_base_world @ T_wo, 0.0, "scenario", 0.0)
     stations = {s.name: Station(s.name, T_base_world @ s.pose.matrix, s.size, s.clearance_m) for s in getattr(scenario, "stations", ())}
     home = np.array(scenario.robot.home_q, float) if len(scenario.robot.home_q) else robot.q_mid.copy()

@@ -1,0 +1,128 @@
+"""``move_to``, ``approach``, ``home``: RRT* in the world model + jerk-limited timing, played
+from the cell's command state (brought to rest first)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from labarm import metrics
+from labarm.control import follow_trajectory
+from labarm.errors import InputError
+from labarm.outcome import Status
+from labarm.planning import plan_rrt_star, resolve_goals
+from labarm.skills._common import check_pose, positive, run_skill
+from labarm.skills.results import MoveResult
+from labarm.trajectory import rest_to_rest
+
+__all__ = ["move_to", "approach", "home", "best_goal"]
+
+# the paper's joint jerk and snap (max sample differences) with a margin, as the demo's approach
+_PAPER = metrics.PAPER_VALUES["joint_motion"]
+_J_PAPER, _S_PAPER = np.radians(_PAPER["jerk"]) * 0.7, np.radians(_PAPER["snap"]) * 0.7
+
+
+def best_goal(model, goals: np.ndarray, q_start) -> np.ndarray:
+    """Among goal configurations (K, n), the one farthest from the joint limits (normalised),
+    ties broken by closeness to ``q_start`` (tracking and grasping need room to move)."""
+    span = model.q_upper - model.q_lower
+    margin = np.min(np.minimum(goals - model.q_lower, model.q_upper - goals) / span, axis=1)
+    score = margin - 0.02 * np.linalg.norm(goals - q_start, axis=1)
+    return goals[int(np.argmax(score))].copy()
+
+
+def _target(cell, target):
+    """(goal for the planner, q_goal or None, T_base_tcp_goal or None) from a pose name, an
+    (n,) configuration or a (4, 4) tool pose."""
+    if isinstance(target, str):
+        q = cell.world.pose(target)
+        return q, q, None
+    a = np.asarray(target, float) if not isinstance(target, str) else None
+    if a is not None and a.shape == (4, 4):
+        T = check_pose("target", a)
+        return T, None, T
+    if a is not None and a.shape == (cell.model.dof,):
+        q = cell.check_q("target", a)
+        return q, q, None
+    raise InputError(f"target: expected a pose name (one of {sorted(cell.world.poses)}), a ({cell.model.dof},) joint configuration or a (4, 4) tool pose T_base_tcp; got {type(target).__name__} {getattr(a, 'shape', '')}")
+
+
+def move_to(cell, target, *, plan_budget_s: float = 2.0, speed_scale: float = 1.0, exclude=(), rng: np.random.Generator | None = None, settle_s: float = 0.5,
+            n_ik: int = 24) -> MoveResult:
+    """Move to ``target``: a named pose, a joint configuration (n,) [rad] or a tool pose
+    T_base_tcp (4, 4).
+
+    Goal configurations by :func:`labarm.planning.resolve_goals` (pose: ``n_ik`` DLS IK seeds
+    from the current set-point and random ones; the collision-free one farthest from the joint
+    limits is taken), a path by RRT* in the world model's collision scene (the held object
+    attached, ``exclude`` objects left out) within ``plan_budget_s``, timed rest to rest
+    (9th order) within ``speed_scale`` × the velocity, acceleration and jerk limits and the
+    paper's jerk/snap, played, then held ``settle_s``.
+
+    FAILED when no goal configuration exists or the planner does not reach it; ERROR /
+    INTERRUPTED from the robot."""
+    goal, q_goal, T_goal = _target(cell, target)
+    positive("plan_budget_s", plan_budget_s)
+    positive("speed_scale", speed_scale, hi=1.0)
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    args = dict(target=target if isinstance(target, str) else np.asarray(target, float), plan_budget_s=plan_budget_s, speed_scale=speed_scale, exclude=list(exclude))
+    return run_skill(cell, "move_to", args, MoveResult, lambda: _move(cell, goal, T_goal, plan_budget_s, speed_scale, exclude, rng, settle_s, n_ik))
+
+
+def _move(cell, goal, T_goal, budget_s, speed_scale, exclude, rng, settle_s, n_ik) -> MoveResult:
+    q0 = cell.brake_to_rest()
+    checker = cell.world.checker(exclude)
+    model = checker.robot  # with the held object's capsules
+    w0 = time.perf_counter()
+    goals = resolve_goals(model, checker, goal, rng, n_ik=n_ik, q_seed=q0)
+    if len(goals.q) == 0:
+        return MoveResult(Status.FAILED, f"no goal configuration: {goals.reason}", T_base_tcp_goal=T_goal)
+    q_goal = best_goal(cell.model, goals.q, q0)
+    if not checker.is_valid(q0):
+        return MoveResult(Status.FAILED, "the start configuration is in collision in the world model (pass exclude= for the object being handled)", q_goal=q_goal, T_base_tcp_goal=T_goal)
+    plan = plan_rrt_star(model, checker, q0, q_goal, time_budget_s=budget_s, rng=rng)
+    wall = time.perf_counter() - w0
+    figures = dict(q_goal=q_goal, T_base_tcp_goal=T_goal, plan_status=plan.status.value, waypoints=int(len(plan.path)), path_length_rad=float(plan.length_rad), plan_wall_s=wall)
+    if not plan.status.solved:
+        return MoveResult(Status.FAILED, f"RRT* did not reach the goal: {plan.status.value} ({plan.reason})", **figures)
+    traj = rest_to_rest(cell.model, plan.path, cell.control_dt_s, scale=speed_scale, sample_jerk_max=_J_PAPER, sample_snap_max=_S_PAPER)
+    cell.say(f"RRT*: {len(plan.path)} waypoints, {plan.length_rad:.2f} rad; {traj.duration_s:.1f} s")
+    tr = follow_trajectory(cell.robot, traj, cell.control_dt_s, recorder=cell.record, phase=cell.skill)
+    if tr.status != "completed":
+        return MoveResult(Status.from_loop(tr.status), f"trajectory: {tr.reason}", duration_s=traj.duration_s, **figures)
+    cell.hold(settle_s)
+    err = float(np.max(np.abs(cell.robot.read().q - q_goal)))
+    return MoveResult(Status.SUCCEEDED, f"at the goal ({plan.status.value} path, {traj.duration_s:.1f} s)", duration_s=float(traj.duration_s), final_error_rad=err, **figures)
+
+
+def approach(cell, obj: str, pose=None, *, standoff_m: float | None = None, plan_budget_s: float = 3.0, rng: np.random.Generator | None = None) -> MoveResult:
+    """Move to the object's viewing pose — the wrist camera face to face with it at the
+    stand-off (the demo's 15 cm; ``standoff_m`` overrides) — from ``pose`` (a
+    :class:`~labarm.skills.LocateResult` / T_base_obj (4, 4)) or the world model's belief."""
+    spec = cell.world.object(obj)
+    if spec.T_obj_view is None:
+        raise InputError(f"obj: {obj!r} has no viewing pose (no perception spec); objects with one: {sorted(k for k, o in cell.world.objects.items() if o.T_obj_view is not None)}")
+    T_base_obj = _pose_of(cell, obj, pose)
+    if T_base_obj is None:
+        return MoveResult(Status.FAILED, f"no belief where {obj!r} is: locate it first")
+    T_view = np.array(spec.T_obj_view, float)
+    if standoff_m is not None:
+        T_view[:3, 3] = T_view[:3, :3] @ np.array([0.0, 0.0, -positive("standoff_m", standoff_m)])
+    return move_to(cell, T_base_obj @ T_view, plan_budget_s=plan_budget_s, rng=rng)
+
+
+def _pose_of(cell, obj: str, pose) -> np.ndarray | None:
+    if pose is None:
+        b = cell.world.belief(obj)
+        return None if b is None or b.T_base_obj is None else b.T_base_obj
+    if hasattr(pose, "T_base_obj"):
+        return None if pose.T_base_obj is None else np.asarray(pose.T_base_obj, float)
+    return check_pose("pose", pose)
+
+
+def home(cell, *, plan_budget_s: float = 2.0, rng: np.random.Generator | None = None) -> MoveResult:
+    """``move_to(cell, "home")``."""
+    return move_to(cell, "home", plan_budget_s=plan_budget_s, rng=rng)
