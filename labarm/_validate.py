@@ -20,7 +20,7 @@ def as_float_array(name: str, x) -> np.ndarray:
     """``x`` as a float64 array, or an `InputError` naming ``name``."""
     try:
         a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: an int beyond float range
         raise InputError(f"{name}: expected a numeric array, got {type(x).__name__} ({exc})") from None
     return a
 
