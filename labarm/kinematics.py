@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from labarm._validate import check_q
+from labarm._validate import as_float_array, check_finite, check_q
 from labarm.errors import InputError
 from labarm.robot import RobotModel
 
@@ -184,6 +184,8 @@ def _links_home(model: RobotModel) -> np.ndarray:
 
 
 def _ee_home(model: RobotModel, frame: str) -> np.ndarray:
+    if not isinstance(frame, str):
+        raise InputError(f"frame: expected one of {_FRAMES}, got {type(frame).__name__} {frame!r}")
     if frame == "ee":
         return model.M
     if frame == "flange":
@@ -218,7 +220,7 @@ def fk_jacobian(model: RobotModel, q, kind: str = "space", frame: str = "ee"):
 
     ``kind``: "space" (eq. 17–19), "body" (end-effector frame) or "point" (end-effector
     origin, base-aligned axes: ṗ = J_v q̇, ω = J_ω q̇)."""
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         raise InputError(f"kind: expected one of {tuple(_KINDS)}, got {kind!r}")
     batch, T, J, _ = _run(model, q, _ee_home(model, frame), _KINDS[kind], False)
     return T.reshape(batch + (4, 4)), J.reshape(batch + (6, model.dof))
@@ -239,20 +241,26 @@ def jacobian_point(model: RobotModel, q, frame: str = "ee") -> np.ndarray:
     return fk_jacobian(model, q, kind="point", frame=frame)[1]
 
 
+def _singular_values(J) -> np.ndarray:
+    """Singular values (..., min(m, n)) of finite Jacobians (..., m, n) with m, n ≥ 1."""
+    J = check_finite("J", as_float_array("J", J))
+    if J.ndim < 2 or 0 in J.shape[-2:]:
+        raise InputError(f"J: expected shape (..., m, n) with m, n ≥ 1, got {J.shape}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        try:
+            return np.linalg.svd(J, compute_uv=False)
+        except np.linalg.LinAlgError:  # entries near the float range overflow inside LAPACK
+            raise InputError(f"J: the SVD did not converge (entries up to {np.abs(J).max():.3g}); expected a Jacobian of moderate size") from None
+
+
 def manipulability(J) -> np.ndarray:
     """Yoshikawa's measure √det(J Jᵀ) (...,), from singular values for stability."""
-    J = np.asarray(J, dtype=float)
-    if J.ndim < 2:
-        raise InputError(f"J: expected shape (..., m, n), got {J.shape}")
-    s = np.linalg.svd(J, compute_uv=False)
+    s = _singular_values(J)
     return np.prod(s, axis=-1)
 
 
 def condition_number(J) -> np.ndarray:
     """σ_max / σ_min of J (...,); inf at a singularity."""
-    J = np.asarray(J, dtype=float)
-    if J.ndim < 2:
-        raise InputError(f"J: expected shape (..., m, n), got {J.shape}")
-    s = np.linalg.svd(J, compute_uv=False)
+    s = _singular_values(J)
     with np.errstate(divide="ignore"):
         return np.where(s[..., -1] > 0, s[..., 0] / np.where(s[..., -1] > 0, s[..., -1], 1.0), np.inf)

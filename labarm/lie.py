@@ -310,7 +310,7 @@ def transform_points(T_a_b, p_b) -> np.ndarray:
 def interpolate(T_a, T_b, s) -> np.ndarray:
     """Geodesic interpolation on SE(3) (rotation slerp, linear translation); s ∈ [0, 1]."""
     T_a, T_b = _mat("T_a", T_a, 4), _mat("T_b", T_b, 4)
-    s = np.asarray(s, dtype=float)
+    s = check_finite("s", as_float_array("s", s))
     R_a = T_a[..., :3, :3]
     dw = so3_log(np.swapaxes(R_a, -1, -2) @ T_b[..., :3, :3])
     R = R_a @ so3_exp(s[..., None] * dw)
