@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from labarm import lie
-from labarm._validate import check_q, check_rigid, read_text
+from labarm._validate import check_int, check_number, check_q, check_rigid, read_text
 from labarm.errors import InputError, ModelError
 
 __all__ = ["JointSpec", "Capsule", "RobotModel", "chain_model", "load_urdf"]
@@ -196,6 +196,7 @@ class RobotModel:
     def within_limits(self, q, tol: float = 0.0) -> np.ndarray:
         """Boolean (...,): every joint inside [q_lower − tol, q_upper + tol]."""
         q = check_q("q", q, self.dof)
+        tol = check_number("tol", tol)
         return np.all((q >= self.q_lower - tol) & (q <= self.q_upper + tol), axis=-1)
 
     def clip(self, q) -> np.ndarray:
@@ -208,7 +209,11 @@ class RobotModel:
             raise InputError(f"rng: expected numpy.random.Generator, got {type(rng).__name__}")
         lo = np.where(np.isfinite(self.q_lower), self.q_lower, -math.pi)
         hi = np.where(np.isfinite(self.q_upper), self.q_upper, math.pi)
-        shape = (self.dof,) if size is None else (tuple(np.atleast_1d(size)) + (self.dof,))
+        if size is None:
+            shape = (self.dof,)
+        else:
+            dims = size if isinstance(size, (tuple, list)) else (size,)
+            shape = tuple(check_int("size", s, 0) for s in dims) + (self.dof,)
         return rng.uniform(lo, hi, size=shape)
 
     # -- kinematics conveniences (implemented in labarm.kinematics) -----------------------
@@ -457,11 +462,22 @@ def load_urdf(
             non-finite number attribute, unsupported joint types on the chain, a branching
             tree without ``tip_link``, or a chain without a moving joint.
     """
+    if not isinstance(source, (str, Path)):
+        raise ModelError(f"URDF: expected XML text or a path (str or Path), got {type(source).__name__}")
+    for arg, v in (("base_link", base_link), ("tip_link", tip_link)):
+        if v is not None and not isinstance(v, str):
+            raise ModelError(f"URDF: {arg} must be a link name (str) or None, got {type(v).__name__} {v!r}")
+    default_acceleration = check_number("default_acceleration", default_acceleration, 0.0, lo_open=True)
+    default_jerk = check_number("default_jerk", default_jerk, 0.0, lo_open=True)
     text = str(source)
     name_hint = "urdf"
     if not text.lstrip().startswith("<"):
         path = Path(source)
-        if not path.exists():
+        try:
+            exists = path.exists()
+        except (OSError, ValueError) as exc:  # a name too long, a NUL byte
+            raise ModelError(f"URDF: neither XML text (it does not start with '<') nor a usable path ({exc})") from None
+        if not exists:
             raise ModelError(f"URDF: no such file {str(path)!r}")
         text = read_text(path, "URDF", ModelError)
         name_hint = path.stem
