@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from labarm._validate import as_float_array, check_finite, check_trailing_shape
+from labarm._validate import as_float_array, check_finite, check_number, check_trailing_shape
 from labarm.errors import InputError, ModelError
 from labarm.kinematics import fk_jacobian
 from labarm.robot import RobotModel
@@ -96,6 +96,7 @@ def wrist_centre_in_flange(model: RobotModel, tol_m: float = 1e-6) -> np.ndarray
         ModelError: fewer than three revolute joints at the end of the chain, or axes that do
             not meet within ``tol_m`` (no spherical wrist).
     """
+    tol_m = check_number("tol_m", tol_m, 0.0, unit="m")
     n = model.dof
     if n < 3 or any(t != "revolute" for t in model.joint_types[-3:]):
         raise ModelError(f"{model.name}: the wrist point needs three revolute joints at the end of the chain")
@@ -176,9 +177,9 @@ def jacobian_measures(J) -> tuple[np.ndarray, np.ndarray]:
     Manipulability √det(J Jᵀ) = ∏σ_i (Yoshikawa); condition number σ_max/σ_min (inf when
     σ_min = 0). Computed from the eigenvalues of J Jᵀ (σ_i²), which is ~3× faster than an
     SVD of the batch and exact enough for condition numbers up to ~10⁷."""
-    J = as_float_array("J", J)
-    if J.ndim < 2 or J.shape[-2] > J.shape[-1]:
-        raise InputError(f"J: expected shape (..., m, n) with m ≤ n, got {J.shape}")
+    J = check_finite("J", as_float_array("J", J))
+    if J.ndim < 2 or J.shape[-2] > J.shape[-1] or J.shape[-2] == 0:
+        raise InputError(f"J: expected shape (..., m, n) with 1 ≤ m ≤ n, got {J.shape}")
     A = J @ np.swapaxes(J, -1, -2)
     lam = np.clip(_sym3_eigvals(A) if A.shape[-1] == 3 else np.linalg.eigvalsh(A), 0.0, None)
     manip = np.sqrt(np.prod(lam, axis=-1))
@@ -311,7 +312,7 @@ def _check_points(points) -> np.ndarray:
 def _check_positive(name: str, value) -> float:
     try:
         v = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name}: expected a positive number, got {value!r}") from None
     if not math.isfinite(v) or v <= 0:
         raise InputError(f"{name}: expected a positive finite number, got {value!r}")
@@ -541,6 +542,8 @@ def section_grid(
 def radial_profile(samples: WorkspaceSamples, bin_m: float = 0.05, singular_condition: float = DEFAULT_SINGULAR_CONDITION) -> list[dict]:
     """Per shell of distance from the shoulder: sample count, median position and 6-D
     manipulability, and the fraction near a singularity (condition_6d ≥ singular_condition)."""
+    if not isinstance(samples, WorkspaceSamples):
+        raise InputError(f"samples: expected WorkspaceSamples (from sample_workspace), got {type(samples).__name__}")
     h = _check_positive("bin_m", bin_m)
     kth = _check_positive("singular_condition", singular_condition)
     r = np.linalg.norm(samples.positions - samples.shoulder_m, axis=1)

@@ -53,6 +53,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0 (numpy seeds are non-negative), got {v}")
+    return v
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -74,7 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="condition number at or above which a sample counts as near a singularity (default: 100)")
     parser.add_argument("--tool", choices=("hand_e", "none"), default="hand_e",
                         help="tool at the flange (default: hand_e; needed for --point tcp)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    parser.add_argument("--seed", type=_seed, default=0, help="random seed ≥ 0 (default: 0)")
     parser.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"folder for the plots and summary.json (default: {DEFAULT_OUT})")
     parser.add_argument("--no-plots", action="store_true", help="skip the plots")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
