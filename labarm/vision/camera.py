@@ -38,7 +38,7 @@ MAX_PIXEL_ASPECT = 4.0  # fy / fx (or fx / fy) beyond this is a mistyped calibra
 def _positive(name: str, x) -> float:
     try:
         v = float(x)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name}: expected a positive number, got {x!r}") from None
     if not math.isfinite(v) or v <= 0:
         raise InputError(f"{name}: expected a positive finite number, got {x!r}")
@@ -69,7 +69,7 @@ class Intrinsics:
             v = getattr(self, name)
             try:
                 v = float(v)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise InputError(f"{name}: expected a finite number of pixels, got {v!r}") from None
             if not math.isfinite(v):
                 raise InputError(f"{name}: expected a finite number of pixels, got {v!r}")
@@ -313,7 +313,10 @@ def back_project(K, uv, depth_m, dist=None) -> np.ndarray:
     else:
         x = (uv[..., 0] - Km[0, 2]) / Km[0, 0]
         y = (uv[..., 1] - Km[1, 2]) / Km[1, 1]
-    z = np.broadcast_to(z, x.shape)
+    try:
+        z = np.broadcast_to(z, x.shape)
+    except ValueError:
+        raise InputError(f"depth_m: shape {z.shape} does not match the {x.shape} pixels of uv (expected uv (..., 2), depth (...))") from None
     return np.stack([x * z, y * z, z], -1)
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from labarm._validate import as_float_array
+from labarm._validate import as_float_array, check_int, check_number, check_trailing_shape
 from labarm.errors import InputError
 
 __all__ = ["HOMOGRAPHY_METHODS", "find_homography", "apply_homography", "quad_reason", "corner_error_px",
@@ -31,11 +31,14 @@ def template_corners_px(width_px: int, height_px: int) -> np.ndarray:
     """The template image's outer corners (4, 2) in pixel coordinates, in the order
     top-left, top-right, bottom-right, bottom-left (pixel centres are integers, so the image
     border lies at −0.5 and W − 0.5)."""
-    w, h = float(width_px), float(height_px)
+    w = check_number("width_px", width_px, 0.0, lo_open=True, unit="px")
+    h = check_number("height_px", height_px, 0.0, lo_open=True, unit="px")
     return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
 
 
 def method_flag(method: str) -> int:
+    if not isinstance(method, str):
+        raise InputError(f"homography method: expected one of {sorted(HOMOGRAPHY_METHODS)}, got {type(method).__name__} {method!r}")
     try:
         return HOMOGRAPHY_METHODS[method]
     except KeyError:
@@ -49,13 +52,15 @@ def find_homography(src_px, dst_px, method: str = "usac_magsac", thresh_px: floa
     Returns ``(H, inlier_mask)``; ``H`` is None when the estimator finds no model. PROSAC
     assumes the correspondences are sorted best first.
     """
-    src = np.asarray(src_px, np.float64).reshape(-1, 2)
-    dst = np.asarray(dst_px, np.float64).reshape(-1, 2)
+    src, dst = (_points(name, x) for name, x in (("src_px", src_px), ("dst_px", dst_px)))
     if src.shape != dst.shape:
         raise InputError(f"find_homography: src {src.shape} and dst {dst.shape} must have the same shape")
     if len(src) < 4:
         return None, np.zeros(len(src), bool)
     flag = method_flag(method)
+    thresh_px = check_number("thresh_px", thresh_px, 0.0, lo_open=True, unit="px")
+    confidence = check_number("confidence", confidence, 0.0, 1.0, lo_open=True, hi_open=True)
+    max_iters = check_int("max_iters", max_iters, 1)
     try:
         H, mask = cv2.findHomography(src, dst, flag, float(thresh_px), maxIters=int(max_iters),
                                      confidence=float(confidence))
@@ -66,11 +71,20 @@ def find_homography(src_px, dst_px, method: str = "usac_magsac", thresh_px: floa
     return H / H[2, 2], mask.ravel().astype(bool)
 
 
+def _points(name: str, x) -> np.ndarray:
+    a = as_float_array(name, x)
+    if a.size % 2:
+        raise InputError(f"{name}: expected (N, 2) pixel coordinates, got shape {a.shape}")
+    return a.reshape(-1, 2)
+
+
 def apply_homography(H, pts) -> np.ndarray:
     """Eq. v1–v2: (x', y') = (a/c, b/c) with (a, b, c) = H (x, y, 1); pts (..., 2) → (..., 2).
     Points mapped to c ≤ 0 (behind the camera / across the horizon) give NaN."""
-    H = np.asarray(H, np.float64)
-    p = np.asarray(pts, np.float64)
+    H = as_float_array("H", H)
+    if H.shape != (3, 3):
+        raise InputError(f"H: expected a (3, 3) homography, got shape {H.shape}")
+    p = check_trailing_shape("pts", as_float_array("pts", pts), (2,))
     abc = p @ H[:, :2].T + H[:, 2]
     c = abc[..., 2:3]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -101,7 +115,10 @@ def quad_reason(corners_px, template_aspect: float = 1.0, *, min_area_px: float 
     (three nearly collinear corners), and, with ``image_size`` (W, H),
     quads with more than ``max_outside_frac`` of their area outside the image.
     """
-    c = np.asarray(corners_px, np.float64).reshape(4, 2)
+    c = as_float_array("corners_px", corners_px)
+    if c.size != 8:
+        raise InputError(f"corners_px: expected the 4 corners (4, 2) of a quad, got shape {c.shape}")
+    c = c.reshape(4, 2)
     if not np.isfinite(c).all():
         return "degenerate homography: a template corner maps to infinity (behind the camera)"
     if _segments_intersect(c[0], c[1], c[2], c[3]) or _segments_intersect(c[1], c[2], c[3], c[0]):

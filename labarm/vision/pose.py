@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, fields, replace
 import cv2
 import numpy as np
 
-from labarm._validate import check_rigid
+from labarm._validate import as_float_array, check_finite, check_int, check_rigid, check_trailing_shape
 from labarm.errors import InputError
 from labarm.lie import project_to_so3
 from labarm.vision.camera import Intrinsics, as_camera_matrix, back_project
@@ -212,6 +212,10 @@ def fit_plane(P: np.ndarray, n_iter: int = 4, min_tol_m: float = 0.002, init=Non
     (inliers |r| < max(3.5 σ̂, ``min_tol_m``)). With ``init = (n0, d0)`` (e.g. the RGB pose's
     plane) only points within ``init_tol_m`` of it start, so an occluder covering most of the
     face cannot capture the fit. → (n (3,), d, inlier mask, rms residual m) or None."""
+    P = check_finite("P", as_float_array("P", P))
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise InputError(f"P: expected points of shape (N, 3), got {P.shape}")
+    n_iter = check_int("n_iter", n_iter, 1)
     if len(P) < 3:
         return None
     keep = np.ones(len(P), bool)
@@ -274,7 +278,10 @@ def pose_from_reference_points(P_c, P_x, P_y) -> np.ndarray:
     """Eq. v4–v5 (+ the paper's "refined by enforcing orthonormality"): i = x/|x|,
     j = y/|y|, k = x × y/|x × y| with x = P_x − P_c, y = P_y − P_c; R = [i j k] projected onto
     SO(3) (SVD); translation P_c. All (3,) in the camera frame → T_cam_obj (4, 4)."""
-    P_c, P_x, P_y = (np.asarray(p, np.float64) for p in (P_c, P_x, P_y))
+    P_c, P_x, P_y = (check_finite(nm, as_float_array(nm, p)) for nm, p in (("P_c", P_c), ("P_x", P_x), ("P_y", P_y)))
+    for nm, p in (("P_c", P_c), ("P_x", P_x), ("P_y", P_y)):
+        if p.shape != (3,):
+            raise InputError(f"{nm}: expected a (3,) point in the camera frame, got shape {p.shape}")
     x, y = P_x - P_c, P_y - P_c
     nx, ny = np.linalg.norm(x), np.linalg.norm(y)
     k = np.cross(x, y)
@@ -296,6 +303,21 @@ def to_base(result: PoseEstimate, T_base_cam) -> PoseEstimate:
     return replace(result, T_base_obj=T_base_cam @ result.T_cam_obj)
 
 
+def make_options(cls, options: dict):
+    """``cls(**options)`` for an options dataclass, with an unknown name an ``InputError`` that
+    lists the known ones (instead of Python's TypeError)."""
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(options) - set(names))
+    if unknown:
+        raise InputError(f"options: unknown {', '.join(map(repr, unknown))}; known: {', '.join(names)}")
+    try:
+        return cls(**options)
+    except (TypeError, ValueError, OverflowError) as exc:  # a value of the wrong type met a comparison
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"options: a value of the wrong type ({exc}); given {options!r}") from None
+
+
 class PlanarPoseEstimator:
     """Pose of one textured planar object (a template image printed ``size_m`` = (width, height)
     metres large) in RGB-D frames of a camera with intrinsics ``K``.
@@ -315,7 +337,7 @@ class PlanarPoseEstimator:
     """
 
     def __init__(self, template_rgb, size_m, K, dist=None, *, name: str = "", T_base_cam=None, **options):
-        self.options = EstimatorOptions(**options)
+        self.options = make_options(EstimatorOptions, options)
         o = self.options
         self.name = str(name)
         self.K, self.dist = as_camera_matrix(K, dist)

@@ -19,12 +19,12 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from labarm._validate import check_rigid
+from labarm._validate import check_bool, check_int, check_number, check_rigid
 from labarm.errors import InputError
 from labarm.vision.features import to_gray
 from labarm.vision.filters import SE3Filter
 from labarm.vision.homography import apply_homography
-from labarm.vision.pose import PlanarPoseEstimator, PoseEstimate, check_depth
+from labarm.vision.pose import PlanarPoseEstimator, PoseEstimate, check_depth, make_options
 
 __all__ = ["TrackerOptions", "PlanarTracker"]
 
@@ -52,6 +52,11 @@ class TrackerOptions:
     lost_retry_every: int = 1
 
     def __post_init__(self) -> None:
+        for name in ("redetect_every", "min_track_points", "max_track_points", "klt_win_px", "klt_levels", "lost_retry_every"):
+            check_int(name, getattr(self, name))
+        for name in ("max_fb_error_px", "refresh_ratio", "filter_alpha", "filter_beta"):
+            check_number(name, getattr(self, name))
+        check_bool("filter", self.filter)
         if self.min_track_points < 4:
             raise InputError("min_track_points: a homography needs at least 4 points")
         if self.redetect_every < 0 or self.lost_retry_every < 1:
@@ -84,10 +89,13 @@ class PlanarTracker:
     """
 
     def __init__(self, estimators, *, T_base_cam=None, **options):
-        ests = [estimators] if isinstance(estimators, PlanarPoseEstimator) else list(estimators)
+        try:
+            ests = [estimators] if isinstance(estimators, PlanarPoseEstimator) else list(estimators)
+        except TypeError:
+            ests = [estimators]
         if not ests or not all(isinstance(e, PlanarPoseEstimator) for e in ests):
             raise InputError("estimators: expected a PlanarPoseEstimator or a non-empty list of them")
-        self.options = TrackerOptions(**options)
+        self.options = make_options(TrackerOptions, options)
         o = self.options
         self.T_base_cam = None if T_base_cam is None else check_rigid("T_base_cam", T_base_cam, atol=1e-5)
         self.targets = [_Target(e, SE3Filter(o.filter_alpha, o.filter_beta) if o.filter else None) for e in ests]
@@ -116,7 +124,10 @@ class PlanarTracker:
         t0 = time.perf_counter()
         self._frame += 1
         try:
-            t_s = time.monotonic() if t_s is None else float(t_s)
+            try:
+                t_s = time.monotonic() if t_s is None else float(t_s)
+            except (TypeError, ValueError, OverflowError):
+                raise InputError(f"t_s: expected a finite time in seconds, got {type(t_s).__name__} {t_s!r}") from None
             if not math.isfinite(t_s):
                 raise InputError(f"t_s: expected a finite time in seconds, got {t_s}")
             gray = to_gray(rgb, "rgb")
