@@ -65,9 +65,7 @@ def move_to(cell, target, *, plan_budget_s: float = 2.0, speed_scale: float = 1.
     goal, q_goal, T_goal = _target(cell, target)
     positive("plan_budget_s", plan_budget_s)
     positive("speed_scale", speed_scale, hi=1.0)
-    if rng is not None and not isinstance(rng, np.random.Generator):
-        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-    rng = rng if rng is not None else np.random.default_rng(0)
+    rng = _rng(rng)
     args = dict(target=target if isinstance(target, str) else np.asarray(target, float), plan_budget_s=plan_budget_s, speed_scale=speed_scale, exclude=list(exclude))
     return run_skill(cell, "move_to", args, MoveResult, lambda: _move(cell, goal, T_goal, plan_budget_s, speed_scale, exclude, rng, settle_s, n_ik))
 
@@ -111,7 +109,10 @@ def approach(cell, obj: str, pose=None, *, standoff_m: float | None = None, plan
     T_view = np.array(spec.T_obj_view, float)
     if standoff_m is not None:
         T_view[:3, 3] = T_view[:3, :3] @ np.array([0.0, 0.0, -positive("standoff_m", standoff_m)])
-    return move_to(cell, T_base_obj @ T_view, plan_budget_s=plan_budget_s, rng=rng)
+    positive("plan_budget_s", plan_budget_s)
+    T_goal = T_base_obj @ T_view
+    args = dict(obj=obj, T_base_obj=T_base_obj, standoff_m=standoff_m, plan_budget_s=plan_budget_s)
+    return run_skill(cell, "approach", args, MoveResult, lambda: _move(cell, T_goal, T_goal, plan_budget_s, 1.0, (), _rng(rng), 0.5, 24))
 
 
 def _pose_of(cell, obj: str, pose) -> np.ndarray | None:
@@ -124,5 +125,13 @@ def _pose_of(cell, obj: str, pose) -> np.ndarray | None:
 
 
 def home(cell, *, plan_budget_s: float = 2.0, rng: np.random.Generator | None = None) -> MoveResult:
-    """``move_to(cell, "home")``."""
-    return move_to(cell, "home", plan_budget_s=plan_budget_s, rng=rng)
+    """Move to the named pose "home" (as :func:`move_to`)."""
+    q = cell.world.pose("home")
+    positive("plan_budget_s", plan_budget_s)
+    return run_skill(cell, "home", dict(plan_budget_s=plan_budget_s), MoveResult, lambda: _move(cell, q, None, plan_budget_s, 1.0, (), _rng(rng), 0.5, 24))
+
+
+def _rng(rng) -> np.random.Generator:
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    return rng if rng is not None else np.random.default_rng(0)
