@@ -207,7 +207,7 @@ def test_useless_templates_raise(gen):
         PlanarPoseEstimator(photo("chelsea"), SIZE, np.eye(4))
     with pytest.raises(InputError, match="pose_method"):
         PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, pose_method="magic")
-    with pytest.raises(TypeError):
+    with pytest.raises(InputError, match="unknown 'no_such_option'; known: ratio"):
         PlanarPoseEstimator(photo("chelsea"), SIZE, gen.K, no_such_option=1)
 
 
