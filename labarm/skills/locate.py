@@ -45,7 +45,7 @@ def _agree(a: np.ndarray, b: np.ndarray, tol_m: float, tol_rad: float) -> bool:
 
 
 def _locate(cell, obj, cam_name, cam, est, max_age_s, min_conf, n_conf, tol_m, tol_rad, timeout_s) -> LocateResult:
-    q = cell.brake_to_rest()
+    cell.brake_to_rest()
     t0 = cell.time_s
     period = 1.0 / cell.camera_fps
     hits: list[tuple[float, np.ndarray, object]] = []  # consecutive good detections (t_capture, T_base_obj, estimate)
