@@ -302,7 +302,8 @@ def command_limits(t, q, q_lower, q_upper, qd_max, qdd_max, qddd_max, rtol: floa
         rtol: relative tolerance of the ratios (rounding).
 
     Returns a JSON-ready dict: ``samples``, ``monotonic`` (bool) and ``non_increasing_steps``,
-    ``min_margin_to_position_limit_rad``, ``max_velocity_fraction``,
+    ``min_margin_to_position_limit_rad``, ``max_position_fraction`` (max |q − centre| / half
+    the range: 1 at a limit), ``max_velocity_fraction``,
     ``max_acceleration_fraction``, ``max_jerk_fraction`` (max over samples and joints of
     |x| / limit), per joint (``*_fraction_per_joint``), the time and joint of the worst jerk,
     the four ``*_respected`` booleans and ``ok`` (all of them and monotonic).
@@ -325,6 +326,8 @@ def command_limits(t, q, q_lower, q_upper, qd_max, qdd_max, qddd_max, rtol: floa
     out: dict = {"samples": int(t.shape[0]), "monotonic": bad == 0, "non_increasing_steps": bad}
     margin = np.minimum(q - lim["q_lower"], lim["q_upper"] - q)
     out["min_margin_to_position_limit_rad"] = float(margin.min())
+    half = 0.5 * (lim["q_upper"] - lim["q_lower"])
+    out["max_position_fraction"] = float(np.max(np.abs(q - 0.5 * (lim["q_upper"] + lim["q_lower"])) / half))
     out["position_limits_respected"] = bool(margin.min() >= 0.0)
     x, tm = qk, tk
     ok = out["monotonic"] and out["position_limits_respected"]

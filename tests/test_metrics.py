@@ -376,6 +376,9 @@ def test_command_limits_from_the_commanded_positions_alone():
     assert r["max_jerk_fraction"] == pytest.approx(6.0 / 5.0, rel=1e-6)
     assert r["velocity_limits_respected"] and r["acceleration_limits_respected"] and r["monotonic"]
     assert r["max_acceleration_fraction_per_joint"][1] == pytest.approx(1.0, rel=1e-6)
+    # position: joint 1 reaches 0.99³ ≈ 0.970 of its half range from the centre (limits ±1)
+    assert r["max_position_fraction"] == pytest.approx(0.99 ** 3, rel=1e-9)
+    assert r["min_margin_to_position_limit_rad"] == pytest.approx(1 - 0.99 ** 3, rel=1e-9)
     t2 = t.copy()
     t2[50] = t2[49]  # two commands sharing one timestamp
     r2 = M.command_limits(t2, q, **{**lim, "qddd_max": [7.0, 1.0]})
