@@ -125,6 +125,8 @@ class ChunkedLimitCheck:
         self.samples = 0
         self.non_increasing = 0
         self._last_t = -math.inf
+        self._q_min = np.full(robot.model.dof, np.inf)  # running range of each joint's command
+        self._q_max = np.full(robot.model.dof, -np.inf)
         self.agg: dict[str, Any] = {}
 
     # -- the Robot protocol ---------------------------------------------------------------
@@ -138,6 +140,8 @@ class ChunkedLimitCheck:
         self._last_t = t
         self._t.append(t)
         self._q.append(np.array(q_cmd, float))
+        np.minimum(self._q_min, self._q[-1], out=self._q_min)
+        np.maximum(self._q_max, self._q[-1], out=self._q_max)
         self._new += 1
         self.samples += 1
         if self._new >= self.chunk:
@@ -182,6 +186,11 @@ class ChunkedLimitCheck:
         if self.samples < 4:
             return {"ok": None, "samples": self.samples, "reason": "fewer than 4 commands"}
         out = dict(self.agg)
+        m = self.model
+        centre, half = 0.5 * (m.q_upper + m.q_lower), 0.5 * (m.q_upper - m.q_lower)
+        pos = np.maximum(np.abs(self._q_max - centre), np.abs(self._q_min - centre)) / half
+        out["max_position_fraction"] = float(pos.max())  # max |q − centre| / half the range (1 = at a limit)
+        out["max_position_fraction_per_joint"] = pos
         out["samples"] = self.samples
         out["non_increasing_steps"] = self.non_increasing
         out["monotonic"] = self.non_increasing == 0
@@ -475,6 +484,9 @@ def run_soak(cfg: SoakConfig, out_dir: str | Path, progress: Callable[[dict], No
         if ok and math.isfinite(delay):
             worst = max(worst, delay)
     n_rec = sum(1 for x in recov if x["recovered"])
+    # holds with the view free: a run of dropped frames outlasting the watchdog's timeout
+    # (the timeout counts from the capture time, so the vision latency eats into it)
+    holds_free = [t for t, s, _ in trans if s == "holding" and not any(a <= t <= b + 0.5 for a, b in occl)]
     log({"kind": "phase", "phase": "soak", "event": "end", "t": lr.t_end_s, "status": lr.status, "reason": lr.reason, "command_limits": limits})
     log.close()
     logchk = validate_log(out / "log.jsonl")
@@ -499,7 +511,8 @@ def run_soak(cfg: SoakConfig, out_dir: str | Path, progress: Callable[[dict], No
         "frames": {**rec.frames, "captures": rec.frames["delivered"] + rec.frames["dropped"], "reject_reasons": dict(sorted(rec.reject_reasons.items(), key=lambda kv: -kv[1]))},
         "loop": {"n_frames": lr.n_frames, "n_dropped": lr.n_dropped, "n_found": lr.n_found, "n_accepted": lr.n_accepted, "n_errors": lr.n_errors, "errors": list(lr.errors[:10]), "log_write_errors": rec.log_errors},
         "watchdog": {"control_periods": state_counts, "time_s": {s: state_counts[s] * cfg.control_dt_s for s in STATES}, "transitions": len(trans),
-                     "transitions_to": {s: sum(1 for _, x, _ in trans if x == s) for s in STATES}, "first_transitions": trans[:5]},
+                     "transitions_to": {s: sum(1 for _, x, _ in trans if x == s) for s in STATES}, "first_transitions": trans[:5],
+                     "holds_outside_occlusions": len(holds_free), "holds_outside_occlusions_at_s": holds_free[:20]},
         "occlusions": {"scheduled": len(occl), "checked": len(recov), "recovered": n_rec, "held": sum(1 for x in recov if x["held"]), "max_reacquire_s": worst,
                        "not_recovered": [x for x in recov if not x["recovered"]][:10]},
         "tracking_error": {"max_m": rec.err_max_m, "max_rot_rad": rec.err_rot_max_rad, "mean_m": rec.err_sum / rec.err_n if rec.err_n else float("nan"),
@@ -562,15 +575,17 @@ def format_summary(s: dict, out: Path) -> str:
     lines = [
         f"soak: {s['sim_min']:.2f} simulated min in {s['wall_s'] / 60:.1f} wall min ({s['sim_s_per_wall_s']:.2f} sim-s per wall-s), wrist camera {s['wrist_resolution_px'][0]}×{s['wrist_resolution_px'][1]}, status {s['status']} ({s['reason']})",
         f"  [{yes(s['checks']['loop_survived'])}] loop survived: {s['loop']['n_errors']} loop errors",
-        f"  [{yes(s['checks']['no_limit_violation'])}] command limits over {c.get('samples', 0)} commands: max fraction of the limit — velocity {c.get('max_velocity_fraction', float('nan')):.3f}, acceleration {c.get('max_acceleration_fraction', float('nan')):.3f}, "
+        f"  [{yes(s['checks']['no_limit_violation'])}] command limits over {c.get('samples', 0)} commands: max fraction of the limit — position {c.get('max_position_fraction', float('nan')):.3f}, velocity {c.get('max_velocity_fraction', float('nan')):.3f}, acceleration {c.get('max_acceleration_fraction', float('nan')):.3f}, "
         f"jerk {c.get('max_jerk_fraction', float('nan')):.3f}; position margin {c.get('min_margin_to_position_limit_rad', float('nan')):.3f} rad; monotonic {c.get('monotonic')}",
         f"  [{yes(s['checks']['log_valid'])}] log: {lg['lines']} lines, {lg['bytes'] / 2**20:.1f} MiB, {lg['bad_lines']} bad lines",
         f"  [{yes(s['checks']['recovered_after_every_occlusion'])}] occlusions: {o['recovered']}/{o['checked']} recovered within {s['config']['recover_within_s']:.0f} s (held in {o['held']}; slowest re-acquisition {o['max_reacquire_s']:.2f} s)",
-        f"  [{yes(s['checks']['tracking_error_finite'])}] tracking error while tracking: mean {e['mean_m'] * 1e3:.2f} mm, p95 ≤ {e['p95_m_upper'] * 1e3:.1f} mm, max {e['max_m'] * 1e3:.1f} mm",
+        f"  [{yes(s['checks']['tracking_error_finite'])}] tracking error while tracking: mean {e['mean_m'] * 1e3:.2f} mm, p95 ≤ {e['p95_m_upper'] * 1e3:.1f} mm, p99 ≤ {e['p99_m_upper'] * 1e3:.1f} mm, "
+        f"max {e['max_m'] * 1e3:.1f} mm (the peaks follow re-acquisitions: the arm held while the book moved on)",
         f"  memory: RSS {s['rss']['start_mib']:.1f} → {s['rss']['end_mib']:.1f} MiB (max {s['rss']['max_mib']:.1f}), slope {s['rss']['slope_mib_per_sim_min']:+.4f} MiB per simulated min after the first 10 %",
         f"  frames: {f['captures']} captures, {f['dropped']} dropped, {f['delivered']} delivered, {f['occluded']} occluded, {f['accepted']} accepted, {f['rejected']} rejected ({f['rejected_visible']} of them not occluded)",
         "  rejections by reason: " + (", ".join(f"{k} {v}" for k, v in list(f["reject_reasons"].items())[:6]) or "none"),
-        "  watchdog: " + ", ".join(f"{k} {v * s['config']['control_dt_s']:.1f} s" for k, v in w["control_periods"].items()) + f"; {w['transitions']} transitions ({', '.join(f'→{k} {v}' for k, v in w['transitions_to'].items())})",
+        "  watchdog: " + ", ".join(f"{k} {v * s['config']['control_dt_s']:.1f} s" for k, v in w["control_periods"].items()) + f"; {w['transitions']} transitions ({', '.join(f'→{k} {v}' for k, v in w['transitions_to'].items())}); "
+        f"{w['holds_outside_occlusions']} holds with the view free (dropped frames outlasting the timeout)",
         f"  wrote {out / 'soak.json'}, {out / 'soak.png'}, {out / 'log.jsonl'}",
     ]
     return "\n".join(lines)

@@ -55,6 +55,9 @@ def test_chunked_limit_check_equals_the_whole_stream():
     assert got["max_jerk_joint"] == ref["max_jerk_joint"]
     np.testing.assert_allclose(got["max_jerk_fraction_per_joint"], ref["max_jerk_fraction_per_joint"], rtol=1e-12)
     assert got["ok"] == ref["ok"] and got["monotonic"]
+    lo, hi = model.q_lower, model.q_upper
+    pos = np.abs(np.array(qs) - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
+    assert got["max_position_fraction"] == pytest.approx(pos.max(), rel=1e-12)
 
 
 def test_occlusion_schedule_and_lookup():
@@ -90,6 +93,7 @@ def test_soak_20_simulated_seconds(tmp_path):
     assert o["recovered"] == o["checked"] >= 1 and o["held"] >= 1
     assert s["loop"]["n_errors"] == 0 and s["loop"]["n_dropped"] == f["dropped"]
     assert s["watchdog"]["control_periods"]["tracking"] > 0.8 * 2000
+    assert s["watchdog"]["transitions_to"]["holding"] >= o["held"] + s["watchdog"]["holds_outside_occlusions"]
     # tracking error while tracking: finite and small on average (ground truth)
     e = s["tracking_error"]
     assert e["nonfinite"] == 0 and e["samples"] > 1500
