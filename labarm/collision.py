@@ -67,7 +67,7 @@ def _vec3(name: str, x) -> np.ndarray:
 def _positive(name: str, x) -> float:
     try:
         v = float(x)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name}: expected a positive number (m), got {x!r}") from None
     if not (math.isfinite(v) and v > 0):
         raise InputError(f"{name}: expected a positive finite number (m), got {x!r}")

@@ -7,7 +7,7 @@ a crash. Every suspicious call goes through :func:`call`, which bounds its wall 
 for Python code, ``faulthandler`` killing the process as a backstop for compiled code that
 never returns to the interpreter) and counts it; the module prints the total at the end
 (``pytest tests/test_fuzz.py -s``). ``FUZZ_COLLECT=1`` catalogues each distinct foreign exception
-(function, type, labarm frame, input) in /tmp/fuzz_collect.txt instead of failing, for triage.
+(function, type, labarm frame, input) in fuzz_collect.txt (in the temporary folder) instead of failing, for triage.
 
 No test here is marked ``slow``: the file runs in the normal suite (about a minute on one core).
 Defects in modules other engineers are editing (collision, ik, metrics) are pinned by
@@ -24,8 +24,10 @@ import faulthandler
 import math
 import signal
 import sys
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,7 +35,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from labarm.errors import LabarmError
+from labarm.errors import InputError, LabarmError
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -95,7 +97,7 @@ def call(fn, *args, limit_s: float = 10.0, **kwargs):
             key = (getattr(fn, "__qualname__", repr(fn)), type(exc).__name__, where)
             if key not in COLLECTED:
                 COLLECTED[key] = (str(exc)[:150], repr(args)[:200], repr(kwargs)[:100])
-                with open("/tmp/fuzz_collect.txt", "a") as fh:
+                with open(Path(tempfile.gettempdir()) / "fuzz_collect.txt", "a") as fh:
                     fh.write(f"{key} | {COLLECTED[key][0]} | {COLLECTED[key][1]} {COLLECTED[key][2]}\n")
             return exc
 
@@ -112,10 +114,6 @@ FUZZ = dict(deadline=None, derandomize=True,
             suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large,
                                    HealthCheck.function_scoped_fixture])
 
-
-def huge_int(x) -> bool:
-    """An int beyond the float range (10**400): known defect D1/D2 in collision/ik, see the xfails."""
-    return isinstance(x, int) and not isinstance(x, bool) and abs(x) > 1e308
 
 
 def fuzz(n: int):
@@ -422,16 +420,16 @@ def test_ik_solve_batch(arm, T, q0):
     call(ik.solve_batch, arm, T, q0, time_budget_s=0.01, max_iterations=50)
 
 
-@pytest.mark.xfail(strict=True, reason="D2: ik.differential._number lets OverflowError escape for dt_s/damping = 10**400 (ik/differential.py, _number)")
-def test_known_differential_huge_int_dt(arm):
+def test_differential_huge_int_dt_is_an_input_error(arm):
     from labarm import ik
 
-    call(ik.differential_step, arm, arm.q_mid, np.zeros(6), 10**400)
+    assert isinstance(call(ik.differential_step, arm, arm.q_mid, np.zeros(6), 10**400), InputError)
+    assert isinstance(call(ik.differential_step, arm, arm.q_mid, np.zeros(6), 0.01, damping=10**400), InputError)
 
 
 @fuzz(120)
 @given(q=st.one_of(arr(7, batch=False, finite=True), junk), tw=st.one_of(arr(6, batch=False, finite=True), junk),
-       dt=scalars.filter(lambda x: not huge_int(x)), damping=st.one_of(st.just(1e-3), scalars.filter(lambda x: not huge_int(x))),
+       dt=scalars, damping=st.one_of(st.just(1e-3), scalars),
        qd_max=st.one_of(st.none(), junk))
 def test_ik_differential(arm, q, tw, dt, damping, qd_max):
     from labarm import ik
@@ -445,15 +443,15 @@ def test_ik_differential(arm, q, tw, dt, damping, qd_max):
 # ------------------------------------------------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason="D1: collision._positive lets OverflowError escape for an int beyond float range (collision.py, _positive)")
-def test_known_collision_huge_int_radius():
+def test_collision_huge_int_radius_is_an_input_error():
     from labarm import collision as col
 
-    call(col.Sphere, np.zeros(3), 10**400)
+    assert isinstance(call(col.Sphere, np.zeros(3), 10**400), InputError)
+    assert isinstance(call(col.Cylinder, np.eye(4), 10**400, 0.1), InputError)
 
 
 @fuzz(120)
-@given(center=junk, radius=scalars.filter(lambda x: not huge_int(x)), T=st.one_of(rigid(), junk), he=junk, normal=junk, offset=scalars, name=junk)
+@given(center=junk, radius=scalars, T=st.one_of(rigid(), junk), he=junk, normal=junk, offset=scalars, name=junk)
 def test_collision_primitives(center, radius, T, he, normal, offset, name):
     from labarm import collision as col
 
@@ -462,7 +460,7 @@ def test_collision_primitives(center, radius, T, he, normal, offset, name):
         call(col.Sphere, np.zeros(3), radius, name),
         call(col.Box, T, he),
         call(col.Box.axis_aligned, center, he),
-        call(col.Cylinder, T, radius, 0.1 if huge_int(offset) else offset),
+        call(col.Cylinder, T, radius, offset),
         call(col.HalfSpace, normal, offset),
     ]
     prims = [m for m in made if not isinstance(m, LabarmError)]
@@ -476,7 +474,7 @@ def test_collision_primitives(center, radius, T, he, normal, offset, name):
 
 
 @fuzz(80)
-@given(a=junk, b=junk, c=junk, d=junk, r=scalars.filter(lambda x: not huge_int(x)))
+@given(a=junk, b=junk, c=junk, d=junk, r=scalars)
 def test_collision_distances(a, b, c, d, r):
     from labarm import collision as col
 

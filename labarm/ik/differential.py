@@ -35,7 +35,7 @@ class DifferentialInfo:
 def _number(name, x, lo=0.0, strict=False):
     try:
         x = float(x)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name}: expected a number, got {x!r}") from None
     if not math.isfinite(x) or x < lo or (strict and x <= lo):
         raise InputError(f"{name}: expected a finite number {'>' if strict else '≥'} {lo}, got {x!r}")
