@@ -8,12 +8,13 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
 
 from labarm.errors import InputError
-from labarm.experiments.log import RunLog, events_array, read_log, to_jsonable
+from labarm.experiments.log import LogWarning, RunLog, events_array, read_log, to_jsonable
 
 
 def test_roundtrip_and_types(tmp_path):
@@ -116,3 +117,17 @@ def test_a_handler_raising_between_events_leaves_only_whole_lines(tmp_path):
     ev = [json.loads(x) for x in lines]  # no half line anywhere
     assert ev[-1]["kind"] == "result" and [e["k"] for e in ev[:-1]] == list(range(len(ev) - 1))
     assert ev[-1]["k"] in (len(ev) - 1, len(ev) - 2)  # the event being written when the signal came is whole or absent
+
+
+def test_a_corrupt_line_in_the_middle_hides_nothing_after_it(tmp_path):
+    p = tmp_path / "log.jsonl"
+    p.write_text('{"kind": "a"}\n{bad\n{"kind": "b"}\n{"kind": "c", "t": 1}\n{"kind": "d"')  # last line cut by a kill
+    with pytest.warns(LogWarning, match=r"line 2 is not JSON"):
+        ev = read_log(p)
+    assert [e["kind"] for e in ev] == ["a", "b", "c"]
+    with pytest.raises(InputError, match=r"log\.jsonl: line 2 is not JSON"):
+        read_log(p, strict=True)
+    p.write_text('{"kind": "a"}\n{"kind": "d"')  # only the truncated tail: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_log(p, strict=True) == [{"kind": "a"}]

@@ -21,6 +21,7 @@ import json
 import math
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -28,7 +29,7 @@ import numpy as np
 
 from labarm.errors import InputError
 
-__all__ = ["RunLog", "read_log", "iter_log", "to_jsonable", "events_array"]
+__all__ = ["RunLog", "read_log", "iter_log", "to_jsonable", "events_array", "LogWarning"]
 
 
 def to_jsonable(x: Any) -> Any:
@@ -110,13 +111,19 @@ class RunLog:
         self.close()
 
 
-def iter_log(path: str | Path) -> Iterator[dict]:
-    """Events of a JSON-lines log; a truncated last line (a killed run) is skipped."""
+def iter_log(path: str | Path, *, strict: bool = False) -> Iterator[dict]:
+    """Events of a JSON-lines log.
+
+    A truncated last line (a killed run) is skipped silently: that is what a crash leaves. A
+    corrupt line anywhere else is never allowed to hide the lines after it: with
+    ``strict=False`` (default) it is skipped with a :class:`LogWarning` naming its line
+    number, and reading goes on; with ``strict=True`` it raises :class:`InputError`.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"log: no such file {str(path)!r}")
-    with open(path, encoding="utf-8") as f:
-        for line in f:
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for i, line in enumerate(f, 1):
             if not line.endswith("\n"):
                 return  # partial last line of a killed run
             line = line.strip()
@@ -124,13 +131,20 @@ def iter_log(path: str | Path) -> Iterator[dict]:
                 continue
             try:
                 yield json.loads(line)
-            except json.JSONDecodeError:
-                return
+            except json.JSONDecodeError as exc:
+                msg = f"log {path.name}: line {i} is not JSON ({exc.msg} at column {exc.colno})"
+                if strict:
+                    raise InputError(msg) from None
+                warnings.warn(msg + "; skipped", LogWarning, stacklevel=2)
 
 
-def read_log(path: str | Path, kinds: tuple[str, ...] | None = None) -> list[dict]:
-    """All (or only ``kinds``) events of a log as a list of dicts."""
-    return [e for e in iter_log(path) if kinds is None or e.get("kind") in kinds]
+def read_log(path: str | Path, kinds: tuple[str, ...] | None = None, *, strict: bool = False) -> list[dict]:
+    """All (or only ``kinds``) events of a log as a list of dicts (see :func:`iter_log`)."""
+    return [e for e in iter_log(path, strict=strict) if kinds is None or e.get("kind") in kinds]
+
+
+class LogWarning(UserWarning):
+    """A line of a log could not be read and was skipped."""
 
 
 def events_array(events: list[Mapping[str, Any]], key: str, default=np.nan) -> np.ndarray:
