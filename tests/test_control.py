@@ -259,7 +259,9 @@ def test_loop_survives_robot_and_camera_failures(iiwa_hand_e):
     assert res.status == "completed" and res.n_frames == 0 and res.n_dropped == 15 and res.n_errors == 15
     np.testing.assert_array_equal(robot.read().q, Q0)  # never saw a pose: did not move
     res = run_servo(robot, _StaticCamera(robot, KeyboardInterrupt()), mount, src, servo, 1.0)
-    assert res.status == "interrupted"
+    assert res.status == "interrupted" and res.reason == "KeyboardInterrupt"  # no signal name known
+    res = run_servo(robot, _StaticCamera(robot, KeyboardInterrupt("SIGTERM")), mount, src, servo, 1.0)
+    assert res.status == "interrupted" and res.reason == "SIGTERM"  # the handler's name is carried
     with pytest.raises(InputError, match="duration_s"):
         run_servo(robot, _StaticCamera(robot), mount, src, servo, float("nan"))
 

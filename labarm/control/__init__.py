@@ -5,7 +5,7 @@
 """
 
 from labarm.control.kinematic import KinematicRobot
-from labarm.control.loop import LoopConfig, LoopResult, TrajectoryResult, follow_trajectory, run_servo
+from labarm.control.loop import LoopConfig, LoopResult, TrajectoryResult, follow_trajectory, interrupt_reason, run_servo
 from labarm.control.protocols import Camera, CameraFrame, CameraMount, JointState, PoseMeasurement, PoseSource, Recorder, Robot
 from labarm.control.servo import PBVSServo, ReachLimit, ServoConfig, ServoStep, limit_joint_velocity, smooth_joint_velocity, pbvs_twist, point_twist, saturate_twist
 from labarm.control.target import TargetFilter, TargetFilterConfig
@@ -42,5 +42,6 @@ __all__ = [
     "LoopResult",
     "TrajectoryResult",
     "follow_trajectory",
+    "interrupt_reason",
     "run_servo",
 ]

@@ -10,8 +10,10 @@ the trajectory's final joint velocity and the watchdog ramps its weight in.
 
 Nothing raised by the camera, the pose source, the servo or the recorder escapes
 :func:`run_servo`: a failing frame counts as a lost pose (the watchdog decides), a failing
-servo step brakes, a failing robot ends the run with status "robot_error". Ctrl-C
-(KeyboardInterrupt) ends the run at once with status "interrupted" (the last set-point stays
+servo step brakes, a failing robot ends the run with status "robot_error". A
+KeyboardInterrupt (Ctrl-C, or a signal handler raising one) ends the run at once with status
+"interrupted" and the interrupt's name as reason (:func:`interrupt_reason`: the handler may
+pass it, ``KeyboardInterrupt("SIGTERM")``; the last set-point stays
 commanded; a real driver must brake on its own when commands stop); the recorder has
 everything up to then.
 """
@@ -33,7 +35,15 @@ from labarm.control.target import TargetFilter
 from labarm.control.watchdog import HOLDING, TRACKING, Watchdog
 from labarm.errors import InputError
 
-__all__ = ["LoopConfig", "LoopResult", "run_servo", "follow_trajectory", "TrajectoryResult"]
+__all__ = ["LoopConfig", "LoopResult", "run_servo", "follow_trajectory", "TrajectoryResult", "interrupt_reason"]
+
+
+def interrupt_reason(exc: BaseException) -> str:
+    """What stopped a run, from its KeyboardInterrupt: the name a signal handler gave it
+    (``raise KeyboardInterrupt("SIGTERM")``), else "KeyboardInterrupt" (Python's own Ctrl-C
+    handler gives none; the loop cannot tell which signal it was)."""
+    name = exc.args[0] if exc.args else None
+    return str(name) if name else "KeyboardInterrupt"
 
 
 @dataclass(frozen=True)
@@ -140,8 +150,8 @@ def follow_trajectory(
             _safe_record(recorder, {"kind": "control", "phase": phase, "t": st.t_s, "q_cmd": q, "qd_cmd": qd, "q": st.q, "qd": st.qd}, errors)
             if progress is not None and k % max(1, int(round(1.0 / control_dt_s))) == 0:
                 progress(phase, st.t_s - t0, {"of_s": T_dur})
-    except KeyboardInterrupt:
-        return TrajectoryResult("interrupted", "Ctrl-C", robot.read().t_s, q, qd)
+    except KeyboardInterrupt as exc:
+        return TrajectoryResult("interrupted", interrupt_reason(exc), robot.read().t_s, q, qd)
     except Exception as exc:
         return TrajectoryResult("robot_error", f"{type(exc).__name__}: {exc}", robot.read().t_s, q, qd)
     return TrajectoryResult("completed", "trajectory played", robot.read().t_s, q, qd)
@@ -304,8 +314,8 @@ def run_servo(
                         break
                 except Exception as exc:
                     note(f"stop: {type(exc).__name__}: {exc}")
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "Ctrl-C"
+    except KeyboardInterrupt as exc:
+        status, reason = "interrupted", interrupt_reason(exc)
     return LoopResult(
         status=status,
         reason=reason,

@@ -20,7 +20,7 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["add_arguments", "run", "print_summary", "exit_code", "EXIT_CODES"]
+__all__ = ["add_arguments", "run", "demo_config", "print_summary", "exit_code", "EXIT_CODES"]
 
 EXIT_CODES = """\
 output folder:
@@ -96,23 +96,38 @@ def exit_code(m: dict | None, signals: list[int] = ()) -> int:
     return 0
 
 
+def demo_config(args: argparse.Namespace):
+    """The run's :class:`~labarm.experiments.runner.DemoConfig` from the arguments
+    (:class:`~labarm.errors.InputError` naming the field when a value is not allowed)."""
+    from labarm.experiments.runner import DemoConfig
+
+    kw = dict(seed=args.seed, speed_m_s=args.speed, video=not args.no_video, grasp=not args.no_grasp)
+    if args.quick:
+        kw.update(render_scale=0.5, travel_m=0.04)
+    return DemoConfig(**kw)
+
+
 def run(args: argparse.Namespace) -> int:
     from labarm.experiments.outdir import prepare_out_dir
 
-    # the folder first: a file, an unwritable path or a folder in use ends here, at once
+    # the configuration first: a value it does not allow (e.g. --speed -1) is a usage error
+    # (exit 2) that writes nothing, not even the folder or its lock file
+    cfg = demo_config(args)
+    # then the folder: a file, an unwritable path or a folder in use ends here, at once
     with prepare_out_dir(args.out, force=args.force) as od:
-        return _run(args, od.path)
+        return _run(args, od.path, cfg)
 
 
-def _run(args: argparse.Namespace, out: Path) -> int:
+def _run(args: argparse.Namespace, out: Path, cfg) -> int:
     from labarm.experiments.log import RunLog
     from labarm.experiments.report import failed_goals, write_report
-    from labarm.experiments.runner import DemoConfig, run_demo
+    from labarm.experiments.runner import run_demo
 
     t0 = time.perf_counter()
     say = _progress(t0)
     # SIGINT (Ctrl-C) and SIGTERM (a process manager, a cluster) stop the run the same way:
-    # a KeyboardInterrupt the runner turns into status "interrupted" at once. It can be
+    # a KeyboardInterrupt carrying the signal's name, which the runner turns into status
+    # "interrupted" with that name as reason ("tracking: interrupted (SIGTERM)"). It can be
     # swallowed when it lands inside a finalizer (Python prints "Exception ignored in ..."),
     # so the request is also kept and raised again at the next progress report (at least
     # once per simulated second). Once the run has returned, signals are only noted: the
@@ -125,21 +140,17 @@ def _run(args: argparse.Namespace, out: Path) -> int:
             print(f"labarm: {signal.Signals(signum).name} while writing the report: finishing it first", file=sys.stderr, flush=True)
             return
         received.append(signum)
-        raise KeyboardInterrupt
+        raise KeyboardInterrupt(signal.Signals(signum).name)
 
     def progress(phase: str, msg: str) -> None:
         say(phase, msg)
         if received:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt(signal.Signals(received[0]).name)
 
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
-    kw = dict(seed=args.seed, speed_m_s=args.speed, video=not args.no_video, grasp=not args.no_grasp)
-    if args.quick:
-        kw.update(render_scale=0.5, travel_m=0.04)
     m = None
     try:
-        cfg = DemoConfig(**kw)
         try:
             run_demo(args.scenario, out, cfg, progress=progress)
             reporting[0] = True

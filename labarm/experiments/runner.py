@@ -51,6 +51,7 @@ from labarm.control import (
     Watchdog,
     WatchdogConfig,
     follow_trajectory,
+    interrupt_reason,
     run_servo,
     smoothstep,
 )
@@ -322,8 +323,30 @@ def motion_message(target: str, speed_m_s: float, peak_m_s: float) -> str:
     return f"the {target} moves at up to {peak_m_s * 100:.1f} cm/s (asked for {speed_m_s * 100:.1f} cm/s: its legs are too short to reach that with the 0.5 s speed ramps)"
 
 
-def _servo_path(robot: SimRobot, servo: PBVSServo, path: Callable[[float], tuple[np.ndarray, np.ndarray]], duration_s: float, dt_s: float, q_cmd, log: RunLog, phase: str):
-    """Follow a Cartesian path ``path(τ) → (T_base_tcp, twist)`` with the servo (T_obj_tcp = I)."""
+class _Ticker:
+    """Progress reports of a phase without a loop of its own (the grasp), about every
+    ``every_s`` of simulated time, called after each command. The CLI raises a pending
+    SIGINT/SIGTERM again at each report, so an interrupt swallowed somewhere (e.g. in a
+    finalizer) stops the grasp within ``every_s`` instead of at its end."""
+
+    def __init__(self, say: Callable[[str, str], None], robot, phase: str, every_s: float = 1.0) -> None:
+        self.say, self.robot, self.phase, self.every_s = say, robot, phase, every_s
+        self.t0 = float(robot.read().t_s)
+        self.next = self.t0 + every_s
+        self.stage = ""
+
+    def __call__(self, stage: str | None = None) -> None:
+        if stage is not None:
+            self.stage = stage
+        t = float(self.robot.read().t_s)
+        if t >= self.next - 1e-9:
+            self.next = t + self.every_s
+            self.say(self.phase, f"t = {t - self.t0:4.1f} s  {self.stage}")
+
+
+def _servo_path(robot: SimRobot, servo: PBVSServo, path: Callable[[float], tuple[np.ndarray, np.ndarray]], duration_s: float, dt_s: float, q_cmd, log: RunLog, phase: str, tick: Callable[[], None] | None = None):
+    """Follow a Cartesian path ``path(τ) → (T_base_tcp, twist)`` with the servo (T_obj_tcp = I);
+    ``tick()`` after every command (progress)."""
     t0 = robot.read().t_s
     n_steps = int(math.ceil(duration_s / dt_s - 1e-9))
     q = np.array(q_cmd, float)
@@ -334,6 +357,8 @@ def _servo_path(robot: SimRobot, servo: PBVSServo, path: Callable[[float], tuple
         q = st.q_next
         js = robot.read()
         log({"kind": "control", "phase": phase, "t": js.t_s, "q_cmd": q, "qd_cmd": st.qd, "q": js.q, "qd": js.qd, "state": "open_loop", "weight": 1.0, "twist": st.twist, "error": st.error, "T_base_tcp_des": T})
+        if tick is not None:
+            tick()
     return q, robot.read().t_s - t0
 
 
@@ -593,7 +618,9 @@ def run_demo(
                 log({"kind": "phase", "phase": "confirm", "event": "start", "t": sim.time_s, "reason": why_pose})
                 t_c0 = float(sim.time_s)
                 lr = run_servo(robot, cam, mount, src, servo, cfg.grasp_redetect_s, config=loop_cfg, target_filter=filt, watchdog=wd, q_start=lr.q_cmd, qd_start=lr.qd_cmd, qdd_start=lr.qdd_cmd,
-                               recorder=rec_track, phase="confirm", stop=lambda t_s, state: fresh(t_s)[0])
+                               recorder=rec_track, phase="confirm", stop=lambda t_s, state: fresh(t_s)[0], progress=lambda p, t, i: say("grasp", f"re-detecting, t = {t:4.1f} s  {i['state']}"))
+                if lr.status == "interrupted":
+                    raise KeyboardInterrupt(lr.reason)
                 ok_pose, why_pose = fresh(float(sim.time_s))
                 age = float(sim.time_s) - wd.last_fresh_t if wd.last_fresh_t is not None else float("inf")
                 confirm.update({"status": "completed" if ok_pose else "failed", "reason": why_pose, "redetect_s": float(sim.time_s) - t_c0, "last_pose_age_s": age})
@@ -601,14 +628,16 @@ def run_demo(
             result.phases["confirm"] = confirm
             phase[0] = "grasp"
             log({"kind": "phase", "phase": "grasp", "event": "start", "t": sim.time_s})
+            tick = _Ticker(say, robot, "grasp")
             if not ok_pose:
                 age = confirm.get("last_pose_age_s", float("nan"))
                 rec = {"status": "failed", "reason": f"refused: no fresh, confirmed pose of the {cfg.target} after {confirm['redetect_s']:.1f} s of re-detection ({why_pose}; last accepted pose {age:.1f} s old)",
-                       "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": float(sim.gripper_width_m)}
-                _brake_to_rest(robot, servo, lr.q_cmd, cfg.control_dt_s, log, "grasp")  # and stay there
+                       "lift_m": 0.0, "held_s": 0.0, "drift_m": float("nan"), "gripper_closed_m": float(sim.gripper_width_m)}
+                tick("brake (grasp refused)")
+                _brake_to_rest(robot, servo, lr.q_cmd, cfg.control_dt_s, log, "grasp", tick=tick)  # and stay there
             else:
                 say("grasp", "from above onto the top edge; close the Hand-E; lift")
-                rec = _grasp(sim, robot, model, cfg, lr, truth, log, checker)
+                rec = _grasp(sim, robot, model, cfg, lr, truth, log, checker, tick=tick)
             result.phases["grasp"] = rec
             log({"kind": "phase", "phase": "grasp", "event": "end", "t": sim.time_s, **rec})
             say("grasp", f"lifted {rec['lift_m'] * 100:.1f} cm, held {rec['held_s']:.1f} s" + ("" if rec["status"] == "completed" else f" ({rec['reason']})"))
@@ -617,8 +646,8 @@ def run_demo(
                 return result
         result.status, result.reason = "completed", "all phases completed"
         return result
-    except KeyboardInterrupt:
-        result.status, result.reason = "interrupted", f"Ctrl-C during {phase[0]}"
+    except KeyboardInterrupt as exc:  # the signal's name when the handler gave one (cmd_demo does)
+        result.status, result.reason = "interrupted", f"{interrupt_reason(exc)} during {phase[0]}"
         return result
     except (ImportError, ModuleNotFoundError) as exc:
         result.reason = f"a labarm part is missing: {exc}"
@@ -772,9 +801,9 @@ def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario
     return _scaled_scenario(scn, cfg.render_scale)
 
 
-def _brake_to_rest(robot, servo: PBVSServo, q_cmd, dt_s: float, log: RunLog, phase: str, max_s: float = 3.0) -> np.ndarray:
+def _brake_to_rest(robot, servo: PBVSServo, q_cmd, dt_s: float, log: RunLog, phase: str, max_s: float = 3.0, tick: Callable[[], None] | None = None) -> np.ndarray:
     """Jerk-limited brake from the servo's current command state to rest (velocity and
-    acceleration zero); returns the final set-point."""
+    acceleration zero); returns the final set-point. ``tick()`` after every command."""
     q = np.array(q_cmd, float)
     for _ in range(int(round(max_s / dt_s))):
         if np.abs(servo.qd_prev).max() < 1e-9 and np.abs(servo.qdd_prev).max() < 1e-7:
@@ -784,10 +813,12 @@ def _brake_to_rest(robot, servo: PBVSServo, q_cmd, dt_s: float, log: RunLog, pha
         q = st.q_next
         js = robot.read()
         log({"kind": "control", "phase": phase, "t": js.t_s, "q_cmd": q, "qd_cmd": st.qd, "q": js.q, "qd": js.qd, "state": "brake", "weight": 0.0})
+        if tick is not None:
+            tick()
     return q
 
 
-def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog, checker=None) -> dict:
+def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log: RunLog, checker=None, tick: _Ticker | None = None) -> dict:
     """Swing above the top edge, descend, close, let the scene hand go, lift, hold.
 
     The swing (tool from facing the cover to pointing down above its top edge) is a joint-
@@ -797,8 +828,14 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     drives the iiwa's wrist through its singularity (q6 = 0). Descent and lift are
     Cartesian; if no joint-space swing is found the Cartesian one is tried — every Cartesian
     move is checked along its whole line first (:func:`~labarm.planning.cartesian.check_cartesian_line`)
-    and refused (status "failed" with the reason) when it passes a wrist singularity."""
+    and refused (status "failed" with the reason) when it passes a wrist singularity.
+    ``tick(stage)`` reports progress after every command (an interrupt stops the grasp there).
+    A grasp that did not hold the book has no slip figure: ``drift_m`` is NaN then (null in
+    the log and metrics.json, "—" in the report)."""
     from labarm import ik
+
+    tick = tick or (lambda stage=None: None)
+    nan = float("nan")
     from labarm.planning.cartesian import check_cartesian_line
 
     dt = cfg.control_dt_s
@@ -815,7 +852,8 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     servo = PBVSServo(model, np.eye(4), dataclasses.replace(cfg.servo, feedforward=True, reference_hz=0.0, v_max_m_s=0.3, reach_fraction=None))
     servo.reset(qd0=lr.qd_cmd, q_rest=lr.q_cmd, qdd0=lr.qdd_cmd)  # the tracking stream's full state
     robot.set_gripper(float(model.tool_stroke_m or 0.05))
-    q = _brake_to_rest(robot, servo, lr.q_cmd, dt, log, "grasp")  # come to rest from the tracking motion first
+    tick("brake")
+    q = _brake_to_rest(robot, servo, lr.q_cmd, dt, log, "grasp", tick=tick)  # come to rest from the tracking motion first
     T_now = model.fk(q)
     swing = "cartesian"
     r1 = ik.solve(model, T_above_front, q0=q, method="dls")
@@ -829,9 +867,16 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
             path = np.asarray(plan.path, float) if plan.status.solved else None
         traj = smooth_timing(model, path, dt, scale=0.4, paper_bounds=False) if path is not None else None
         if traj is not None and (checker is None or bool(np.all(checker.is_valid(traj.q[::5])))):
-            tr = follow_trajectory(robot, traj, dt, recorder=log, phase="grasp")
+            tick("swing (joint space)")
+            def log_tick(ev: dict) -> None:  # a progress check after every command (an interrupt propagates)
+                log(ev)
+                tick()
+
+            tr = follow_trajectory(robot, traj, dt, recorder=log_tick, phase="grasp")
+            if tr.status == "interrupted":
+                raise KeyboardInterrupt(tr.reason)  # the run's own interrupt handling names the phase
             if tr.status != "completed":
-                return {"status": "failed", "reason": f"swing: {tr.status} ({tr.reason})", "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": float(sim.gripper_width_m)}
+                return {"status": "failed", "reason": f"swing: {tr.status} ({tr.reason})", "lift_m": 0.0, "held_s": 0.0, "drift_m": nan, "gripper_closed_m": float(sim.gripper_width_m)}
             q = np.array(r2.q, float)
             servo.reset(qd0=np.zeros(model.dof), q_rest=q)
             T_now = T_pre
@@ -843,16 +888,18 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
         chk = check_cartesian_line(model, q, T_to)
         guard.append({"move": name, "status": chk.status, "max_wrist_condition": chk.max_condition, "speed_scale": chk.speed_scale})
         if not chk.ok:
-            _brake_to_rest(robot, servo, q, dt, log, "grasp")
+            _brake_to_rest(robot, servo, q, dt, log, "grasp", tick=tick)
             return {"status": "failed", "reason": f"refused the Cartesian {name} ({swing} swing): {chk.reason}", "swing": swing, "singularity_guard": guard,
-                    "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": float(sim.gripper_width_m), "T_base_obj_estimate": T_bo}
+                    "lift_m": 0.0, "held_s": 0.0, "drift_m": nan, "gripper_closed_m": float(sim.gripper_width_m), "T_base_obj_estimate": T_bo}
         dur = dur / chk.speed_scale
-        q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_to, dur), dur, dt, q, log, "grasp")
+        tick(name)
+        q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_to, dur), dur, dt, q, log, "grasp", tick=tick)
         T_now = T_to
     hold = lambda T: (lambda tau: (T, np.zeros(6)))  # noqa: E731
     z_before = float(truth.T_base_obj()[2, 3])
     robot.set_gripper(0.0)
-    q, _ = _servo_path(robot, servo, hold(T_now), 1.0, dt, q, log, "grasp")
+    tick("close")
+    q, _ = _servo_path(robot, servo, hold(T_now), 1.0, dt, q, log, "grasp", tick=tick)
     width_closed = float(sim.gripper_width_m)
     try:
         sim.release_object(cfg.target)
@@ -865,13 +912,15 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
     if not chk.ok:
         robot.set_gripper(float(model.tool_stroke_m or 0.05))
         return {"status": "failed", "reason": f"refused the Cartesian lift: {chk.reason}", "swing": swing, "singularity_guard": guard,
-                "lift_m": 0.0, "held_s": 0.0, "drift_m": 0.0, "gripper_closed_m": width_closed, "T_base_obj_estimate": T_bo}
-    q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0 / chk.speed_scale), 2.0 / chk.speed_scale, dt, q, log, "lift")
+                "lift_m": 0.0, "held_s": 0.0, "drift_m": nan, "gripper_closed_m": width_closed, "T_base_obj_estimate": T_bo}
+    tick("lift")
+    q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0 / chk.speed_scale), 2.0 / chk.speed_scale, dt, q, log, "lift", tick=tick)
     t_h0 = float(sim.time_s)
     zs = []
     n_hold = int(round(cfg.hold_s / dt))
+    tick("hold")
     for k in range(n_hold):
-        q, _ = _servo_path(robot, servo, hold(T_lift), dt, dt, q, log, "hold")
+        q, _ = _servo_path(robot, servo, hold(T_lift), dt, dt, q, log, "hold", tick=tick)
         zs.append(float(truth.T_base_obj()[2, 3]))
     zs = np.array(zs)
     lift = float(zs.min() - z_before) if len(zs) else 0.0
