@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from labarm.errors import LabarmError, OutputError
@@ -174,9 +175,12 @@ def _events(status, reason, phase_ends=("detect", "plan", "approach"), signal_na
 
 
 def test_an_interrupted_run_passes_only_the_goals_it_reached():
-    m = compute_metrics(_events("interrupted", "Ctrl-C during track", signal_name="SIGTERM"))
+    m = compute_metrics(_events("interrupted", "SIGTERM during track", signal_name="SIGTERM"))
     g = m["goals"]
     assert m["run"]["reason"] == "SIGTERM during track" and m["run"]["interrupted"] and not m["run"]["completed"]
+    # the runner names the interrupt itself: the report takes its reason as it is (no rewriting)
+    assert compute_metrics(_events("interrupted", "KeyboardInterrupt during track", signal_name="SIGTERM"))["run"]["reason"] == "KeyboardInterrupt during track"
+    assert g["command_limits_ok"]["verdict"] == "NOT REACHED"  # no command_limits record: the check did not run
     assert g["approach_position_mm"]["verdict"] == "PASS" and g["approach_position_mm"]["value"] == pytest.approx(2e-5)
     assert g["wall_min"]["value"] == pytest.approx(0.2)  # 12 s would pass "<= 3 min" ...
     assert g["wall_min"]["verdict"] == "NOT REACHED" and g["wall_min"]["pass"] is False  # ... but the run did not end
@@ -228,12 +232,14 @@ def test_signal_mid_run_stops_writes_the_report_and_exits(tmp_path, sig, code):
     assert ev[-2]["kind"] == "result" and ev[-2]["status"] == "interrupted"
     assert ev[-1]["kind"] == "signal" and ev[-1]["signal"] == sig.name
     m = json.loads((out / "metrics.json").read_text())
-    word = "Ctrl-C" if sig == signal.SIGINT else "SIGTERM"
+    word = sig.name  # the runner's reason carries the signal (cmd_demo raises KeyboardInterrupt("SIGTERM"))
     assert m["run"]["status"] == "interrupted" and m["run"]["signal"] == sig.name
     assert m["run"]["reason"] == f"tracking: interrupted ({word})"
     verdicts = {k: g["verdict"] for k, g in m["goals"].items()}
     assert verdicts == {"approach_position_mm": "PASS", "approach_rotation_deg": "PASS", "jerk_below_paper": "PASS", "snap_below_paper": "PASS",
-                        "tracking_rmse_mm": "NOT REACHED", "tracking_accuracy_pct": "NOT REACHED", "lift_cm": "NOT REACHED", "held_s": "NOT REACHED", "wall_min": "NOT REACHED"}
+                        "tracking_rmse_mm": "NOT REACHED", "tracking_accuracy_pct": "NOT REACHED", "lift_cm": "NOT REACHED", "held_s": "NOT REACHED", "wall_min": "NOT REACHED",
+                        "command_limits_ok": "PASS"}  # every command sent until the signal was within the limits
+    assert m["command_limits"]["ok"] is True and m["command_limits"]["max_jerk_fraction"] <= 1.0
     assert m["goals"]["wall_min"]["value"] < 3 and m["goals"]["wall_min"]["pass"] is False  # short, yet no pass
     assert m["approach"]["goal_position_error_m"] < 1e-4
     assert f"INTERRUPTED by {sig.name}" in (out / "report.html").read_text()
@@ -270,8 +276,37 @@ def test_two_runs_into_one_folder_the_second_refuses_and_the_first_is_intact(tmp
     assert a.returncode == 0, stderr[-3000:]
     assert not (out / "frames" / "99999.jpg").exists() and (out / "notes.txt").read_text() == "mine"
     assert "run: completed (all phases completed)" in stdout
+    # the command-limit goal: the runner's check of every command, copied into metrics.json,
+    # against the same finite differences recomputed here from the logged set-points
+    cl, g = m["command_limits"], m["goals"]["command_limits_ok"]
+    ctl = [e for e in ev if e["kind"] == "control"]
+    meta = next(e for e in ev if e["kind"] == "meta")
+    t = np.array([e["t"] for e in ctl])
+    q = np.array([e["q_cmd"] for e in ctl])
+    v = np.diff(q, axis=0) / np.diff(t)[:, None]
+    a = np.diff(v, axis=0) / (0.5 * (t[2:] - t[:-2]))[:, None]
+    assert cl["ok"] is True and cl["samples"] >= len(ctl) - 1 and cl["monotonic"]
+    assert cl["max_velocity_fraction"] == pytest.approx(np.max(np.abs(v) / meta["qd_max"]), rel=1e-6)
+    assert cl["max_acceleration_fraction"] == pytest.approx(np.max(np.abs(a) / meta["qdd_max"]), rel=1e-6)
+    assert 0.5 < cl["max_jerk_fraction"] <= 0.95 + 1e-6  # the servo uses up to qddd_fraction 0.95 of the limit
+    assert g["value"] == 1.0 and g["verdict"] == "PASS"
+    assert g["detail"] == f"max q {cl['max_position_fraction']:.2f}, v {cl['max_velocity_fraction']:.2f}, a {cl['max_acceleration_fraction']:.2f}, j {cl['max_jerk_fraction']:.2f} of the limits"
+    row = [x for x in stdout.splitlines() if x.startswith("commands within position/velocity/acceleration/jerk limits")]
+    assert len(row) == 1 and f"yes ({g['detail']})" in row[0] and row[0].rstrip().endswith("PASS")
+    assert f"yes ({g['detail']})" in (out / "report.html").read_text() and "## Command limits" in (out / "tables.md").read_text()
     line = _one_line_error(_demo("--out", out))  # a finished run is kept without --force
     assert "already holds the output of an earlier run (log.jsonl, metrics.json" in line
+
+
+def test_an_invalid_configuration_writes_nothing(tmp_path):
+    # checked before the output folder is prepared: no folder, no lock file, exit 2, one line
+    out = tmp_path / "new" / "run"
+    p = _demo("--speed", "-0.1", "--out", out)
+    assert p.returncode == 2 and _one_line_error(p) == "labarm: error: DemoConfig.speed_m_s: expected a finite number in (0, 2], got -0.1"
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "old").mkdir()
+    p = _demo("--speed", "3", "--out", tmp_path / "old")
+    assert p.returncode == 2 and list((tmp_path / "old").iterdir()) == []  # an existing folder stays empty (no .labarm.lock)
 
 
 def test_a_failed_goal_exits_1(tmp_path):

@@ -125,6 +125,30 @@ def test_grasp_refused_on_a_stale_pose(tmp_path):
     m = write_report(tmp_path, video=False)
     assert m["grasp"]["status"] == "failed" and "no fresh" in m["grasp"]["reason"]
     assert m["goals"]["lift_cm"]["pass"] is False and m["goals"]["lift_cm"]["value"] == 0.0
+    # nothing was held, so there is no slip figure: NaN in the run (null in the files), "—" in the report
+    assert math.isnan(g["drift_m"]) and m["grasp"]["drift_m"] is None
+    assert "lifted 0.0 cm, held 0.0 s, slip — mm" in (tmp_path / "tables.md").read_text()
+    assert "NaN" not in (tmp_path / "metrics.json").read_text()
+
+
+def test_an_interrupt_stops_the_grasp_at_its_next_progress_report(tmp_path):
+    # cmd_demo raises a pending SIGINT/SIGTERM again at each progress report; the grasp
+    # reports about every simulated second, so it stops there (not at the end of the grasp)
+    said = []
+
+    def progress(phase, msg):
+        said.append((phase, msg))
+        if phase == "grasp" and "t =" in msg:
+            raise KeyboardInterrupt("SIGTERM")
+
+    res = run_demo(None, tmp_path, DemoConfig(**QUICK, travel_m=0.02, speed_m_s=0.05), progress=progress)
+    assert res.status == "interrupted" and res.reason == "SIGTERM during grasp", res.reason
+    ev = read_log(tmp_path / "log.jsonl")
+    t0 = next(e["t"] for e in ev if e["kind"] == "phase" and e["phase"] == "grasp" and e["event"] == "start")
+    t_last = max(e["t"] for e in ev if e["kind"] == "control")
+    assert 1.0 <= t_last - t0 <= 1.0 + 0.02  # the first report, one simulated second in (the grasp takes > 8 s)
+    assert "grasp" not in {e["phase"] for e in ev if e["kind"] == "phase" and e["event"] == "end"}
+    assert ev[-1]["kind"] == "result" and ev[-1]["status"] == "interrupted" and "command_limits" in ev[-1]["phases"]
 
 
 def test_book_motion_profile():

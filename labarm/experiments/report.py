@@ -39,11 +39,14 @@ GOALS = (
     ("jerk_below_paper", "approach: per-joint jerk below the paper's table (same definition)", 1.0, ">=", "bool", "0.19–0.41 deg/s³"),
     ("snap_below_paper", "approach: per-joint snap below the paper's table (same definition)", 1.0, ">=", "bool", "0.24–0.46 deg/s⁴"),
     ("wall_min", "whole demo wall-clock time", 3.0, "<=", "min", "—"),
+    ("command_limits_ok", "commands within position/velocity/acceleration/jerk limits (every command sent)", 1.0, ">=", "bool", "—"),
 )
 
 # the phase whose end record a goal needs in a run that did not complete ("run": the whole run)
 _GOAL_PHASE = {"approach_position_mm": "approach", "approach_rotation_deg": "approach", "tracking_rmse_mm": "track", "tracking_accuracy_pct": "track",
-               "lift_cm": "grasp", "held_s": "grasp", "jerk_below_paper": "approach", "snap_below_paper": "approach", "wall_min": "run"}
+               "lift_cm": "grasp", "held_s": "grasp", "jerk_below_paper": "approach", "snap_below_paper": "approach", "wall_min": "run",
+               # the runner checks every command it sent, also in a run that stopped early: a violation is a FAIL then too
+               "command_limits_ok": "command_limits"}
 
 _AXIS_COLORS = ((230, 40, 40), (40, 200, 40), (40, 90, 240))  # x red, y green, z blue (RGB)
 
@@ -245,6 +248,14 @@ def _limits_section(ctl: list[dict], meta: dict) -> dict:
     }
 
 
+def _command_limits_section(events: list[dict]) -> dict:
+    """The runner's check of every command it sent (its ``command_limits`` phase record)."""
+    e = _phase_end(events, "command_limits")
+    if e is None:
+        return {"unavailable": "no command_limits record (the run was killed before its end)"}
+    return {k: v for k, v in e.items() if k not in ("kind", "phase", "event")}
+
+
 def compute_metrics(events: list[dict]) -> dict:
     """All figures of a run (JSON-ready), the goals with pass/fail, and the paper's values."""
     from labarm import metrics
@@ -265,12 +276,11 @@ def compute_metrics(events: list[dict]) -> dict:
         "vision": _safe(_vision_section, events, kinds, meta) if meta else {"unavailable": "no meta record"},
         "grasp": _grasp_section(events),
         "limits": _safe(_limits_section, ctl, meta) if meta else {"unavailable": "no meta record"},
+        "command_limits": _command_limits_section(events),
         "paper": metrics.PAPER_VALUES,
     }
     run = m["run"]
     run["signal"] = sig.get("signal") if sig else None
-    if run["signal"] and run["signal"] != "SIGINT":
-        run["reason"] = str(run["reason"]).replace("Ctrl-C", run["signal"])  # the runner calls every interrupt "Ctrl-C"
     run["interrupted"] = run["status"] == "interrupted" or run["signal"] is not None
     run["completed"] = run["status"] == "completed" and not run["interrupted"]
     # phases that ran to their end (a tracking phase cut short logs an end record "interrupted")
@@ -304,6 +314,12 @@ def _goals(m: dict) -> dict:
         vals["snap_below_paper"] = float(all(x < p for x, p in zip(mo["paper_deg"]["snap"], pv["snap"])))
     if m["run"].get("wall_s") is not None:
         vals["wall_min"] = m["run"]["wall_s"] / 60
+    detail: dict[str, str] = {}
+    cl = m.get("command_limits", {})
+    if cl.get("ok") is not None:
+        vals["command_limits_ok"] = float(bool(cl["ok"]))
+        parts = [f"{n} {_f(cl.get(f'max_{k}_fraction'), 2)}" for n, k in (("q", "position"), ("v", "velocity"), ("a", "acceleration"), ("j", "jerk"))]
+        detail["command_limits_ok"] = "max " + ", ".join(parts) + " of the limits" + ("" if cl.get("monotonic", True) else ", timestamps not monotonic")
     run = m["run"]
     completed = run.get("completed", run.get("status") == "completed")
     ended = set(run.get("phases_ended", ()))
@@ -321,6 +337,8 @@ def _goals(m: dict) -> dict:
             ok = bool(val <= thr if op == "<=" else val >= thr)
             verdict = "PASS" if ok else "FAIL"
         out[key] = {"label": label, "value": val, "threshold": thr, "op": op, "unit": unit, "paper": paper, "pass": ok, "verdict": verdict}
+        if key in detail:
+            out[key]["detail"] = detail[key]
     return out
 
 
@@ -350,8 +368,12 @@ def goal_rows(m: dict) -> list[tuple[str, str, str, str, str]]:
             ours = "n/a"
         elif g["unit"] == "bool":
             ours = "yes" if v else "no"
+        elif not _finite(v):
+            ours = "—"
         else:
             ours = f"{v:.4g} {g['unit']}"
+        if g.get("detail"):
+            ours += f" ({g['detail']})"
         tgt = ("yes" if g["unit"] == "bool" else f"{g['op']} {g['threshold']:g} {g['unit']}")
         verdict = g.get("verdict") or ("n/a" if g["pass"] is None else ("PASS" if g["pass"] else "FAIL"))
         rows.append((g["label"], ours, tgt, g["paper"], verdict))
@@ -369,10 +391,19 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
+def _finite(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) and math.isfinite(float(x))
+
+
 def _f(x, nd=3):
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
+    """A number for a table: "—" when it is missing, NaN or infinite (a refused grasp has no slip)."""
+    if not _finite(x):
+        return "—"
     return f"{x:.{nd}f}"
+
+
+def _scaled(x, k: float, nd: int) -> str:
+    return _f(x * k if _finite(x) else None, nd)
 
 
 def tables_markdown(m: dict) -> str:
@@ -421,19 +452,31 @@ def tables_markdown(m: dict) -> str:
     if "tracking_accuracy" in v:
         lat = v.get("latency", {})
         rows = [
-            ["tracking accuracy", f"{pv['tracking_accuracy'] * 100:.1f} %", f"{v['tracking_accuracy'] * 100:.1f} %"],
-            ["pose estimation error", f"±{pv['pose_estimation_error_m'] * 1e3:.1f} mm", f"mean {_f(v['pose_error_mean_m'] * 1e3, 2)} mm, max {_f(v['pose_error_max_m'] * 1e3, 2)} mm"],
-            ["detection precision", f"{pv['detection_precision'] * 100:.1f} %", f"{_f(v['precision'] * 100, 1)} %"],
-            ["detection recall", f"{pv['detection_recall'] * 100:.1f} %", f"{_f(v['recall'] * 100, 1)} %"],
-            ["latency per frame", f"{pv['detection_latency_s'] * 1e3:.0f} ms", f"{_f(lat.get('mean_s', math.nan) * 1e3, 1)} ms (median {_f(lat.get('median_s', math.nan) * 1e3, 1)})"],
+            ["tracking accuracy", f"{pv['tracking_accuracy'] * 100:.1f} %", f"{_scaled(v['tracking_accuracy'], 100, 1)} %"],
+            ["pose estimation error", f"±{pv['pose_estimation_error_m'] * 1e3:.1f} mm", f"mean {_scaled(v.get('pose_error_mean_m'), 1e3, 2)} mm, max {_scaled(v.get('pose_error_max_m'), 1e3, 2)} mm"],
+            ["detection precision", f"{pv['detection_precision'] * 100:.1f} %", f"{_scaled(v.get('precision'), 100, 1)} %"],
+            ["detection recall", f"{pv['detection_recall'] * 100:.1f} %", f"{_scaled(v.get('recall'), 100, 1)} %"],
+            ["latency per frame", f"{pv['detection_latency_s'] * 1e3:.0f} ms", f"{_scaled(lat.get('mean_s'), 1e3, 1)} ms (median {_scaled(lat.get('median_s'), 1e3, 1)})"],
             ["frame rate", f"{pv['frame_rate_hz']:.1f} FPS", f"{_f(lat.get('fps', math.nan), 1)} FPS (wall clock; the loop runs at 15 simulated FPS)"],
         ]
         parts += [_md_table(["metric", "paper", "ours"], rows), "", v["tracking_accuracy_definition"] + ".", ""]
     else:
         parts += [f"not available: {v.get('unavailable', '?')}", ""]
     g = m["grasp"]
-    parts += ["## Grasp", "", (f"lifted {g['lift_m'] * 100:.1f} cm, held {g['held_s']:.1f} s, slip {g['drift_m'] * 1e3:.1f} mm, fingers at {g['gripper_closed_m'] * 1e3:.1f} mm"
+    parts += ["## Grasp", "", (f"lifted {_scaled(g.get('lift_m'), 100, 1)} cm, held {_f(g.get('held_s'), 1)} s, slip {_scaled(g.get('drift_m'), 1e3, 1)} mm, fingers at {_scaled(g.get('gripper_closed_m'), 1e3, 1)} mm"
+                                + (f" ({g['status']}: {g['reason']})" if g.get("status") not in (None, "completed") and g.get("reason") else "")
                                 if "lift_m" in g else f"not available: {g.get('unavailable', '?')}"), ""]
+    cl = m.get("command_limits", {})
+    parts += ["## Command limits (every command sent, finite differences of the commanded positions)", ""]
+    if "max_jerk_fraction" in cl:
+        rows = [[name, _f(cl.get(f"max_{key}_fraction"), 3)] + [_f(x, 3) for x in cl.get(f"max_{key}_fraction_per_joint", [])] for name, key in (("velocity", "velocity"), ("acceleration", "acceleration"), ("jerk", "jerk"))]
+        n = len(cl.get("max_jerk_fraction_per_joint", []))
+        parts += [_md_table(["max fraction of the limit", "all"] + [f"θ{i + 1}" for i in range(n)], rows), "",
+                  f"{cl.get('samples')} commands, timestamps {'monotonic' if cl.get('monotonic') else 'NOT monotonic'}; closest to a position limit "
+                  f"{_scaled(cl.get('min_margin_to_position_limit_rad'), 180 / math.pi, 1)}° (max {_f(cl.get('max_position_fraction'), 3)} of the half range); "
+                  f"max jerk {_f(cl.get('max_jerk_rad_s3'), 2)} rad/s³ on θ{cl.get('max_jerk_joint')} at t = {_f(cl.get('max_jerk_at_s'), 2)} s; ok: {cl.get('ok')}.", ""]
+    else:
+        parts += [f"not available: {cl.get('unavailable') or cl.get('reason') or '?'}", ""]
     return "\n".join(parts)
 
 
