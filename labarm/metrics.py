@@ -464,6 +464,8 @@ def _check_poses(T_actual, T_desired):
         Td = np.broadcast_to(Td, Ta.shape)
     if Ta.ndim != 3 or Td.shape != Ta.shape:
         raise InputError(f"T_desired: expected shape (4, 4) or {Ta.shape} to match T_actual, got {np.shape(T_desired)}")
+    if Ta.shape[0] == 0:
+        raise InputError("T_actual: expected at least one pose, got an empty batch (0, 4, 4)")
     return Ta, Td
 
 
@@ -540,7 +542,10 @@ def pose_error_report(T_actual, T_desired) -> dict:
 
 
 def _bool_vector(name: str, x, F: int | None = None) -> np.ndarray:
-    a = np.asarray(x)
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError) as exc:  # ragged nesting
+        raise InputError(f"{name}: expected booleans (F,), got {type(x).__name__} that is not an array ({exc})") from None
     if a.dtype != bool:
         if a.dtype.kind not in "iu" or not np.isin(a, (0, 1)).all():
             raise InputError(f"{name}: expected booleans (F,), got dtype {a.dtype}")

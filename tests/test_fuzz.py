@@ -10,8 +10,8 @@ never returns to the interpreter) and counts it; the module prints the total at 
 (function, type, labarm frame, input) in fuzz_collect.txt (in the temporary folder) instead of failing, for triage.
 
 No test here is marked ``slow``: the file runs in the normal suite (about a minute on one core).
-Defects in modules other engineers are editing (collision, ik, metrics) are pinned by
-``xfail(strict=True)`` reproducers (D1–D4) and filtered out of the fuzz until they are fixed.
+The defects it found have regression tests here (D1–D4 in collision, ik, metrics) or beside
+the module they were fixed in.
 
 Sections follow the modules: lie, kinematics, robot/URDF, IK, collision, planning, scenario,
 vision, metrics, workspace, CLI.
@@ -827,34 +827,18 @@ def test_metrics_motion(t, q, x, order):
     call(m.command_limits, t, q, -np.ones(7), np.ones(7), np.ones(7), np.ones(7), np.ones(7))
 
 
-@pytest.mark.xfail(strict=True, reason="D3: metrics.pose_error_report on an empty batch raises numpy's ValueError "
-                   "'zero-size array to reduction operation maximum' (metrics.py, pose_error_report)")
-def test_known_pose_error_report_empty():
+def test_pose_error_report_of_an_empty_batch_is_an_input_error():
     from labarm import metrics as m
 
-    call(m.pose_error_report, np.zeros((0, 4, 4)), np.eye(4))
+    err = call(m.pose_error_report, np.zeros((0, 4, 4)), np.eye(4))
+    assert isinstance(err, InputError) and "empty batch" in str(err)
 
 
-@pytest.mark.xfail(strict=True, reason="D4: metrics.detection_counts / tracking_accuracy on ragged input raise numpy's "
-                   "ValueError 'inhomogeneous shape' (metrics.py, _bool_vector)")
-def test_known_detection_counts_ragged():
+def test_detection_counts_of_ragged_input_is_an_input_error():
     from labarm import metrics as m
 
-    call(m.detection_counts, [True, [1, 2]], [True, False])
-
-
-def _empty_batch(T) -> bool:
-    return isinstance(T, np.ndarray) and T.ndim >= 3 and 0 in T.shape[:-2]
-
-
-def _ragged(x) -> bool:
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            np.asarray(x, dtype=float)
-        return False
-    except (TypeError, ValueError, OverflowError):
-        return True
+    assert isinstance(call(m.detection_counts, [True, [1, 2]], [True, False]), InputError)
+    assert isinstance(call(m.tracking_accuracy, (0.0, 0.0), (0.0, np.array([], dtype=object))), InputError)
 
 
 @fuzz(120)
@@ -864,13 +848,11 @@ def test_metrics_pose_and_counts(Ta, Tb, a, b, c, x, y):
     from labarm import metrics as m
 
     call(m.per_axis_errors, Ta, Tb)
-    if not (_empty_batch(Ta) or _empty_batch(Tb)):  # D3
-        call(m.pose_error_report, Ta, Tb)
+    call(m.pose_error_report, Ta, Tb)
     call(m.position_rmse, x, y)
     call(m.orientation_rmse, a, b, c)
-    if not (_ragged(x) or _ragged(y)):  # D4 (_bool_vector: detected=, present=, detected=)
-        call(m.tracking_accuracy, x, y)
-        call(m.detection_counts, x, y)
+    call(m.tracking_accuracy, x, y)
+    call(m.detection_counts, x, y)
     call(m.precision_recall, a, b, c)
     call(m.latency_report, x)
 

@@ -45,6 +45,18 @@ def _positive(name: str, x) -> float:
     return v
 
 
+MAX_IMAGE_SIDE_PX = 1 << 16  # no camera (or renderer) delivers more pixels a side
+
+
+def _pixel_count(name: str, v) -> int:
+    """A positive whole number of pixels ≤ MAX_IMAGE_SIDE_PX (an integral float is accepted)."""
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 0 < v <= MAX_IMAGE_SIDE_PX:
+        raise InputError(f"{name}: expected a positive integer pixel count ≤ {MAX_IMAGE_SIDE_PX}, got {v!r}")
+    return int(v)
+
+
 @dataclass(frozen=True, eq=False)
 class Intrinsics:
     """Pinhole intrinsics of an image of ``width`` × ``height`` pixels (OpenCV conventions).
@@ -75,12 +87,7 @@ class Intrinsics:
                 raise InputError(f"{name}: expected a finite number of pixels, got {v!r}")
             object.__setattr__(self, name, v)
         for name in ("width", "height"):
-            v = getattr(self, name)
-            if isinstance(v, float) and v.is_integer():
-                v = int(v)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v <= 0:
-                raise InputError(f"{name}: expected a positive integer pixel count, got {v!r}")
-            object.__setattr__(self, name, int(v))
+            object.__setattr__(self, name, _pixel_count(name, getattr(self, name)))
         _check_aspect(self.fx, self.fy)
         for name, c, n in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
             if not -0.5 <= c <= n - 0.5:
@@ -110,9 +117,9 @@ class Intrinsics:
         fovy = _positive("fovy_rad", fovy_rad)
         if fovy >= math.pi:
             raise InputError(f"fovy_rad: expected a field of view in (0, π), got {fovy_rad!r}")
-        h = _positive("height", height)
+        w, h = _pixel_count("width", width), _pixel_count("height", height)
         f = 0.5 * h / math.tan(0.5 * fovy)
-        return cls(f, f, (int(width) - 1) / 2.0, (int(height) - 1) / 2.0, width, height)
+        return cls(f, f, (w - 1) / 2.0, (h - 1) / 2.0, w, h)
 
     @classmethod
     def from_dict(cls, d: dict) -> "Intrinsics":
