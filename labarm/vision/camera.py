@@ -429,7 +429,10 @@ class RealSenseSource:
             import pyrealsense2 as rs
         except ModuleNotFoundError:
             raise InputError("RealSenseSource: the optional package 'pyrealsense2' is not installed "
-                             "(pip install pyrealsense2)") from None
+                             "(pip install 'labarm[realsense]')") from None
+        except ImportError as exc:  # the wheel is there, a system library is not
+            raise InputError(f"RealSenseSource: pyrealsense2 cannot load ({exc}); it needs the system library "
+                             "libusb-1.0 (Debian/Ubuntu: apt-get install libusb-1.0-0)") from None
         self._rs = rs
         self._pipe = rs.pipeline()
         cfg = rs.config()
