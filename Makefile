@@ -29,7 +29,7 @@ test: $(STAMP)
 
 # every benchmark, then one table of ratios against the anchors (ARGS=--full for the docs' sizes)
 bench: $(STAMP)
-	$(PY) benchmarks/run_all.py $(ARGS)
+	$(VENV)/bin/labarm bench all $(ARGS)
 
 # regenerate requirements.lock from pyproject.toml (ARGS=--upgrade to move every pin)
 lock:

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from labarm.experiments import bench_ik, cli
+from labarm.bench import ik as bench_ik
+from labarm.experiments import cli
 
 
 def test_bench_json_short_run(capsys):

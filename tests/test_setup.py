@@ -171,10 +171,11 @@ def _owners_of_module(mod: str) -> set[str]:
     return owners
 
 
-@pytest.mark.parametrize("folder", ["labarm", "tests", "benchmarks", "examples", "tools"])
+@pytest.mark.parametrize("folder", ["labarm", "tests", "examples", "tools"])
 def test_every_imported_package_is_declared(folder):
-    """A module imported by the package, the tests or the benchmarks comes from a distribution
-    pyproject.toml names (runtime or an extra), not from one that happens to be installed."""
+    """A module imported by the package (its benchmarks in labarm/bench/ included), the tests,
+    the examples or the tools comes from a distribution pyproject.toml names (runtime or an
+    extra), not from one that happens to be installed."""
     declared = {canonicalize_name(r.name) for r in _declared()}
     by_module = md.packages_distributions()
     undeclared = {}
@@ -221,11 +222,18 @@ def test_python_range_is_stated_consistently():
     assert (3, 11) <= sys.version_info[:2] <= (3, 13)
 
 
-def test_make_bench_names_an_existing_script_that_prints_the_ratio_table(tmp_path):
+def _labarm_command() -> list[str]:
+    """The `labarm` console script of pyproject.toml, run with this interpreter."""
+    module, func = PYPROJECT["project"]["scripts"]["labarm"].split(":")
+    return [sys.executable, "-c", f"import sys; from {module} import {func}; sys.exit({func}(sys.argv[1:]))"]
+
+
+def test_make_bench_runs_labarm_bench_all_that_prints_the_ratio_table(tmp_path):
     makefile = (ROOT / "Makefile").read_text()
-    m = re.search(r"^bench:.*\n\t\$\(PY\) (\S+)", makefile, re.M)
-    assert m and (ROOT / m.group(1)).is_file(), "make bench must run a script that exists"
-    proc = subprocess.run([sys.executable, str(ROOT / m.group(1)), "--only", "kinematics", "--out", str(tmp_path)],
+    m = re.search(r"^bench:.*\n\t\$\(VENV\)/bin/labarm (bench all)\b", makefile, re.M)
+    assert m, "make bench must run `labarm bench all`"
+    cmd = _labarm_command() + m.group(1).split()
+    proc = subprocess.run([*cmd, "--only", "kinematics", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     rows = [line for line in proc.stdout.splitlines() if line.startswith("| kinematics |")]
@@ -234,5 +242,5 @@ def test_make_bench_names_an_existing_script_that_prints_the_ratio_table(tmp_pat
     ratio = float(batch[6].strip().rstrip("×"))
     assert ratio > 0 and batch[8].strip() in {"yes", "NO"}
     assert (tmp_path / "kinematics.json").is_file() and (tmp_path / "table.md").read_text().startswith("| benchmark |")
-    bad = subprocess.run([sys.executable, str(ROOT / m.group(1)), "--only", "nope"], capture_output=True, text=True)
+    bad = subprocess.run([*cmd, "--only", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown benchmark" in bad.stderr

@@ -34,7 +34,7 @@ def test_bench_sim_table_and_bad_args(capsys):
 def test_world_picture(tmp_path):
     import cv2
 
-    from labarm.experiments.bench_sim import write_picture
+    from labarm.bench.sim import write_picture
 
     p = tmp_path / "world.png"
     write_picture(p)

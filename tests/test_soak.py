@@ -1,14 +1,11 @@
-"""The soak run (benchmarks/soak.py) for ~20 simulated seconds at half resolution: the same
-checks as the 30-minute run — no limit violation, a valid log, the loop survives every drop
-and occlusion, a finite tracking error while tracking."""
+"""The soak run (``labarm bench soak``, labarm/bench/soak.py) for ~20 simulated seconds at half
+resolution: the same checks as the 30-minute run — no limit violation, a valid log, the loop
+survives every drop and occlusion, a finite tracking error while tracking."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,19 +13,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from labarm import metrics  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _soak():
-    spec = importlib.util.spec_from_file_location("labarm_soak", ROOT / "benchmarks" / "soak.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
-
-
-soak = _soak()
+from labarm.bench import soak  # noqa: E402
 
 
 def test_chunked_limit_check_equals_the_whole_stream():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -60,6 +61,25 @@ def test_bench_vision_smoke(capsys):
     for k in ("precision", "recall"):
         v = s["labarm"][k]
         assert v is None or 0.0 <= v <= 1.0
+
+
+def test_bench_vision_skips_graf_with_a_reason_when_the_folder_is_absent(tmp_path, capsys):
+    missing = tmp_path / "no-graf-here"
+    rc = main(["bench", "vision", "--no-synthetic", "--graf", str(missing), "--json"])
+    cap = capsys.readouterr()
+    res = json.loads(cap.out)
+    assert rc == 0 and "graf" not in res
+    assert str(missing) in res["graf_skipped"] and "--graf PATH" in res["graf_skipped"]
+    assert "graf part skipped" in cap.err
+    assert main(["bench", "vision", "--no-synthetic", "--graf", str(missing)]) == 0
+    assert "Oxford graf: skipped (no folder" in capsys.readouterr().out
+
+
+def test_bench_vision_default_graf_folder_is_shared_data_next_to_the_repository():
+    from labarm.bench import vision
+
+    repo = Path(__file__).resolve().parents[1]
+    assert vision.DEFAULT_GRAF == repo.parent / "shared" / "data" / "oxford-graf"
 
 
 def _estimate_args(d, **over):

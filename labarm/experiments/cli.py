@@ -20,11 +20,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("labarm.experiments.cmd_estimate", "6-DoF pose of a textured planar object in one RGB-D frame"),
 }
 BENCHES: dict[str, tuple[str, str]] = {
-    "ik": ("labarm.experiments.bench_ik", "IK success/time on random targets (TRAC-IK protocol), vs TRAC-IK and pinocchio"),
-    "plan": ("labarm.experiments.bench_plan", "approach planning in the lab scene vs OMPL"),
-    "vision": ("labarm.experiments.bench_vision", "planar pose on synthetic RGB-D and the Oxford graf sequence vs plain OpenCV"),
-    "sim": ("labarm.experiments.bench_sim", "physics steps/s and RGB-D frames/s of the MuJoCo world"),
-    "demo": ("labarm.experiments.bench_demo", "the demo's goals over several seeds"),
+    "kinematics": ("labarm.bench.kinematics", "batched FK + Jacobian throughput and one-call time vs pinocchio"),
+    "ik": ("labarm.bench.ik", "IK success/time on random targets (TRAC-IK protocol), vs TRAC-IK and pinocchio"),
+    "plan": ("labarm.bench.plan", "approach planning in the lab scene vs OMPL"),
+    "vision": ("labarm.bench.vision", "planar pose on synthetic RGB-D and the Oxford graf sequence vs plain OpenCV"),
+    "sim": ("labarm.bench.sim", "physics steps/s and RGB-D frames/s of the MuJoCo world"),
+    "demo": ("labarm.bench.demo", "the demo's goals over several seeds"),
+    "soak": ("labarm.bench.soak", "the tracking loop for simulated minutes with drops and occlusions: memory, limits, log, recovery"),
+    "all": ("labarm.bench.run_all", "every benchmark in its own process, then one table of ratios against the anchors (make bench)"),
 }
 
 

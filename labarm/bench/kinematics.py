@@ -1,6 +1,6 @@
-"""FK + Jacobian speed: labarm vs pinocchio in the same process.
+"""``labarm bench kinematics``: FK + Jacobian speed, labarm vs pinocchio in the same process.
 
-    .venv/bin/python benchmarks/bench_kinematics.py [--n 100000] [--repeats 7] [--json]
+    labarm bench kinematics [--n 100000] [--repeats 7] [--json]
 
 Prints medians over repeats and the ratios the foundation issue sets as goals:
 batched FK + point Jacobian throughput ≥ 2× a Python loop calling pinocchio, and one
@@ -9,7 +9,6 @@ FK + Jacobian call ≤ 50 µs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
@@ -30,13 +29,13 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n", type=int, default=100_000, help="batch size (default 10^5)")
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--json", action="store_true")
-    args = ap.parse_args(argv)
+def add_arguments(p) -> None:
+    p.add_argument("--n", type=int, default=100_000, help="batch size (default 10^5)")
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--json", action="store_true")
 
+
+def run(args) -> int:
     robot = iiwa14()
     rng = np.random.default_rng(0)
     Q = robot.random_q(rng, args.n)
@@ -99,7 +98,3 @@ def main(argv=None) -> int:
     else:
         print("  pinocchio not installed: install the 'bench' extra for the side-by-side ratios")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

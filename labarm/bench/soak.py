@@ -1,4 +1,4 @@
-"""Soak run of the tracking loop: ``python benchmarks/soak.py [--minutes 30] [--quick] [--out DIR]``.
+"""Soak run of the tracking loop: ``labarm bench soak [--minutes 30] [--quick] [--out DIR]``.
 
 The wrist-camera PBVS loop (``labarm.control.run_servo`` over the MuJoCo lab) runs for
 ``--minutes`` of simulated time on a target that never stops (the ``tracking`` scenario's
@@ -591,8 +591,7 @@ def format_summary(s: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--minutes", type=float, default=30.0, help="simulated minutes of tracking (default 30)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--drop-rate", type=float, default=0.05, help="probability that a wrist frame is dropped (default 0.05)")
@@ -601,7 +600,9 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="half-resolution cameras (320×240 wrist camera)")
     p.add_argument("--log-hz", type=float, default=10.0, help="rate of logged control events (default 10)")
     p.add_argument("--force", action="store_true", help="replace an earlier soak's output in --out")
-    a = p.parse_args(argv)
+
+
+def run(a: argparse.Namespace) -> int:
     from labarm.errors import LabarmError
     from labarm.experiments.log import to_jsonable
     from labarm.experiments.outdir import prepare_out_dir
@@ -635,7 +636,3 @@ def main(argv=None) -> int:
         write_plot(s, out / "soak.png")
         print(format_summary(s, out))
     return 0 if s["ok"] else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

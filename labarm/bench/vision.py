@@ -25,6 +25,8 @@ import numpy as np
 
 from labarm.experiments.log import to_jsonable
 
+# the Oxford graf sequence is not shipped: it is looked for in shared/data/ next to the repository
+# (labarm/bench/vision.py → parents[2] is the repository's root); --graf PATH elsewhere
 DEFAULT_GRAF = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "oxford-graf"
 CORRECT_POS_M = 0.02
 CORRECT_ROT_DEG = 5.0
@@ -235,6 +237,16 @@ def run_synthetic(args, progress):
     return summ
 
 
+def graf_missing(path: Path) -> str | None:
+    """Why the graf part cannot run from ``path`` (None when it can)."""
+    if not path.is_dir():
+        return f"no folder {path} (pass --graf PATH to the Oxford graf sequence)"
+    missing = [n for n in ["img1.png", *(f"img{i}.png" for i in range(2, 7)), *(f"H1to{i}p" for i in range(2, 7))] if not (path / n).is_file()]
+    if missing:
+        return f"{path} lacks {', '.join(missing)} (pass --graf PATH to the Oxford graf sequence)"
+    return None
+
+
 def run_graf(path: Path, progress):
     from labarm.vision import HOMOGRAPHY_METHODS, Intrinsics, PlanarPoseEstimator, corner_error_px, find_homography
 
@@ -302,10 +314,12 @@ def run(args) -> int:
         result["synthetic"] = run_synthetic(args, progress)
     if not args.no_graf:
         gp = Path(args.graf)
-        if (gp / "img1.png").is_file():
+        reason = graf_missing(gp)
+        if reason is None:
             result["graf"] = run_graf(gp, progress)
         else:
-            progress(f"graf data not found at {gp}; skipping (pass --graf PATH)")
+            result["graf_skipped"] = reason
+            progress(f"graf part skipped: {reason}")
     if args.json:
         print(json.dumps(to_jsonable(result), indent=2, allow_nan=False))
         return 0
@@ -340,6 +354,8 @@ def run(args) -> int:
         print(f"  detection vs plain latency ratio (median): {_fmt(L['latency_ms_median'] / P['latency_ms_median'])}")
         if "labarm_stage_ms_median" in s:
             print("  labarm stages (median ms): " + ", ".join(f"{k} {v:.1f}" for k, v in s["labarm_stage_ms_median"].items()))
+    if "graf_skipped" in result:
+        print(f"\nOxford graf: skipped ({result['graf_skipped']})")
     if "graf" in result:
         print("\nOxford graf, mean corner error (px) of img1's corners")
         print(f"{'pair':<8}{'plain OpenCV':>14}{'labarm':>10}{'labarm inliers':>16}")

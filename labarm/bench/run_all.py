@@ -1,9 +1,9 @@
-"""Every benchmark, then one table of labarm against its anchors: ``make bench``.
+"""Every benchmark, then one table of labarm against its anchors: ``labarm bench all`` (``make bench``).
 
-    .venv/bin/python benchmarks/run_all.py [--full] [--only ik,plan,...] [--out DIR]
+    labarm bench all [--full] [--only ik,plan,...] [--out DIR]
 
-Each benchmark runs in its own process (``benchmarks/bench_*.py --json``) with the anchor
-library beside labarm in that same process, so every ratio compares two figures taken on the
+Each benchmark runs in its own process (``python -m labarm.experiments.cli bench NAME --json``)
+with the anchor library beside labarm in that same process, so every ratio compares two figures taken on the
 same machine at the same moment; machines are shared and noisy, so read ratios and medians,
 not absolute times. The default sizes finish in a few minutes on 2 cores; ``--full`` uses the
 sizes the docs quote (tens of minutes). The raw JSON of every benchmark and the table go to
@@ -22,7 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-HERE = Path(__file__).resolve().parent
+from labarm.errors import InputError
+
+# the `labarm` command as a module: every benchmark runs as `python -m CLI_MODULE bench NAME --json`
+CLI_MODULE = "labarm.experiments.cli"
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,8 @@ def _vision(d: dict) -> list[Row]:
             Row("synthetic: precision", L["precision"], P["precision"], "plain OpenCV", "", ""),
             Row("synthetic: position error, mean", L["pos_err_mm_mean"], P["pos_err_mm_mean"], "plain OpenCV", "", "mm"),
         ]
+    if d.get("graf_skipped"):
+        rows.append(Row(f"graf: skipped ({d['graf_skipped']})", None, None, "—"))
     for pair in d.get("graf") or []:
         lab, plain = pair.get("labarm_px"), pair.get("plain_px")
         rows.append(Row(f"graf {pair['pair']}: corner error", lab, plain if plain is not None and math.isfinite(plain) else None,
@@ -111,13 +116,13 @@ def _sim(d: dict) -> list[Row]:
     ]
 
 
-# name → (script, quick arguments, full arguments, table rows from the JSON)
-BENCHES: dict[str, tuple[str, list[str], list[str], Callable[[dict], list[Row]]]] = {
-    "kinematics": ("bench_kinematics.py", ["--n", "20000", "--repeats", "5"], ["--n", "100000", "--repeats", "7"], _kinematics),
-    "ik": ("bench_ik.py", ["--n", "500", "--clik-n", "100"], ["--n", "10000", "--singular", "50"], _ik),
-    "plan": ("bench_plan.py", ["--seeds", "3", "--budgets", "1", "--problems", "free,bench_shelf"], ["--seeds", "10"], _plan),
-    "vision": ("bench_vision.py", ["--frames", "40", "--sequences", "1", "--seq-len", "30"], [], _vision),
-    "sim": ("bench_sim.py", ["--frames", "10", "--steps", "1000", "--repeats", "3"], [], _sim),
+# name (a `labarm bench` command) → (quick arguments, full arguments, table rows from the JSON)
+BENCHES: dict[str, tuple[list[str], list[str], Callable[[dict], list[Row]]]] = {
+    "kinematics": (["--n", "20000", "--repeats", "5"], ["--n", "100000", "--repeats", "7"], _kinematics),
+    "ik": (["--n", "500", "--clik-n", "100"], ["--n", "10000", "--singular", "50"], _ik),
+    "plan": (["--seeds", "3", "--budgets", "1", "--problems", "free,bench_shelf"], ["--seeds", "10"], _plan),
+    "vision": (["--frames", "40", "--sequences", "1", "--seq-len", "30"], [], _vision),
+    "sim": (["--frames", "10", "--steps", "1000", "--repeats", "3"], [], _sim),
 }
 
 
@@ -144,30 +149,29 @@ def table(results: dict[str, list[Row] | str]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--full", action="store_true", help="the sizes the docs quote (tens of minutes) instead of the quick ones")
     p.add_argument("--only", default=",".join(BENCHES), help=f"comma list of benchmarks (default all: {','.join(BENCHES)})")
     p.add_argument("--out", type=Path, default=Path("bench-out"), help="folder for the raw JSON and the table (default ./bench-out/)")
-    args = p.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.only.split(",") if n.strip()]
     unknown = [n for n in names if n not in BENCHES]
     if unknown or not names:
-        print(f"run_all: error: --only: unknown benchmark(s) {unknown or names}; choose from {', '.join(BENCHES)}", file=sys.stderr)
-        return 2
+        raise InputError(f"--only: unknown benchmark(s) {unknown or names}; choose from {', '.join(BENCHES)}")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(f"run_all: error: --out {args.out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        raise InputError(f"--out {args.out}: {exc.strerror or exc}") from exc
 
     results: dict[str, list[Row] | str] = {}
     failed = False
     t_all = time.perf_counter()
     for i, name in enumerate(names, 1):
-        script, quick, full, rows_of = BENCHES[name]
-        cmd = [sys.executable, str(HERE / script), "--json", *(full if args.full else quick)]
-        print(f"[{i}/{len(names)}] {name}: {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
+        quick, full, rows_of = BENCHES[name]
+        cmd = [sys.executable, "-m", CLI_MODULE, "bench", name, "--json", *(full if args.full else quick)]
+        print(f"[{i}/{len(names)}] {name}: labarm {' '.join(cmd[3:])}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         dt = time.perf_counter() - t0
@@ -192,7 +196,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{len(names)} benchmark(s) in {time.perf_counter() - t_all:.0f} s; ratio = labarm / anchor, both measured in the same process; "
           f"raw JSON in {args.out}/", file=sys.stderr)
     return 1 if failed else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
