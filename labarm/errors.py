@@ -7,7 +7,7 @@ wrong shapes, NaN, malformed files. Every message says what was wrong and what i
 
 from __future__ import annotations
 
-__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError", "OutputError"]
+__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError", "OutputError", "TaskError"]
 
 
 class LabarmError(Exception):
@@ -29,3 +29,8 @@ class ScenarioError(LabarmError, ValueError):
 class OutputError(LabarmError, OSError):
     """An output folder cannot be used: it is a file, cannot be created or written, is in
     use by another run, or holds an earlier run's output that may not be replaced."""
+
+
+class TaskError(LabarmError, ValueError):
+    """A task file is malformed: unknown skill, argument, object, station or camera, a value
+    of the wrong type; the message names the field (``steps[2].station``) and what is allowed."""

@@ -169,6 +169,11 @@ class Cell:
         if self.progress is not None:
             self.progress(self.skill, message)
 
+    def record_commands(self, on: bool = True) -> None:
+        """From now on, also record a :class:`labarm.events.Commanded` per command (or stop
+        when ``on`` is False) — e.g. for a joint-command plot made from the log alone."""
+        self.robot.on_command = self._on_command if on else None
+
     def _on_command(self, t: float, q: np.ndarray, qd: np.ndarray) -> None:
         self.emit(ev.Commanded(t, q, qd, self.skill))
 

@@ -19,11 +19,11 @@ the cell's Protocols::
     skills.home(cell)
 """
 
-from labarm.skills.grasp import grasp, lift
+from labarm.skills.grasp import grasp, hold, lift
 from labarm.skills.locate import locate
 from labarm.skills.motion import approach, home, move_to
 from labarm.skills.place import place
-from labarm.skills.results import GraspResult, LiftResult, LocateResult, MoveResult, PlaceResult, TrackResult
+from labarm.skills.results import GraspResult, HoldResult, LiftResult, LocateResult, MoveResult, PlaceResult, TrackResult
 from labarm.skills.track import track
 
 __all__ = [
@@ -35,10 +35,12 @@ __all__ = [
     "lift",
     "place",
     "home",
+    "hold",
     "LocateResult",
     "MoveResult",
     "TrackResult",
     "GraspResult",
     "LiftResult",
     "PlaceResult",
+    "HoldResult",
 ]

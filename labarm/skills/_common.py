@@ -11,7 +11,7 @@ import numpy as np
 
 from labarm import events as ev
 from labarm import lie
-from labarm.control import PBVSServo, ServoConfig
+from labarm.control import PBVSServo, ServoConfig, interrupt_reason
 from labarm.errors import InputError
 from labarm.outcome import Outcome, Status
 from labarm.planning.cartesian import LineCheck, check_cartesian_line
@@ -27,8 +27,8 @@ def run_skill(cell, skill: str, args: Mapping[str, Any], result_type: type, body
     cell.emit(ev.SkillStarted(cell.time_s, skill, ev.to_jsonable(dict(args))))
     try:
         res = body()
-    except KeyboardInterrupt:
-        res = result_type(Status.INTERRUPTED, f"Ctrl-C during {skill}")
+    except KeyboardInterrupt as exc:  # the signal's name when a handler gave one ("SIGTERM during track")
+        res = result_type(Status.INTERRUPTED, f"{interrupt_reason(exc)} during {skill}")
     finally:
         cell.skill = outer
     figures = {f.name: getattr(res, f.name) for f in dataclasses.fields(res) if f.name not in ("status", "reason")}

@@ -11,9 +11,9 @@ from labarm.outcome import Status
 from labarm.skills._common import guarded_line, positive, run_skill, translated
 from labarm.skills.locate import locate
 from labarm.skills.motion import move_to
-from labarm.skills.results import GraspResult, LiftResult
+from labarm.skills.results import GraspResult, HoldResult, LiftResult
 
-__all__ = ["grasp", "lift"]
+__all__ = ["grasp", "lift", "hold"]
 
 
 def grasp(cell, obj: str, pose=None, *, max_age_s: float = 0.5, min_confidence: float = 0.8, redetect_s: float = 2.0, camera: str | None = None,
@@ -113,3 +113,24 @@ def _lift(cell, height_m, speed_m_s) -> LiftResult:
         if abs(width - g.width_closed_m) > g.width_tol_m:
             return LiftResult(Status.FAILED, f"{held!r} slipped: the gripper width is {width * 1e3:.1f} mm", height_m, width)
     return LiftResult(Status.SUCCEEDED, f"lifted {height_m * 100:.1f} cm", height_m, width)
+
+
+def hold(cell, duration_s: float = 1.0) -> HoldResult:
+    """Keep the arm still (braked to rest first) for ``duration_s`` [s] of robot time; FAILED
+    when the gripper held an object and its width says it slipped meanwhile."""
+    positive("duration_s", duration_s, hi=3600.0)
+    return run_skill(cell, "hold", dict(duration_s=duration_s), HoldResult, lambda: _hold(cell, duration_s))
+
+
+def _hold(cell, duration_s) -> HoldResult:
+    held = cell.world.held
+    w0 = float(cell.robot.gripper_width_m)
+    t0 = cell.time_s
+    cell.hold(duration_s)
+    w1 = float(cell.robot.gripper_width_m)
+    dur = cell.time_s - t0
+    if held is not None:
+        g = cell.world.object(held).grasp
+        if abs(w1 - g.width_closed_m) > g.width_tol_m:
+            return HoldResult(Status.FAILED, f"{held!r} slipped: the gripper width is {w1 * 1e3:.1f} mm", dur, w0, w1)
+    return HoldResult(Status.SUCCEEDED, f"held still {dur:.1f} s" + (f" holding {held!r}" if held else ""), dur, w0, w1)

@@ -13,7 +13,7 @@ import numpy as np
 
 from labarm.outcome import Outcome
 
-__all__ = ["LocateResult", "MoveResult", "TrackResult", "GraspResult", "LiftResult", "PlaceResult"]
+__all__ = ["LocateResult", "MoveResult", "TrackResult", "GraspResult", "LiftResult", "PlaceResult", "HoldResult"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,7 +57,7 @@ class TrackResult(Outcome):
     """PBVS on the object: ``frames`` delivered, ``dropped``, ``accepted`` poses,
     watchdog ``transitions`` ((t, state, reason), …), whether it ``settled``, ``duration_s``
     and the last fresh pose (``T_base_obj``, captured at ``t_capture_s``, ``age_s`` old at
-    the end, ``confidence``) — None when none was fresh and confirmed at the end."""
+    the end, ``confidence``, by ``camera``) — None when none was fresh and confirmed at the end."""
 
     obj: str = ""
     frames: int = 0
@@ -70,6 +70,7 @@ class TrackResult(Outcome):
     t_capture_s: float = math.nan
     age_s: float = math.inf
     confidence: float = 0.0
+    camera: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,3 +107,13 @@ class PlaceResult(Outcome):
     released: bool = False
     retreat_m: float = 0.0
     transfer: MoveResult | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class HoldResult(Outcome):
+    """The arm was held still for ``duration_s``; ``width_m`` the gripper's measured opening
+    at the start and ``width_end_m`` at the end (a slip shows as a change)."""
+
+    duration_s: float = 0.0
+    width_m: float = math.nan
+    width_end_m: float = math.nan
