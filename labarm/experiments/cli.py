@@ -16,6 +16,7 @@ from labarm.errors import LabarmError
 # command → (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("labarm.experiments.cmd_demo", "the whole pipeline in simulation: see, plan, approach, track, grasp; writes a report"),
+    "run": ("labarm.experiments.cmd_run", "run a task (a shipped one by name, or a task file) on a simulated cell; writes a report"),
     "workspace": ("labarm.experiments.cmd_workspace", "Monte Carlo workspace analysis: reach, volume, manipulability, plots"),
     "estimate": ("labarm.experiments.cmd_estimate", "6-DoF pose of a textured planar object in one RGB-D frame"),
 }

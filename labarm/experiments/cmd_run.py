@@ -1,0 +1,184 @@
+"""``labarm run``: run a task (a shipped one by name, or a task file) on a simulated cell.
+
+    labarm run TASK [--scenario S] [--out DIR] [--force] [--seed N] [--quick] [--json]
+
+Progress per step goes to stderr; a table of the steps and the verification ends the run
+(``--json``: the metrics as JSON on stdout instead). The output folder (default
+``./labarm-run-<task>/``) is checked and locked before any work
+(:mod:`labarm.experiments.outdir`) and gets log.jsonl (written as the run goes),
+metrics.json, joints.png, scene_start.png / scene_end.png and report.html — also when the
+run is interrupted (SIGINT or SIGTERM). See ``EXIT_CODES``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run", "exit_code", "EXIT_CODES"]
+
+EXIT_CODES = """\
+TASK is the name of a shipped task (place_book, ...) or the path of a task file (TOML or YAML;
+see docs/tasks.md).
+
+output folder:
+  --out is locked while a run writes into it (DIR/.labarm.lock): a second run into the same
+  folder stops at once with exit code 2. A folder holding an earlier run's output is not
+  overwritten unless --force is given (only those files are removed).
+
+exit codes:
+  0    every step succeeded and every verification passed
+  1    a step failed (the finally steps ran) or a verification failed
+  2    a usage error: bad arguments, an unknown or malformed task or --scenario (the message
+       names the field), an --out that cannot be used; one line "labarm: error: ..." on stderr
+  130  interrupted by SIGINT (Ctrl-C)
+  143  interrupted by SIGTERM
+  An interrupted run stops within about one simulated second, does not run the finally
+  steps, and still writes metrics.json, the report and a complete log.jsonl."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EXIT_CODES
+    p.add_argument("task", help="a shipped task's name (e.g. place_book) or a task file")
+    p.add_argument("--scenario", type=Path, default=None, help="scenario file (TOML or YAML); default: the task's, else the shipped lab scene")
+    p.add_argument("--out", type=Path, default=None, help="output folder, created if missing (default: ./labarm-run-<task>/); locked while the run writes")
+    p.add_argument("--force", action="store_true", help="replace the output of an earlier run in --out (only its files are removed)")
+    p.add_argument("--seed", type=int, default=None, help="random seed of the planner (default: the task's, else 0)")
+    p.add_argument("--quick", action="store_true", help="half-resolution cameras (a fast check)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+
+
+def _progress(t_start: float):
+    def say(label: str, msg: str) -> None:
+        print(f"[{time.perf_counter() - t_start:6.1f} s] {label or '-':9s} {msg}", file=sys.stderr, flush=True)
+
+    return say
+
+
+def exit_code(m: dict | None, signals=()) -> int:
+    """The command's exit code (see ``EXIT_CODES``) from the metrics and the signals received."""
+    run = (m or {}).get("run", {})
+    if signals or run.get("status") == "interrupted":
+        return 143 if signal.SIGTERM in signals else 130
+    return 0 if m is not None and run.get("ok") else 1
+
+
+def _scenario(args, task):
+    from labarm.scenario import default_scenario, load_scenario
+
+    src = args.scenario if args.scenario is not None else task.scenario
+    return load_scenario(src) if src is not None else default_scenario()
+
+
+def run(args: argparse.Namespace) -> int:
+    from labarm.errors import InputError, TaskError
+    from labarm.experiments.outdir import prepare_out_dir
+    from labarm.tasks import check_names, find_task
+    from labarm.tasks.report import TASK_OUTPUTS
+
+    # the task, the scenario and every name the task uses first: a mistake there is a usage
+    # error (exit 2) that writes nothing, not even the folder
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed: expected an integer >= 0, got {args.seed}")
+    task = find_task(args.task)
+    scn = _scenario(args, task)
+    try:
+        check_names(task, objects=[o.name for o in scn.objects], stations=[s.name for s in scn.stations], cameras=list(scn.camera_names),
+                    poses=["home"] + [p.name for p in scn.poses])
+    except TaskError as exc:
+        raise TaskError(f"task {task.source.name if task.source else task.name}: {exc} (in scenario {scn.name!r})") from None
+    out = args.out if args.out is not None else Path(f"labarm-run-{task.name}")
+    with prepare_out_dir(out, force=args.force, outputs=TASK_OUTPUTS) as od:
+        return _run(args, od.path, task, scn)
+
+
+def _run(args: argparse.Namespace, out: Path, task, scn) -> int:
+    from labarm.experiments.log import RunLog
+    from labarm.tasks import run_task
+    from labarm.tasks.report import save_snapshot, step_rows, write_task_report
+
+    t0 = time.perf_counter()
+    say = _progress(t0)
+    # SIGINT and SIGTERM stop the run the same way (as `labarm demo`): a KeyboardInterrupt
+    # carrying the signal's name, which the skills and the runner turn into INTERRUPTED; the
+    # request is also kept and raised again at the next progress report, in case it landed
+    # in a finalizer. Once the task has returned, signals are only noted: the report first.
+    received: list[int] = []
+    reporting = [False]
+
+    def on_signal(signum, frame):
+        if reporting[0]:
+            print(f"labarm: {signal.Signals(signum).name} while writing the report: finishing it first", file=sys.stderr, flush=True)
+            return
+        received.append(signum)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def progress(label: str, msg: str) -> None:
+        say(label, msg)
+        if received and not reporting[0]:
+            raise KeyboardInterrupt(signal.Signals(received[0]).name)
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
+    m = None
+    try:
+        try:
+            with RunLog(out / "log.jsonl") as log:
+                from labarm.cell import SimCell
+
+                say("cell", f"task {task.name!r}: building the simulated cell ({scn.name})")
+                cell = SimCell.from_scenario(scn, quick=args.quick, progress=progress)
+                cell.record_commands()
+                run_task(task, cell, recorder=log, progress=progress, seed=args.seed, snapshot=lambda name, frame: save_snapshot(out, name, frame))
+                reporting[0] = True
+        except KeyboardInterrupt:  # landed outside the runner (e.g. while the cell was built)
+            reporting[0] = True
+            if not received:
+                received.append(signal.SIGINT)
+    finally:
+        reporting[0] = True
+        try:
+            log_path = out / "log.jsonl"
+            if log_path.is_file():
+                if received:
+                    with RunLog(log_path, append=True) as log:
+                        log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
+                say("report", f"writing the report into {out}/")
+                m = write_task_report(out)
+        finally:
+            for s_, h in previous.items():
+                signal.signal(s_, h)
+    if m is not None:
+        if args.json:
+            json.dump(m, sys.stdout, indent=1)
+            print()
+        else:
+            _summary(m, out, step_rows)
+    code = exit_code(m, received)
+    if code == 1 and m is not None:
+        print(f"labarm run: {m['task']['task']}: {m['run']['status']} ({m['run'].get('reason') or ''}) (exit code 1)", file=sys.stderr)
+    return code
+
+
+def _summary(m: dict, out: Path, step_rows, file=sys.stdout) -> None:
+    rows = [r[:4] + (r[4],) for r in step_rows(m)]
+    rows += [(f"verify: {c['label']}", c["check"], c["status"], c["reason"], "") for c in m["verification"]]
+    rows += [(f"verify: {lab}", "", "not run", "", "") for lab in m["unverified"]]
+    head = ("step", "skill", "status", "reason", "robot time")
+    w = [min(max(len(str(r[i])) for r in rows + [head]), 90) for i in range(5)]
+    line = "  ".join("-" * x for x in w)
+    print(line, file=file)
+    print("  ".join(str(h).ljust(x) for h, x in zip(head, w)), file=file)
+    print(line, file=file)
+    for r in rows:
+        print("  ".join(str(c).ljust(x) for c, x in zip(r, w)), file=file)
+    print(line, file=file)
+    r = m["run"]
+    how = f"INTERRUPTED{' by ' + r['signal'] if r.get('signal') else ''}" if r["interrupted"] else r["status"]
+    print(f"task {m['task']['task']}: {how} ({r.get('reason') or ''}); report: {out / 'report.html'}", file=file)
