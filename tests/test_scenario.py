@@ -315,9 +315,7 @@ def test_callable_motion_is_absolute():
 def test_builtin_textures_deterministic_and_feature_rich():
     import cv2
 
-    from labarm.data import BUILTIN_TEXTURES, builtin_texture
-
-    from labarm.data import _book_cover
+    from labarm.data import BUILTIN_TEXTURES, _book_cover, builtin_texture
 
     cover = builtin_texture("book_cover")
     assert cover.shape == (700, 500, 3) and cover.dtype == np.uint8
@@ -457,3 +455,41 @@ def test_huge_integer_is_a_scenario_error(raw, tmp_path):
     d = _set(("bench", "height"), 10**400)(copy.deepcopy(raw))
     with pytest.raises(ScenarioError, match=r"bench\.height: expected a finite number, got 1000"):
         scenario_from_dict(d, base_dir=tmp_path)
+
+
+# -- scenario: stations and named poses ------------------------------------------------------
+def _raw():
+    import tomllib
+
+    from labarm.scenario import DEFAULT_SCENARIO_PATH
+
+    return tomllib.loads(DEFAULT_SCENARIO_PATH.read_text())
+
+
+def test_scenario_stations_and_poses_parse():
+    s = default_scenario()
+    st = s.station("drop_zone")
+    assert st.pose.xyz == (0.695, -0.13, 0.80) and st.size == (0.10, 0.18) and st.clearance_m == 0.35
+    d = _raw()
+    d["poses"] = [{"name": "observe", "q_deg": [0, 0, 0, -90, 0, 60, 0]}]
+    s2 = scenario_from_dict(d)
+    assert s2.pose("observe").q == pytest.approx(np.radians([0, 0, 0, -90, 0, 60, 0]))
+    with pytest.raises(ScenarioError, match=r"station 'x' not in the scenario; stations: \['drop_zone'\]"):
+        s.station("x")
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d["stations"].append(dict(d["stations"][0])), r"stations\[1\]\.name: duplicate station name 'drop_zone'"),
+    (lambda d: d["stations"][0].update(size=[0.1]), r"stations\[0\]\.size: expected a list of 2 finite numbers"),
+    (lambda d: d["stations"][0].update(height=1.0), r"stations\[0\]\.height: unknown key"),
+    (lambda d: d.update(poses=[{"name": "a", "q_deg": [0] * 7}, {"name": "a", "q_deg": [0] * 7}]), r"poses\[1\]\.name: duplicate pose name 'a'"),
+    (lambda d: d.update(poses=[{"name": "home", "q_deg": [0] * 7}]), r"poses\[0\]\.name: 'home' is reserved"),
+    (lambda d: d.update(poses=[{"name": "p", "q_deg": [0] * 6}]), r"poses\[0\]\.q_deg: expected 7 values"),
+    (lambda d: d.update(poses=[{"name": "p", "q_deg": [0, 200, 0, 0, 0, 0, 0]}]), r"poses\[0\]\.q_deg\[1\]: 200° is outside the limits"),
+    (lambda d: d.update(poses=[{"name": "p"}]), r"poses\[0\]\.q_deg: required"),
+])
+def test_scenario_station_and_pose_errors_name_the_field(change, message):
+    d = _raw()
+    change(d)
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict(d)

@@ -9,7 +9,7 @@ import pytest
 
 from labarm.collision import CollisionChecker, Scene, Sphere
 from labarm.errors import InputError
-from labarm.trajectory import check_trajectory, time_parameterize
+from labarm.trajectory import check_trajectory, rest_to_rest, time_parameterize
 
 METHODS = ("ruckig", "quintic", "blend")
 
@@ -137,3 +137,20 @@ def test_scale_single_waypoint_and_bad_input(robot):
         time_parameterize(robot, np.zeros((3, 6)))
     with pytest.raises(InputError, match="NaN"):
         time_parameterize(robot, np.full((3, 7), np.nan))
+
+
+# -- trajectory.rest_to_rest -----------------------------------------------------------------
+def test_rest_to_rest_stays_within_the_limits_and_rests_at_the_ends(iiwa_hand_e):
+    from labarm import metrics
+
+    m = iiwa_hand_e
+    path = np.array([m.q_mid, m.q_mid + 0.4, m.q_mid - np.linspace(0.1, 0.5, 7)])
+    tr = rest_to_rest(m, path, 0.01, scale=0.8)
+    assert np.allclose(tr.q[0], path[0]) and np.allclose(tr.q[-1], path[-1])
+    assert np.allclose(tr.qd[[0, -1]], 0) and np.allclose(tr.qdd[[0, -1]], 0)
+    chk = metrics.command_limits(tr.t, tr.q, m.q_lower, m.q_upper, 0.8 * m.qd_max, 0.8 * m.qdd_max, 0.8 * m.qddd_max)
+    assert chk["ok"], chk
+    assert chk["max_jerk_fraction"] > 0.3  # not trivially slow
+    with pytest.raises(InputError, match="scale"):
+        rest_to_rest(m, path, 0.01, scale=1.5)
+    assert math.isclose(rest_to_rest(m, path[:1], 0.01).duration_s, 0.0)

@@ -281,7 +281,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
         R = _mj_cam_R(T[:3, :3])
         # pinhole intrinsics: MuJoCo 4 takes focal/principal in pixels with a sensor size; its
         # principal offset is measured opposite to OpenCV's (u right, v down) on both axes
-        # (pinned by tests/test_sim.py::test_projection_matches_render with cx, cy off-centre)
+        # (pinned by tests/sim/test_world.py::test_projection_matches_render with cx, cy off-centre)
         body = lie.make_transform(T[:3, :3], T[:3, :3] @ np.array([0.0, 0.0, -c.body_size[2] / 2 - 0.001]) + T[:3, 3])
         return (
             f'<camera name="{mj}" pos="{_f(T[:3, 3])}" quat="{_quat(R)}" resolution="{c.width} {c.height}" '

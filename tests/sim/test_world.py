@@ -1,5 +1,6 @@
-"""LabSim against independent oracles: labarm's PoE kinematics, MuJoCo ray casting, OpenCV
-projection/warping, and physics checks (grasp, tracking, carried and released objects)."""
+"""labarm.sim.world: LabSim (and the MJCF it builds) against independent oracles: labarm's PoE
+kinematics, MuJoCo ray casting, OpenCV projection/warping, and physics checks (grasp,
+tracking, carried and released objects)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,14 @@ from scipy.optimize import least_squares
 
 mujoco = pytest.importorskip("mujoco")
 
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
 from labarm import lie  # noqa: E402
 from labarm.errors import InputError  # noqa: E402
 from labarm.robots import HAND_E_STROKE_M, iiwa14  # noqa: E402
 from labarm.scenario import CameraSpec, Circular, Linear, Obstacle, Pose, RandomWalk, SceneObject, default_scenario, look_at  # noqa: E402
-from labarm.sim import LabSim, choose_gl_backend  # noqa: E402
+from labarm.sim import LabSim  # noqa: E402
 
 DT = 0.002
 
@@ -421,12 +425,6 @@ def test_bad_inputs(sim):
         LabSim(robot="iiwa")
 
 
-def test_backend_choice():
-    assert choose_gl_backend({"MUJOCO_GL": "osmesa"}) == "osmesa"
-    assert choose_gl_backend({"DISPLAY": ":0"}) is None
-    assert choose_gl_backend({}) in ("egl", "osmesa", None)
-
-
 def _ik_chain(robot, R, points, q):
     """IK along a Cartesian path, each solve seeded with the previous one (one branch)."""
     for p in points:
@@ -562,10 +560,6 @@ def test_warnings_report_divergence():
     assert "BADQVEL" in s.warnings() or "BADQACC" in s.warnings()
     s.reset()
     assert s.warnings() == {}
-
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 _f = st.floats(-1.0, 1.0, allow_nan=False)
 _ang = st.floats(-math.pi, math.pi, allow_nan=False)

@@ -1,6 +1,7 @@
-"""labarm.skills on a SimCell: every figure checked against the simulator's ground truth
-(which the skills never read). One cell runs the whole pick-and-place; its steps are
-asserted one by one."""
+"""labarm.skills (locate, motion, track, grasp, place) on a SimCell: every figure checked
+against the simulator's ground truth (which the skills never read). One cell runs the whole
+pick-and-place; its steps are asserted one by one (so the skills share this file rather than
+one file per skill module)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
-"""``labarm estimate`` and ``labarm bench vision`` end to end (small sizes)."""
+"""``labarm estimate`` (labarm/experiments/cmd_estimate.py) end to end (small sizes)."""
 
 from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -49,37 +48,6 @@ def test_estimate_table_and_errors(files, capsys):
     rc = main(["estimate", "--template", str(d / "t.png"), "--size", "0.2", "0.134", "--rgb", str(d / "missing.png"),
                "--intrinsics", str(d / "K.json")])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
-
-
-def test_bench_vision_smoke(capsys):
-    rc = main(["bench", "vision", "--frames", "5", "--sequences", "1", "--seq-len", "4", "--no-graf", "--json"])
-    res = json.loads(capsys.readouterr().out)
-    assert rc == 0
-    s = res["synthetic"]
-    assert s["labarm"]["frames"] == 5 and s["plain"]["frames"] == 5
-    assert s["tracking"]["frames"] == 4
-    for k in ("precision", "recall"):
-        v = s["labarm"][k]
-        assert v is None or 0.0 <= v <= 1.0
-
-
-def test_bench_vision_skips_graf_with_a_reason_when_the_folder_is_absent(tmp_path, capsys):
-    missing = tmp_path / "no-graf-here"
-    rc = main(["bench", "vision", "--no-synthetic", "--graf", str(missing), "--json"])
-    cap = capsys.readouterr()
-    res = json.loads(cap.out)
-    assert rc == 0 and "graf" not in res
-    assert str(missing) in res["graf_skipped"] and "--graf PATH" in res["graf_skipped"]
-    assert "graf part skipped" in cap.err
-    assert main(["bench", "vision", "--no-synthetic", "--graf", str(missing)]) == 0
-    assert "Oxford graf: skipped (no folder" in capsys.readouterr().out
-
-
-def test_bench_vision_default_graf_folder_is_shared_data_next_to_the_repository():
-    from labarm.bench import vision
-
-    repo = Path(__file__).resolve().parents[1]
-    assert vision.DEFAULT_GRAF == repo.parent / "shared" / "data" / "oxford-graf"
 
 
 def _estimate_args(d, **over):

@@ -1,9 +1,9 @@
-"""labarm.cell: the Cell over the Protocols, the world model, SimCell; scenario stations and
-poses; trajectory.rest_to_rest. Values checked against the simulator's ground truth."""
+"""labarm.cell.sim: SimCell, the Cell over the Protocols on MuJoCo, with its world model (cameras,
+mounts, names, command tap, gripper, held objects). Values checked against the simulator's
+ground truth. (Scenario stations and poses: tests/test_scenario.py; rest_to_rest:
+tests/test_trajectory.py.)"""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import pytest
@@ -12,9 +12,7 @@ pytest.importorskip("mujoco")
 
 from labarm import lie  # noqa: E402
 from labarm.cell import SimCell  # noqa: E402
-from labarm.errors import InputError, ScenarioError  # noqa: E402
-from labarm.scenario import default_scenario, scenario_from_dict  # noqa: E402
-from labarm.trajectory import rest_to_rest  # noqa: E402
+from labarm.errors import InputError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -120,58 +118,3 @@ def test_from_scenario_checks_its_arguments():
         SimCell.from_scenario(quick=True, occlusions={"top": [(0.0, 1.0)]})
     with pytest.raises(InputError, match="rng: a numpy.random.Generator is required"):
         SimCell.from_scenario(quick=True, drop_rate=0.1)
-
-
-# -- scenario: stations and named poses ------------------------------------------------------
-def _raw():
-    import tomllib
-
-    from labarm.scenario import DEFAULT_SCENARIO_PATH
-
-    return tomllib.loads(DEFAULT_SCENARIO_PATH.read_text())
-
-
-def test_scenario_stations_and_poses_parse():
-    s = default_scenario()
-    st = s.station("drop_zone")
-    assert st.pose.xyz == (0.695, -0.13, 0.80) and st.size == (0.10, 0.18) and st.clearance_m == 0.35
-    d = _raw()
-    d["poses"] = [{"name": "observe", "q_deg": [0, 0, 0, -90, 0, 60, 0]}]
-    s2 = scenario_from_dict(d)
-    assert s2.pose("observe").q == pytest.approx(np.radians([0, 0, 0, -90, 0, 60, 0]))
-    with pytest.raises(ScenarioError, match=r"station 'x' not in the scenario; stations: \['drop_zone'\]"):
-        s.station("x")
-
-
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d["stations"].append(dict(d["stations"][0])), r"stations\[1\]\.name: duplicate station name 'drop_zone'"),
-    (lambda d: d["stations"][0].update(size=[0.1]), r"stations\[0\]\.size: expected a list of 2 finite numbers"),
-    (lambda d: d["stations"][0].update(height=1.0), r"stations\[0\]\.height: unknown key"),
-    (lambda d: d.update(poses=[{"name": "a", "q_deg": [0] * 7}, {"name": "a", "q_deg": [0] * 7}]), r"poses\[1\]\.name: duplicate pose name 'a'"),
-    (lambda d: d.update(poses=[{"name": "home", "q_deg": [0] * 7}]), r"poses\[0\]\.name: 'home' is reserved"),
-    (lambda d: d.update(poses=[{"name": "p", "q_deg": [0] * 6}]), r"poses\[0\]\.q_deg: expected 7 values"),
-    (lambda d: d.update(poses=[{"name": "p", "q_deg": [0, 200, 0, 0, 0, 0, 0]}]), r"poses\[0\]\.q_deg\[1\]: 200° is outside the limits"),
-    (lambda d: d.update(poses=[{"name": "p"}]), r"poses\[0\]\.q_deg: required"),
-])
-def test_scenario_station_and_pose_errors_name_the_field(change, message):
-    d = _raw()
-    change(d)
-    with pytest.raises(ScenarioError, match=message):
-        scenario_from_dict(d)
-
-
-# -- trajectory.rest_to_rest -----------------------------------------------------------------
-def test_rest_to_rest_stays_within_the_limits_and_rests_at_the_ends(iiwa_hand_e):
-    from labarm import metrics
-
-    m = iiwa_hand_e
-    path = np.array([m.q_mid, m.q_mid + 0.4, m.q_mid - np.linspace(0.1, 0.5, 7)])
-    tr = rest_to_rest(m, path, 0.01, scale=0.8)
-    assert np.allclose(tr.q[0], path[0]) and np.allclose(tr.q[-1], path[-1])
-    assert np.allclose(tr.qd[[0, -1]], 0) and np.allclose(tr.qdd[[0, -1]], 0)
-    chk = metrics.command_limits(tr.t, tr.q, m.q_lower, m.q_upper, 0.8 * m.qd_max, 0.8 * m.qdd_max, 0.8 * m.qddd_max)
-    assert chk["ok"], chk
-    assert chk["max_jerk_fraction"] > 0.3  # not trivially slow
-    with pytest.raises(InputError, match="scale"):
-        rest_to_rest(m, path, 0.01, scale=1.5)
-    assert math.isclose(rest_to_rest(m, path[:1], 0.01).duration_s, 0.0)

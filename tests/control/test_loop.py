@@ -1,4 +1,5 @@
-"""Closed-loop tests of labarm.control on a kinematic arm with a projective camera model.
+"""labarm.control.loop: closed-loop tests on a kinematic arm with a projective camera model, and
+the loop's survival of robot and camera failures.
 
 Plant: :class:`KinematicRobot` (follows set-points exactly). Sensor: a pinhole wrist camera
 (its pose from the arm's own FK and the T_flange_cam calibration) that projects the four
@@ -23,12 +24,12 @@ from labarm.control import (
     CameraFrame,
     CameraMount,
     KinematicRobot,
-    LoopConfig,
     PBVSServo,
     PoseMeasurement,
     ServoConfig,
     run_servo,
 )
+from labarm.errors import InputError
 
 Q0 = np.array([0.0, 0.25, 0.0, -1.85, 0.0, -0.5292036732051034, 0.0])  # TCP horizontal, facing +x
 K = np.array([[200.0, 0.0, 160.0], [0.0, 200.0, 120.0], [0.0, 0.0, 1.0]])
@@ -214,3 +215,65 @@ def test_target_out_of_reach_stops_smoothly(iiwa_hand_e, rng):
     assert err[-1] > 0.3  # the target really was out of reach
     # the arm came to rest at the boundary
     assert np.abs(qd[t > 9.0]).max() < 0.02
+
+Q0 = np.array([0.0, 0.25, 0.0, -1.85, 0.0, -0.5292036732051034, 0.0])
+
+
+class _StaticCamera:
+    name = "cam"
+
+    def __init__(self, robot, exc=None):
+        self.robot, self.exc = robot, exc
+
+    def capture(self):
+        if self.exc is not None:
+            raise self.exc
+        return CameraFrame(None, None, self.robot.read().t_s, self.name)
+
+
+class _StaticPose:
+    def __init__(self, T_cam_obj):
+        self.T = T_cam_obj
+
+    def update(self, frame):
+        return PoseMeasurement(True, self.T)
+
+
+class _BrokenRobot(KinematicRobot):
+    def command(self, q_cmd, qd_cmd, duration_s):
+        if self.read().t_s > 0.5:
+            raise ConnectionError("drive fault")
+        super().command(q_cmd, qd_cmd, duration_s)
+
+
+def _servo_setup(model, robot_cls=KinematicRobot):
+    robot = robot_cls(model, Q0)
+    T_obj_tcp = lie.make_transform(lie.rot_x(math.pi), np.array([0, 0, 0.15]))
+    T_base_obj = model.fk(Q0) @ lie.inverse(T_obj_tcp)
+    T_base_obj[:3, 3] += [0.0, 0.03, 0.0]
+    mount = CameraMount("fixed", np.eye(4))
+    return robot, mount, _StaticPose(T_base_obj), PBVSServo(model, T_obj_tcp), T_base_obj, T_obj_tcp
+
+
+def test_loop_converges_on_a_static_target_to_sub_micrometre(iiwa_hand_e):
+    robot, mount, src, servo, T_base_obj, T_obj_tcp = _servo_setup(iiwa_hand_e)
+    res = run_servo(robot, _StaticCamera(robot), mount, src, servo, 4.0)
+    assert res.status == "completed"
+    e = lie.pose_error(iiwa_hand_e.fk(robot.read().q), T_base_obj @ T_obj_tcp)
+    assert np.linalg.norm(e[:3]) < 1e-6 and np.linalg.norm(e[3:]) < 1e-5
+
+
+def test_loop_survives_robot_and_camera_failures(iiwa_hand_e):
+    robot, mount, src, servo, *_ = _servo_setup(iiwa_hand_e, _BrokenRobot)
+    res = run_servo(robot, _StaticCamera(robot), mount, src, servo, 2.0)
+    assert res.status == "robot_error" and "drive fault" in res.reason and res.t_end_s == pytest.approx(0.50)
+    robot, mount, src, servo, *_ = _servo_setup(iiwa_hand_e)
+    res = run_servo(robot, _StaticCamera(robot, OSError("usb unplugged")), mount, src, servo, 1.0)
+    assert res.status == "completed" and res.n_frames == 0 and res.n_dropped == 15 and res.n_errors == 15
+    np.testing.assert_array_equal(robot.read().q, Q0)  # never saw a pose: did not move
+    res = run_servo(robot, _StaticCamera(robot, KeyboardInterrupt()), mount, src, servo, 1.0)
+    assert res.status == "interrupted" and res.reason == "KeyboardInterrupt"  # no signal name known
+    res = run_servo(robot, _StaticCamera(robot, KeyboardInterrupt("SIGTERM")), mount, src, servo, 1.0)
+    assert res.status == "interrupted" and res.reason == "SIGTERM"  # the handler's name is carried
+    with pytest.raises(InputError, match="duration_s"):
+        run_servo(robot, _StaticCamera(robot), mount, src, servo, float("nan"))

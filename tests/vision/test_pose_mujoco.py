@@ -1,4 +1,4 @@
-"""The estimator on frames rendered by MuJoCo (the simulator's renderer, used here directly as
+"""labarm.vision.pose: the estimator on frames rendered by MuJoCo (the simulator's renderer, used here directly as
 an independent oracle): a textured slab at known poses, RGB uint8 and depth float32 metres
 from ``mujoco.Renderer``, camera intrinsics from ``Intrinsics.from_fov``."""
 

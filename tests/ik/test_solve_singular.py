@@ -1,4 +1,4 @@
-"""IK at singularities, at the workspace boundary and out of reach (issue 3, item 6)."""
+"""labarm.ik.solve at singularities, at the workspace boundary and out of reach (issue 3, item 6)."""
 
 from __future__ import annotations
 

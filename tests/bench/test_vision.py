@@ -1,0 +1,39 @@
+"""``labarm bench vision`` end to end (small sizes; the graf part skipped with its reason when the data is absent)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from labarm.experiments.cli import main
+
+
+def test_bench_vision_smoke(capsys):
+    rc = main(["bench", "vision", "--frames", "5", "--sequences", "1", "--seq-len", "4", "--no-graf", "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    s = res["synthetic"]
+    assert s["labarm"]["frames"] == 5 and s["plain"]["frames"] == 5
+    assert s["tracking"]["frames"] == 4
+    for k in ("precision", "recall"):
+        v = s["labarm"][k]
+        assert v is None or 0.0 <= v <= 1.0
+
+
+def test_bench_vision_skips_graf_with_a_reason_when_the_folder_is_absent(tmp_path, capsys):
+    missing = tmp_path / "no-graf-here"
+    rc = main(["bench", "vision", "--no-synthetic", "--graf", str(missing), "--json"])
+    cap = capsys.readouterr()
+    res = json.loads(cap.out)
+    assert rc == 0 and "graf" not in res
+    assert str(missing) in res["graf_skipped"] and "--graf PATH" in res["graf_skipped"]
+    assert "graf part skipped" in cap.err
+    assert main(["bench", "vision", "--no-synthetic", "--graf", str(missing)]) == 0
+    assert "Oxford graf: skipped (no folder" in capsys.readouterr().out
+
+
+def test_bench_vision_default_graf_folder_is_shared_data_next_to_the_repository():
+    from labarm.bench import vision
+
+    repo = Path(__file__).resolve().parents[2]
+    assert vision.DEFAULT_GRAF == repo.parent / "shared" / "data" / "oxford-graf"

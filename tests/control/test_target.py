@@ -1,0 +1,84 @@
+"""labarm.control.target: the target filter (constant velocity and acceleration, outlier gate, restart, blend)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labarm import lie
+from labarm.control import (
+    TargetFilter,
+    TargetFilterConfig,
+)
+from labarm.errors import InputError
+
+
+def random_pose(rng, scale=0.5):
+    return lie.make_transform(lie.so3_exp(rng.normal(size=3)), rng.normal(size=3) * scale)
+
+
+def test_target_filter_tracks_constant_velocity_without_lag(rng):
+    f = TargetFilter()
+    v = np.array([0.05, -0.02, 0.01])
+    w = np.array([0.0, 0.0, 0.2])
+    T0 = random_pose(rng)
+    truth = lambda t: lie.make_transform(lie.so3_exp(w * t) @ T0[:3, :3], T0[:3, 3] + v * t)  # noqa: E731
+    for k in range(200):
+        assert f.update(truth(k / 15), k / 15)
+    T, tw = f.predict(200 / 15 + 0.05)
+    np.testing.assert_allclose(T[:3, 3], truth(200 / 15 + 0.05)[:3, 3], atol=1e-6)
+    assert lie.rotation_distance(T[:3, :3], truth(200 / 15 + 0.05)[:3, :3]) < 1e-4
+    np.testing.assert_allclose(tw, np.concatenate([v, w]), atol=1e-4)
+
+
+def test_target_filter_gates_outliers_and_restarts_on_a_real_jump(rng):
+    f = TargetFilter(TargetFilterConfig(gate_m=0.03))
+    T0 = random_pose(rng)
+    for k in range(10):
+        f.update(T0, k * 0.1)
+    far = T0.copy()
+    far[:3, 3] += [0.2, 0, 0]
+    assert not f.update(far, 1.0)  # a single far measurement is an outlier
+    assert f.update(T0, 1.1)  # the track continues where it was
+    assert f.n_rejected == 1
+    assert not f.update(far, 1.2)
+    assert f.update(far, 1.3)  # two consistent far ones: the target did move; restart there
+    np.testing.assert_allclose(f.predict(1.3 + f.config.blend_s)[0][:3, 3], far[:3, 3])  # after the blend
+    with pytest.raises(InputError, match="alpha"):
+        TargetFilterConfig(alpha=0.0)
+    with pytest.raises(InputError, match="predict"):
+        TargetFilter().predict(0.0)
+
+
+def test_target_filter_follows_constant_acceleration(rng):
+    """alpha-beta-gamma: a constantly accelerating target is predicted without steady lag."""
+    f = TargetFilter(TargetFilterConfig(blend_s=0.0, max_speed_m_s=10.0))
+    a = np.array([0.2, -0.1, 0.05])
+    T0 = random_pose(rng)
+    truth = lambda t: lie.make_transform(T0[:3, :3], T0[:3, 3] + 0.5 * a * t * t)  # noqa: E731
+    for k in range(300):
+        f.update(truth(k / 15), k / 15)
+    t = 299 / 15 + 0.05
+    T, tw = f.predict(t)
+    np.testing.assert_allclose(T[:3, 3], truth(t)[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(tw[:3], a * t, atol=1e-5)
+    f0 = TargetFilter(TargetFilterConfig(gamma=0.0, blend_s=0.0, max_speed_m_s=10.0))
+    for k in range(300):
+        f0.update(truth(k / 15), k / 15)
+    assert np.linalg.norm(f0.predict(t)[0][:3, 3] - truth(t)[:3, 3]) > 1e-3  # the alpha-beta filter lags
+
+
+def test_target_filter_blend_makes_the_prediction_continuous(rng):
+    f = TargetFilter(TargetFilterConfig(blend_s=0.1, gamma=0.0))
+    T0 = random_pose(rng)
+    f.update(T0, 0.0)
+    T1 = T0.copy()
+    T1[:3, 3] += [0.01, 0.0, 0.0]
+    before = f.predict(0.2)[0]
+    assert f.update(T1, 0.1, t_now=0.2)
+    np.testing.assert_allclose(f.predict(0.2)[0], before, atol=1e-12)  # no jump when applied
+    mid = f.predict(0.25)[0][:3, 3]
+    after = f.predict(0.3 + 1e-9)[0][:3, 3]
+    assert before[0, 3] < mid[0] < after[0]
+    T_end, _ = f.predict(0.3 + 1e-9)
+    np.testing.assert_allclose(T_end[:3, 3], f._predict_state(f._p, f._R, f._v, f._w, f._a, f._t, 0.3 + 1e-9, 0.5, 0.25)[0], atol=1e-12)

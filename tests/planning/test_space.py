@@ -1,0 +1,48 @@
+"""labarm.planning.space: the joint space (informed samples in the ellipsoid and the limits, RRT*'s gamma)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labarm.planning import (
+    JointSpace,
+)
+
+SPHERE_START = np.array([0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
+SPHERE_GOAL = np.array([-0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from labarm.robots import iiwa14
+
+    return iiwa14("hand_e")
+
+
+# -- joint space ------------------------------------------------------------------------------
+
+
+def test_informed_samples_lie_in_the_ellipsoid_and_the_limits(robot):
+    sp = JointSpace(robot)
+    rng = np.random.default_rng(0)
+    a, b = SPHERE_START, SPHERE_GOAL
+    c_best = 1.3 * np.linalg.norm(b - a)
+    X = sp.sample_informed(rng, a, b[None], c_best, 4000)
+    assert len(X) > 3000
+    s = np.linalg.norm(X - a, axis=1) + np.linalg.norm(X - b, axis=1)
+    assert s.max() < c_best + 1e-9
+    assert sp.inside(X).all()
+    # uniform in the ellipsoid: the mean is its centre, and the fraction inside the inner
+    # ellipsoid scaled by 1/2 on every axis is 2^-7 of the volume
+    np.testing.assert_allclose(X.mean(0), 0.5 * (a + b), atol=0.05)
+
+
+def test_gamma_matches_karaman_frazzoli(robot):
+    sp = JointSpace(robot)
+    d = 7
+    mu = np.prod(robot.q_upper - robot.q_lower)
+    zeta = math.pi ** 3.5 / math.gamma(4.5)
+    assert sp.gamma_rrt_star() == pytest.approx(2 * (1 + 1 / d) ** (1 / d) * (mu / zeta) ** (1 / d))
