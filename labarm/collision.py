@@ -29,8 +29,8 @@ collide); they still take part in self-collision (the gripper hitting the base).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 from numba import njit
@@ -102,7 +102,7 @@ class Sphere:
         object.__setattr__(self, "center", _vec3(f"Sphere {self.name!r}: center", self.center))
         object.__setattr__(self, "radius", _positive(f"Sphere {self.name!r}: radius", self.radius))
 
-    def transformed(self, T_new_old) -> "Sphere":
+    def transformed(self, T_new_old) -> Sphere:
         T = _pose("T_new_old", T_new_old)
         return Sphere(T[:3, :3] @ self.center + T[:3, 3], self.radius, self.name)
 
@@ -124,13 +124,13 @@ class Box:
         object.__setattr__(self, "half_extents", h)
 
     @classmethod
-    def axis_aligned(cls, center, size, name: str = "box") -> "Box":
+    def axis_aligned(cls, center, size, name: str = "box") -> Box:
         """An axis-aligned box from its centre (3,) and full ``size`` (3,) in m."""
         T = np.eye(4)
         T[:3, 3] = _vec3(f"Box {name!r}: center", center)
         return cls(T, 0.5 * _vec3(f"Box {name!r}: size", size), name)
 
-    def transformed(self, T_new_old) -> "Box":
+    def transformed(self, T_new_old) -> Box:
         return Box(_pose("T_new_old", T_new_old) @ self.T_base_box, self.half_extents, self.name)
 
 
@@ -150,7 +150,7 @@ class Cylinder:
         object.__setattr__(self, "radius", _positive(f"Cylinder {self.name!r}: radius", self.radius))
         object.__setattr__(self, "half_length", _positive(f"Cylinder {self.name!r}: half_length", self.half_length))
 
-    def transformed(self, T_new_old) -> "Cylinder":
+    def transformed(self, T_new_old) -> Cylinder:
         return Cylinder(_pose("T_new_old", T_new_old) @ self.T_base_cyl, self.radius, self.half_length, self.name)
 
 
@@ -178,7 +178,7 @@ class HalfSpace:
             raise InputError(f"HalfSpace {self.name!r}: offset must be finite, got {self.offset!r}")
         object.__setattr__(self, "offset", off)
 
-    def transformed(self, T_new_old) -> "HalfSpace":
+    def transformed(self, T_new_old) -> HalfSpace:
         T = _pose("T_new_old", T_new_old)
         n_new = T[:3, :3] @ self.normal
         return HalfSpace(n_new, self.offset + float(n_new @ T[:3, 3]), self.name)
@@ -223,11 +223,11 @@ class Scene:
     def names(self) -> tuple[str, ...]:
         return tuple(o.name for o in self.obstacles)
 
-    def with_obstacles(self, *more) -> "Scene":
+    def with_obstacles(self, *more) -> Scene:
         """A new scene with ``more`` primitives added."""
         return Scene(self.obstacles + tuple(more), self.name)
 
-    def without(self, *names: str) -> "Scene":
+    def without(self, *names: str) -> Scene:
         """A new scene without the obstacles called ``names``."""
         if not all(isinstance(x, str) for x in names):
             raise InputError(f"Scene {self.name!r}: without: expected obstacle names (strings), got {names!r}")
@@ -236,7 +236,7 @@ class Scene:
             raise InputError(f"Scene {self.name!r}: no obstacle named {sorted(unknown)}; known: {self.names}")
         return Scene(tuple(o for o in self.obstacles if o.name not in names), self.name)
 
-    def transformed(self, T_new_old) -> "Scene":
+    def transformed(self, T_new_old) -> Scene:
         """Every obstacle re-expressed in another frame (e.g. world → base)."""
         return Scene(tuple(o.transformed(T_new_old) for o in self.obstacles), self.name)
 

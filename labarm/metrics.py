@@ -63,7 +63,7 @@ Vision metrics (the paper's performance table)
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -30,7 +30,7 @@ class Status(enum.Enum):
     ERROR = "error"  # the robot or other hardware reported an error
 
     @classmethod
-    def from_loop(cls, status: str) -> "Status":
+    def from_loop(cls, status: str) -> Status:
         """The status of a control loop's string status ("completed", "interrupted",
         "robot_error", anything else → ERROR)."""
         return {"completed": cls.SUCCEEDED, "interrupted": cls.INTERRUPTED}.get(status, cls.ERROR)

@@ -14,9 +14,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -179,14 +179,14 @@ class RobotModel:
         pts = [np.zeros(3), *self.M_joints[:, :3, 3], self.M_flange[:3, 3], self.M[:3, 3]]
         return float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
 
-    def with_tool(self, T_flange_tool, name: str = "tool", capsules: Sequence[Capsule] = (), stroke_m: float = 0.0) -> "RobotModel":
+    def with_tool(self, T_flange_tool, name: str = "tool", capsules: Sequence[Capsule] = (), stroke_m: float = 0.0) -> RobotModel:
         """A copy with a tool attached at the flange (its capsules use frame n + 1)."""
         T = check_rigid("T_flange_tool", T_flange_tool)
         return dataclasses.replace(
             self, T_flange_tool=T, tool_name=name, capsules=tuple(self.capsules) + tuple(capsules), tool_stroke_m=stroke_m
         )
 
-    def without_tool(self) -> "RobotModel":
+    def without_tool(self) -> RobotModel:
         n = self.dof
         return dataclasses.replace(
             self, T_flange_tool=None, tool_name="", capsules=tuple(c for c in self.capsules if c.frame <= n and not c.name.startswith("tool")), tool_stroke_m=0.0

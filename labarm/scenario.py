@@ -35,17 +35,17 @@ import dataclasses
 import math
 import re
 import tomllib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence, Union
+from typing import Any
 
 import numpy as np
 
 from labarm import lie
 from labarm._validate import read_text
 from labarm.errors import ScenarioError
-
 
 __all__ = [
     "Pose",
@@ -115,7 +115,7 @@ class Pose:
         return lie.make_transform(lie.matrix_from_quat(np.array(self.quat_wxyz)), np.array(self.xyz))
 
     @staticmethod
-    def from_matrix(T) -> "Pose":
+    def from_matrix(T) -> Pose:
         T = np.asarray(T, dtype=float)
         q = lie.quat_from_matrix(T[:3, :3])
         if q[0] < 0:
@@ -123,7 +123,7 @@ class Pose:
         return Pose(tuple(float(v) for v in T[:3, 3]), tuple(float(v) for v in q))
 
     @staticmethod
-    def from_xyz_rpy(xyz, rpy_rad=(0.0, 0.0, 0.0)) -> "Pose":
+    def from_xyz_rpy(xyz, rpy_rad=(0.0, 0.0, 0.0)) -> Pose:
         return Pose.from_matrix(lie.make_transform(lie.matrix_from_rpy(np.asarray(rpy_rad, float)), np.asarray(xyz, float)))
 
 
@@ -152,7 +152,7 @@ class Texture:
 
     ``path`` holds the resolved absolute path for a file texture (``None`` otherwise)."""
 
-    source: Union[str, np.ndarray]
+    source: str | np.ndarray
     path: Path | None = None
 
     @property
@@ -267,7 +267,7 @@ class RandomWalk:
         return (1 - f) * self._knots[k] + f * self._knots[k + 1], np.eye(3)
 
 
-Motion = Union[Linear, Circular, RandomWalk, Callable[[float], np.ndarray]]
+Motion = Linear | Circular | RandomWalk | Callable[[float], np.ndarray]
 
 
 def motion_pose(motion: Motion, T_world_start: np.ndarray, t_s: float) -> np.ndarray:
@@ -560,10 +560,10 @@ class Scenario:
             out = [dataclasses.replace(p, T_world=T_base_world @ p.T_world) for p in out]
         return out
 
-    def replace(self, **changes) -> "Scenario":
+    def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
 
-    def with_object(self, name: str, **changes) -> "Scenario":
+    def with_object(self, name: str, **changes) -> Scenario:
         """A copy with one object's fields replaced (e.g. ``pose=``, ``motion=``, ``texture=``)."""
         self.object(name)
         objs = tuple(dataclasses.replace(o, **changes) if o.name == name else o for o in self.objects)
@@ -680,13 +680,13 @@ class _Section:
             raise ScenarioError(f"{self.path(key)}: expected true or false, got {v!r}")
         return v
 
-    def sub(self, key: str) -> "_Section | None":
+    def sub(self, key: str) -> _Section | None:
         if key not in self.data:
             self.used.add(key)
             return None
         return _Section(self.raw(key), self.path(key))
 
-    def items(self, key: str) -> list["_Section"]:
+    def items(self, key: str) -> list[_Section]:
         if key not in self.data:
             self.used.add(key)
             return []

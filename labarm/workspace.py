@@ -32,8 +32,8 @@ plots live in :mod:`labarm.experiments.cmd_workspace`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -245,7 +245,9 @@ def test_lie_binary(Ta, Tb, s):
     from labarm import lie
 
     call(lie.pose_error, Ta, Tb)
-    top = lambda T: T[:3, :3] if isinstance(T, np.ndarray) and T.shape == (4, 4) else T
+    def top(T):
+        return T[:3, :3] if isinstance(T, np.ndarray) and T.shape == (4, 4) else T
+
     call(lie.rotation_distance, top(Ta), top(Tb))
     call(lie.transform_points, Ta, s)
     call(lie.interpolate, Ta, Tb, s)
@@ -334,9 +336,9 @@ def _esc(s: str) -> str:
 def urdf_text(draw):
     n_links = draw(st.integers(0, 7))
     names = [draw(st.one_of(st.just(f"l{i}"), st.sampled_from(["", "l0", "base", "a b", "ü", "&"]))) for i in range(n_links)]
-    out = ['<robot name="%s">' % _esc(draw(st.text(max_size=4)))]
+    out = [f'<robot name="{_esc(draw(st.text(max_size=4)))}">']
     for nm in names:
-        out.append('<link name="%s"/>' % _esc(nm) if draw(st.integers(0, 9)) else "<link/>")
+        out.append(f'<link name="{_esc(nm)}"/>' if draw(st.integers(0, 9)) else "<link/>")
     n_j = draw(st.integers(0, n_links + 2))
     for k in range(n_j):
         if n_links and draw(st.integers(0, 5)):  # mostly a tree-ish chain, sometimes anything
@@ -981,7 +983,9 @@ def test_cli_estimate_errors(estimate_files, data):
     files = {k: str(d / k) for k in ("t.png", "r.png", "flat.png", "k.json", "bad.json", "bad.png", "d.npy", "dbad.npy",
                                        "text.npy", "missing.png")}
     files["folder"] = str(d)
-    pick = lambda default: data.draw(st.one_of(st.just(files[default]), st.sampled_from(sorted(files.values()))))
+    def pick(default):
+        return data.draw(st.one_of(st.just(files[default]), st.sampled_from(sorted(files.values()))))
+
     argv = ["estimate", "--template", pick("t.png"), "--rgb", pick("r.png"), "--intrinsics", pick("k.json")]
     if data.draw(st.booleans()):
         argv += ["--size", data.draw(st.sampled_from(BAD_NUMBERS + ["0.2"])), data.draw(st.sampled_from(BAD_NUMBERS + ["0.1"]))]

@@ -6,7 +6,7 @@ import pytest
 
 from labarm.errors import InputError
 from labarm.outcome import Outcome, Status
-from labarm.skills import GraspResult, LocateResult, MoveResult, PlaceResult, TrackResult, LiftResult
+from labarm.skills import GraspResult, LiftResult, LocateResult, MoveResult, PlaceResult, TrackResult
 
 
 def test_ok_only_when_succeeded():

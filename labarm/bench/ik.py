@@ -199,7 +199,7 @@ def bench_pinocchio(robot, T, seeds) -> dict | None:
         oMdes = pin.SE3(T[i][:3, :3].copy(), T[i][:3, 3].copy())
         q = seeds[i].copy()
         t0 = time.perf_counter()
-        for it in range(1000):
+        for _ in range(1000):
             pin.forwardKinematics(m, d, q)
             pin.updateFramePlacement(m, d, fid)
             iMd = d.oMf[fid].actInv(oMdes)

@@ -132,6 +132,7 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck, emit=None):
     spent = 0.0
     degenerate = False
     fresh = name == "AORRTC"  # OMPL 2.0.1's AORRTC can hang when solve() is called again
+    prev_b = None  # the budget of the previous pass (read when the path became degenerate)
     for b in sorted(budgets):
         if degenerate:  # AORRTC's [goal, goal] path: it would never return from a new solve()
             out[b] = dict(out[prev_b])
@@ -146,7 +147,7 @@ def _ompl_runs(name, robot, prob, budgets, resolution, recheck, emit=None):
             checker.n_checks = 0
         deadline = t0 + b
 
-        def ptc_fn(deadline=deadline) -> bool:
+        def ptc_fn(deadline=deadline, first=first, pdef=pdef, t0=t0) -> bool:
             if first[0] == math.inf and pdef.hasExactSolution():
                 first[0] = time.perf_counter() - t0
             return time.perf_counter() >= deadline
@@ -216,8 +217,8 @@ def _ompl_runs_guarded(name, robot, prob, budgets, resolution, recheck, grace_s:
 
 
 def run(args) -> int:
-    from labarm.robots import iiwa14
     from labarm.planning.scenes import benchmark_problems
+    from labarm.robots import iiwa14
 
     problems = [p.strip() for p in args.problems.split(",") if p.strip()]
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
@@ -229,14 +230,12 @@ def run(args) -> int:
     budgets = sorted(float(b) for b in args.budgets.split(","))
     robot = iiwa14("hand_e")
     probs = benchmark_problems(robot, names=problems)
-    have_ompl = True
     try:
         import ompl.util as ou
 
         ou.setLogLevel(ou.LOG_NONE)
         ou.RNG.setSeed(12345)
     except ImportError:
-        have_ompl = False
         print("bench plan: the 'ompl' package is not installed (pip install ompl); running labarm only", file=sys.stderr)
         planners = [p for p in planners if p == "labarm"]
     # warm-up (numba compilation) outside the timed runs

@@ -18,9 +18,9 @@ import math
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from labarm.errors import InputError
 
@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         cmd = [sys.executable, "-m", CLI_MODULE, "bench", name, "--json", *(full if args.full else quick)]
         print(f"[{i}/{len(names)}] {name}: labarm {' '.join(cmd[3:])}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True)
         dt = time.perf_counter() - t0
         (args.out / f"{name}.stderr.txt").write_text(proc.stderr)
         if proc.returncode != 0:

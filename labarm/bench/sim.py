@@ -24,7 +24,6 @@ import time
 import numpy as np
 
 
-
 def add_arguments(p) -> None:
     p.add_argument("--camera", default="scene", help="camera to render (default: scene)")
     p.add_argument("--frames", type=int, default=30, help="frames per rendering measurement (default 30)")

@@ -37,9 +37,10 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -472,7 +473,7 @@ def run_soak(cfg: SoakConfig, out_dir: str | Path, progress: Callable[[dict], No
 
     # recovery after every occlusion: tracking again within recover_within_s of its end
     recov, worst = [], 0.0
-    for i, (a, b) in enumerate(occl):
+    for a, b in occl:
         if b >= lr.t_end_s - 1e-9:
             continue  # cut by the end of the run
         t_lim = b + cfg.recover_within_s

@@ -16,15 +16,16 @@ Protocols and plugs in here without touching the skills.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
 from labarm import events as ev
 from labarm._validate import check_q
-from labarm.control import CameraMount, PBVSServo, Robot, ServoConfig
 from labarm.cell.world import WorldModel, known
+from labarm.control import CameraMount, PBVSServo, Robot, ServoConfig
 from labarm.errors import InputError
 
 __all__ = ["CellCamera", "CommandState", "CommandTap", "Cell"]

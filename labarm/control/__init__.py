@@ -7,7 +7,17 @@
 from labarm.control.kinematic import KinematicRobot
 from labarm.control.loop import LoopConfig, LoopResult, TrajectoryResult, follow_trajectory, interrupt_reason, run_servo
 from labarm.control.protocols import Camera, CameraFrame, CameraMount, JointState, PoseMeasurement, PoseSource, Recorder, Robot
-from labarm.control.servo import PBVSServo, ReachLimit, ServoConfig, ServoStep, limit_joint_velocity, smooth_joint_velocity, pbvs_twist, point_twist, saturate_twist
+from labarm.control.servo import (
+    PBVSServo,
+    ReachLimit,
+    ServoConfig,
+    ServoStep,
+    limit_joint_velocity,
+    pbvs_twist,
+    point_twist,
+    saturate_twist,
+    smooth_joint_velocity,
+)
 from labarm.control.target import TargetFilter, TargetFilterConfig
 from labarm.control.watchdog import HOLDING, SEARCHING, TRACKING, Watchdog, WatchdogConfig, smoothstep
 

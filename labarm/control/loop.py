@@ -22,17 +22,17 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from labarm import lie
 from labarm._validate import check_q
 from labarm.control.protocols import Camera, CameraFrame, CameraMount, PoseSource, Recorder, Robot
 from labarm.control.servo import PBVSServo
 from labarm.control.target import TargetFilter
-from labarm.control.watchdog import HOLDING, TRACKING, Watchdog
+from labarm.control.watchdog import TRACKING, Watchdog
 from labarm.errors import InputError
 
 __all__ = ["LoopConfig", "LoopResult", "run_servo", "follow_trajectory", "TrajectoryResult", "interrupt_reason"]
@@ -226,7 +226,7 @@ def run_servo(
             errors.append(f"t={t:.3f}s {msg}")
 
     try:
-        for k in range(k_end):
+        for _k in range(k_end):
             # 1. camera
             if t >= next_capture - 1e-9:
                 next_capture += cfg.camera_period_s

@@ -10,8 +10,9 @@ Frames (labarm-wide): camera frames are OpenCV optical (x right, y down, z forwa
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 

@@ -20,8 +20,8 @@ pose errors in real time without global re-planning"):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -143,7 +143,7 @@ class ReachLimit:
     elbow: tuple[int, float, float] | None = None
 
     @classmethod
-    def from_robot(cls, robot: RobotModel, fraction: float = 0.97) -> "ReachLimit | None":
+    def from_robot(cls, robot: RobotModel, fraction: float = 0.97) -> ReachLimit | None:
         """From the home geometry: shoulder = joint 2 origin, elbow = joint 4, wrist = joint 6
         (needs ≥ 6 joints, joint 2 on joint 1's axis and the wrist on the tool axis; None otherwise)."""
         if robot.dof < 6:

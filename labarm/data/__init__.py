@@ -17,7 +17,7 @@ Built-in textures (``"builtin:<name>"`` in a scenario):
 from __future__ import annotations
 
 import functools
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -131,7 +131,7 @@ BUILTIN_TEXTURES: dict[str, Callable[[], np.ndarray]] = {
 }
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _builtin_cached(name: str) -> np.ndarray:
     img = BUILTIN_TEXTURES[name]()
     img.setflags(write=False)

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from labarm.errors import OutputError
 
@@ -79,7 +79,7 @@ class OutDir:
             fd, self._fd = self._fd, None
             os.close(fd)  # closing the descriptor releases the flock
 
-    def __enter__(self) -> "OutDir":
+    def __enter__(self) -> OutDir:
         return self
 
     def __exit__(self, *exc) -> None:

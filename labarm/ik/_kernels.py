@@ -208,7 +208,7 @@ def svd_thin(J):  # pragma: no cover - compiled
         for j in range(n):
             A[j, i] = J[i, j]
     U = np.eye(m)
-    for sweep in range(30):
+    for _sweep in range(30):
         off = 0.0
         for p in range(m - 1):
             for q in range(p + 1, m):
@@ -562,7 +562,7 @@ def solve_one(q0, Tt, v, w, M, lo, hi, mid, half_range, q_rest, method, prm, max
             for j in range(n):
                 for r in range(6):
                     Jw[r, j] = J[r, j]
-        for rep in range(3):
+        for _rep in range(3):
             _method_step(method, Jw if clamp_active else J, e, en, prm, dq)
             if use_ns:
                 secondary(q, q_rest, use_rest, prm[P_NS_GAIN], mid, half_range, prm[P_LIM_GAIN], z)

@@ -11,9 +11,8 @@ import numpy as np
 
 from labarm._validate import as_float_array, check_finite, check_q, check_rigid
 from labarm.errors import InputError
-from labarm.robot import RobotModel
-
 from labarm.ik import _kernels as K
+from labarm.robot import RobotModel
 
 __all__ = ["METHODS", "DAMPING_MODES", "IKOptions", "make_options", "model_constants", "check_target", "check_seed"]
 
@@ -192,7 +191,7 @@ class ModelConstants:
     pool: np.ndarray  # (256, n) fixed restart configurations from default_rng(0)
 
 
-_CACHE: "weakref.WeakKeyDictionary[RobotModel, ModelConstants]" = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[RobotModel, ModelConstants] = weakref.WeakKeyDictionary()
 POOL_SIZE = 256
 
 

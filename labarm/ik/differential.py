@@ -13,9 +13,9 @@ import numpy as np
 
 from labarm._validate import as_float_array, check_finite
 from labarm.errors import InputError
-from labarm.robot import RobotModel
 from labarm.ik import _kernels as K
 from labarm.ik.common import check_seed, check_vector, model_constants
+from labarm.robot import RobotModel
 
 __all__ = ["differential_step", "differential_step_info", "DifferentialInfo"]
 

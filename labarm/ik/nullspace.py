@@ -6,8 +6,8 @@ import numpy as np
 
 from labarm._validate import as_float_array, check_finite
 from labarm.errors import InputError
-from labarm.robot import RobotModel
 from labarm.ik.common import check_vector, model_constants
+from labarm.robot import RobotModel
 
 __all__ = ["nullspace_projector", "joint_limit_gradient", "rest_posture_velocity"]
 

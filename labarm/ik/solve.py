@@ -23,10 +23,19 @@ import numpy as np
 
 from labarm._validate import as_float_array, check_rigid
 from labarm.errors import InputError
-from labarm.robot import RobotModel
 from labarm.ik import _kernels as K
-from labarm.ik.common import METHOD_CODES, METHODS, STATUS_NAMES, check_seed, check_target, check_vector, make_options, model_constants, param_vector
+from labarm.ik.common import (
+    METHOD_CODES,
+    METHODS,
+    STATUS_NAMES,
+    check_seed,
+    check_target,
+    make_options,
+    model_constants,
+    param_vector,
+)
 from labarm.ik.result import IKBatchResult, IKResult
+from labarm.robot import RobotModel
 
 __all__ = ["solve", "solve_batch"]
 

@@ -9,7 +9,8 @@ Flat API::
 
 from labarm.planning.problem import GoalSet, PlanResult, PlanStatus, resolve_goals
 from labarm.planning.rrt_star import RRTStarOptions, plan_rrt_star
-from labarm.planning.shortcut import reduce_vertices, shortcut as _shortcut
+from labarm.planning.shortcut import reduce_vertices
+from labarm.planning.shortcut import shortcut as _shortcut
 from labarm.planning.space import JointSpace, path_length
 from labarm.planning.validity import MotionValidator, dense_check, displacement_bounds
 

@@ -35,8 +35,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from labarm.collision import CollisionChecker
 from labarm._validate import check_bool, check_int, check_number
+from labarm.collision import CollisionChecker
 from labarm.errors import InputError
 from labarm.planning.problem import MAX_IK_GOALS, PlanResult, PlanStatus, resolve_goals
 from labarm.planning.shortcut import perturb as perturb_path

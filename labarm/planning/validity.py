@@ -181,7 +181,6 @@ class MotionValidator:
 
     def _certified(self, A, B, assume_ends_valid) -> np.ndarray:
         K = A.shape[0]
-        res = self.resolution_rad
         D = B - A
         wlen = np.abs(D) @ self.R  # δ per unit of s along each edge (m)
         L = np.linalg.norm(D, axis=1)

@@ -261,7 +261,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
             asset_xml.append(_face_mesh(o, f"face_{o.name}"))
             geoms.append(f'<geom name="{bname}_face" type="mesh" mesh="face_{o.name}" material="mat_{o.name}" {_VIS} group="1"/>')
         inertial = f'<inertial pos="{_f(com)}" mass="{o.mass_kg:.6g}" diaginertia="{_f(inertia)}"/>'
-        joint = '<freejoint name="{}_free"/>'.format(bname) if o.dynamic else ""
+        joint = f'<freejoint name="{bname}_free"/>' if o.dynamic else ""
         world.append(f'<body name="{bname}" {_pose_attr(o.pose.matrix)}>{joint}{inertial}{"".join(geoms)}</body>')
         if o.dynamic:
             mname = f"hand_{o.name}"

@@ -19,7 +19,19 @@ from labarm import lie
 from labarm._validate import check_q, check_rigid
 from labarm.errors import InputError, ScenarioError
 from labarm.robot import RobotModel
-from labarm.scenario import CAMERA_MAX_PX, CameraSpec, check_home_q, Circular, Linear, Motion, RandomWalk, Scenario, default_scenario, load_scenario, motion_pose
+from labarm.scenario import (
+    CAMERA_MAX_PX,
+    CameraSpec,
+    Circular,
+    Linear,
+    Motion,
+    RandomWalk,
+    Scenario,
+    check_home_q,
+    default_scenario,
+    load_scenario,
+    motion_pose,
+)
 from labarm.sim._backend import mujoco
 from labarm.sim.mjcf import FINGER_SPEED_MAX_M_S, SceneXML, ServoGains, build_scene_xml
 
@@ -505,7 +517,7 @@ class LabSim:
             r.close()
         self._renderers.clear()
 
-    def __enter__(self) -> "LabSim":
+    def __enter__(self) -> LabSim:
         return self
 
     def __exit__(self, *exc) -> None:

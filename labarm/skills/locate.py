@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from labarm import events as ev
+from labarm import lie
 from labarm.errors import InputError
 from labarm.outcome import Status
-from labarm import lie
 from labarm.skills._common import positive, run_skill
 from labarm.skills.results import LocateResult
 
@@ -54,7 +54,6 @@ def _locate(cell, obj, cam_name, cam, est, max_age_s, min_conf, n_conf, tol_m, t
     while cell.time_s - t0 < timeout_s:
         q_capture = cell.robot.read().q
         frame = cam.camera.capture()
-        t_cap = cell.time_s
         cell.hold(cell.vision_latency_s)  # the estimate takes this long (robot time)
         if frame is None:
             hits, why = [], "frame dropped"

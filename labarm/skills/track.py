@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from labarm import vision
-from labarm.control import TRACKING, LoopConfig, PBVSServo, ServoConfig, TargetFilter, Watchdog, WatchdogConfig, run_servo
 from labarm.cell.sim import VisionPoseSource
+from labarm.control import TRACKING, LoopConfig, PBVSServo, ServoConfig, TargetFilter, Watchdog, WatchdogConfig, run_servo
 from labarm.errors import InputError
 from labarm.outcome import Status
 from labarm.skills._common import positive, run_skill

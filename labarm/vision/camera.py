@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -103,14 +103,14 @@ class Intrinsics:
 
     # -- constructors ---------------------------------------------------------------------
     @classmethod
-    def from_matrix(cls, K, width: int, height: int, dist=()) -> "Intrinsics":
+    def from_matrix(cls, K, width: int, height: int, dist=()) -> Intrinsics:
         """From a (3, 3) camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` (checked: no skew,
         last row exactly 0 0 1, fx, fy > 0)."""
         K = _check_camera_matrix(K)
         return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], width, height, dist)
 
     @classmethod
-    def from_fov(cls, width: int, height: int, fovy_rad: float) -> "Intrinsics":
+    def from_fov(cls, width: int, height: int, fovy_rad: float) -> Intrinsics:
         """Square pixels, principal point at the image centre ((W − 1)/2, (H − 1)/2 in OpenCV's
         pixel-centre convention), vertical field of view ``fovy_rad`` — the camera MuJoCo and
         OpenGL render: ``fy = (H / 2) / tan(fovy / 2)``."""
@@ -122,7 +122,7 @@ class Intrinsics:
         return cls(f, f, (w - 1) / 2.0, (h - 1) / 2.0, w, h)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Intrinsics":
+    def from_dict(cls, d: dict) -> Intrinsics:
         """From a mapping with ``fx, fy, cx, cy, width, height[, dist]`` — or an OpenCV/ROS
         calibration (``camera_matrix``/``K`` as 9 numbers or 3×3 nested lists, or ROS
         ``{"data": [...]}``; ``distortion_coefficients``/``D``/``dist``/``distortion``;
@@ -155,7 +155,7 @@ class Intrinsics:
         )
 
     @classmethod
-    def from_file(cls, path, *, name: str = "intrinsics") -> "Intrinsics":
+    def from_file(cls, path, *, name: str = "intrinsics") -> Intrinsics:
         """Read a JSON (``.json``) or YAML (``.yaml``/``.yml``) UTF-8 file; see :meth:`from_dict`.
         Missing, unreadable, non-UTF-8 or unparsable files raise ``InputError`` starting with
         ``name`` (a command passes its argument's name, e.g. ``"--intrinsics"``)."""
@@ -220,7 +220,7 @@ class Intrinsics:
     def fovy_rad(self) -> float:
         return 2.0 * math.atan(0.5 * self.height / self.fy)
 
-    def scaled(self, s: float) -> "Intrinsics":
+    def scaled(self, s: float) -> Intrinsics:
         """Intrinsics of the image resized by ``s`` (pixel-centre convention preserved)."""
         s = _positive("s", s)
         return Intrinsics(
@@ -461,7 +461,7 @@ class RealSenseSource:
     def close(self) -> None:
         self._pipe.stop()
 
-    def __enter__(self) -> "RealSenseSource":
+    def __enter__(self) -> RealSenseSource:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -64,11 +64,11 @@ class Features:
         return int(self.xy.shape[0])
 
     @staticmethod
-    def empty() -> "Features":
+    def empty() -> Features:
         return Features(np.zeros((0, 2), np.float32), np.zeros((0, 128), np.float32), np.zeros(0, np.float32))
 
     @staticmethod
-    def concat(parts: list["Features"]) -> "Features":
+    def concat(parts: list[Features]) -> Features:
         parts = [p for p in parts if len(p)]
         if not parts:
             return Features.empty()

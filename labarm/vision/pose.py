@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, fields, replace
 import cv2
 import numpy as np
 
-from labarm._validate import as_float_array, check_finite, check_int, check_rigid, check_trailing_shape
+from labarm._validate import as_float_array, check_finite, check_int, check_rigid
 from labarm.errors import InputError
 from labarm.lie import project_to_so3
 from labarm.vision.camera import Intrinsics, as_camera_matrix, back_project

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from labarm.bench import ik as bench_ik
 from labarm.experiments import cli

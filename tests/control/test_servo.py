@@ -35,7 +35,7 @@ def test_point_twist_matches_finite_differences(rng):
         # body moves with spatial velocity (v of its origin, ω) in base axes: p(t) = p0 + v t, R(t) = exp(ω t) R0
         h = 1e-6
 
-        def point(t):
+        def point(t, V=V, T=T, p_body=p_body):
             R = lie.so3_exp(V[3:] * t) @ T[:3, :3]
             return T[:3, 3] + V[:3] * t + R @ p_body
 

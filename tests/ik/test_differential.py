@@ -3,11 +3,10 @@ finite differences of FK), limits hold, the null space leaves the task alone."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from labarm import ik, lie

@@ -71,7 +71,7 @@ def test_dls_is_smoother_than_transpose_near_singularities(iiwa):
 
     def reversals(method):
         out = []
-        for name, q_s in SINGULAR.items():
+        for q_s in SINGULAR.values():
             T = iiwa.fk(q_s)
             for _ in range(3):
                 q0 = np.clip(q_s + rng.normal(0, 0.3, 7), iiwa.q_lower, iiwa.q_upper)
