@@ -146,7 +146,7 @@ def test_an_interrupt_stops_the_grasp_at_its_next_progress_report(tmp_path):
     ev = read_log(tmp_path / "log.jsonl")
     t0 = next(e["t"] for e in ev if e["kind"] == "phase" and e["phase"] == "grasp" and e["event"] == "start")
     t_last = max(e["t"] for e in ev if e["kind"] == "control")
-    assert 1.0 <= t_last - t0 <= 1.0 + 0.02  # the first report, one simulated second in (the grasp takes > 8 s)
+    assert 1.0 - 1e-9 <= t_last - t0 <= 1.0 + 0.02  # the first report, one simulated second in (the grasp takes > 8 s); 1e-9: the ticker's own tolerance on summed time steps
     assert "grasp" not in {e["phase"] for e in ev if e["kind"] == "phase" and e["event"] == "end"}
     assert ev[-1]["kind"] == "result" and ev[-1]["status"] == "interrupted" and "command_limits" in ev[-1]["phases"]
 

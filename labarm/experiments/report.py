@@ -57,13 +57,14 @@ def draw_axes(img: np.ndarray, K, T_cam_obj, length_m: float = 0.05, thickness: 
     with white end dots). Axes behind the camera are skipped."""
     import cv2
 
-    K = np.asarray(K, float)
+    from labarm.vision import project
+
     T = np.asarray(T_cam_obj, float)
     P = np.array([[0, 0, 0], [length_m, 0, 0], [0, length_m, 0], [0, 0, length_m]], float)
     Pc = P @ T[:3, :3].T + T[:3, 3]
     if np.any(Pc[:, 2] <= 1e-3):
         return img
-    uv = (Pc @ K.T)[:, :2] / Pc[:, 2:3]
+    uv = project(K, Pc)
     if not np.all(np.isfinite(uv)) or np.abs(uv).max() > 1e5:
         return img
     o = tuple(int(round(v)) for v in uv[0])

@@ -55,9 +55,12 @@ from labarm.control import (
     run_servo,
     smoothstep,
 )
+from labarm.cell import CommandTap
+from labarm.cell.sim import scaled_scenario as _scaled_scenario  # (labarm.bench.soak imports this name)
 from labarm.errors import InputError, ScenarioError
 from labarm.experiments.adapters import SimCamera, SimRobot, VisionPoseSource
 from labarm.experiments.log import RunLog
+from labarm.trajectory import rest_to_rest
 
 __all__ = ["DemoConfig", "DemoResult", "run_demo", "book_motion", "min_jerk"]
 
@@ -245,16 +248,6 @@ def book_motion(T_world_start, t0_s: float, axis, speed_m_s: float, travel_m: fl
     return motion, t_end
 
 
-def _scaled_scenario(scenario, scale: float):
-    if scale == 1.0:
-        return scenario
-    cams = tuple(
-        dataclasses.replace(c, width=max(16, int(round(c.width * scale))), height=max(16, int(round(c.height * scale))), fx=c.fx * scale, fy=c.fy * scale, cx=(c.cx + 0.5) * scale - 0.5, cy=(c.cy + 0.5) * scale - 0.5)
-        for c in scenario.cameras
-    )
-    return scenario.replace(cameras=cams)
-
-
 class _Truth:
     """Ground-truth sampler for the evaluation (never seen by the controller)."""
 
@@ -267,43 +260,6 @@ class _Truth:
 
     def __call__(self) -> None:
         self.log({"kind": "truth", "phase": self.phase[0], "t": float(self.sim.time_s), "T_base_obj": self.T_base_obj(), "T_base_tcp": self.T_base_world @ self.sim.T_world_tcp(), "gripper_m": float(self.sim.gripper_width_m)})
-
-
-class _CommandTap:
-    """The robot as the controller sees it, keeping every command actually sent — (t, q_cmd),
-    t = when the set-point applies — for the run's limit check (independent of the
-    generators' own arrays)."""
-
-    def __init__(self, robot) -> None:
-        self._robot = robot
-        self.model = robot.model
-        self.t: list[float] = []
-        self.q: list[np.ndarray] = []
-
-    def read(self):
-        return self._robot.read()
-
-    def command(self, q_cmd, qd_cmd, duration_s: float) -> None:
-        self._robot.command(q_cmd, qd_cmd, duration_s)
-        self.t.append(float(self._robot.read().t_s))
-        self.q.append(np.array(q_cmd, float))
-
-    def set_gripper(self, width_m: float) -> None:
-        self._robot.set_gripper(width_m)
-
-    @property
-    def gripper_width_m(self) -> float:
-        return self._robot.gripper_width_m
-
-    def limit_check(self) -> dict:
-        from labarm import metrics
-
-        m = self.model
-        if len(self.t) < 4:
-            return {"ok": None, "samples": len(self.t), "reason": "fewer than 4 commands"}
-        rec = metrics.command_limits(np.array(self.t), np.array(self.q), m.q_lower, m.q_upper, m.qd_max, m.qdd_max, m.qddd_max)
-        rec["definition"] = "backward divided differences of the commanded positions on their timestamps, every command of the run"
-        return rec
 
 
 def peak_speed(motion, t0_s: float, t1_s: float, dt_s: float = 1e-3) -> float:
@@ -434,7 +390,7 @@ def run_demo(
             if video is not None and phase[0] in ("approach", "grasp"):
                 video.on_step_scene(phase[0])
 
-        robot = tap = _CommandTap(SimRobot(sim, on_step=on_step))
+        robot = tap = CommandTap(SimRobot(sim, on_step=on_step))  # keeps every command sent, for the run's limit check
         T_world_base = np.array(sim.T_world_base, float)
         T_base_world = lie.inverse(T_world_base)
         template = obj.texture.image()
@@ -663,7 +619,7 @@ def run_demo(
         result.sim_s = float(sim.time_s) if sim is not None else 0.0
         try:  # the limit check of every command of the run (positions, v, a, j by finite differences)
             if sim is not None and "tap" in locals():
-                chk = tap.limit_check()
+                chk = {**tap.limit_check(), "definition": "backward divided differences of the commanded positions on their timestamps, every command of the run"}
                 result.phases["command_limits"] = chk
                 log({"kind": "phase", "phase": "command_limits", "event": "end", "t": float(sim.time_s), **chk})
         except Exception as exc:
@@ -679,7 +635,11 @@ def approach_goal(model, checker, T_goal, q_start, rng, n_seeds: int = 24):
     """The goal configuration for the stand-off pose: DLS IK from ``q_start`` and random
     seeds around it; among the collision-free solutions, the one farthest from the joint
     limits (normalised), ties broken by closeness to ``q_start`` — tracking starts there and
-    needs room to move. (None, info) when no seed converges (the planner's own IK then tries)."""
+    needs room to move. (None, info) when no seed converges (the planner's own IK then tries).
+
+    The seeds stay local (normal, σ = 0.6 rad around ``q_start``): ``planning.resolve_goals``
+    seeds over the whole joint space and picks another IK branch here, with which the demo's
+    dropped-frames run misses its tracking goal (8.4 mm > 8 mm); see docs/tasks.md."""
     from labarm import ik
 
     n = model.dof
@@ -702,82 +662,20 @@ def approach_goal(model, checker, T_goal, q_start, rng, n_seeds: int = 24):
     return best, info
 
 
-# max |dᵏs/dτᵏ| on [0, 1] of the 9th-order rest-to-rest blend s(τ) = 126τ⁵ − 420τ⁶ + 540τ⁷ − 315τ⁸ + 70τ⁹
-# (zero velocity, acceleration, jerk and snap at both ends), k = 1..5
-_S9 = np.array([0, 0, 0, 0, 0, 126.0, -420.0, 540.0, -315.0, 70.0])
-_S9_MAX = (2.4609375, 9.371976, 78.75, 622.5327, 15120.0)
+# the paper's joint jerk and snap (max differences of successive samples) with the demo's margin
+_PAPER_MARGIN = 0.7
 
 
-@dataclass(frozen=True, eq=False)
-class RestToRest:
-    """Joint trajectory through waypoints, each segment a straight joint-space line timed by
-    the 9th-order blend (starts and ends at rest with zero acceleration, jerk and snap, so
-    the snap is continuous everywhere, also across waypoints). Sampled every ``dt_s``.
-
-    Attributes: t (M,), q, qd, qdd (M, n), duration_s, segment_s (K − 1,)."""
-
-    waypoints: np.ndarray
-    segment_s: np.ndarray
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t[-1])
-
-    def sample(self, t_s: float):
-        """(q, qd, qdd) at time ``t_s`` (clamped to [0, duration])."""
-        from numpy.polynomial import polynomial as P
-
-        t_s = min(max(float(t_s), 0.0), self.duration_s)
-        edges = np.concatenate([[0.0], np.cumsum(self.segment_s)])
-        i = int(min(np.searchsorted(edges, t_s, side="right") - 1, len(self.segment_s) - 1))
-        T = float(self.segment_s[i])
-        tau = (t_s - edges[i]) / T
-        D = self.waypoints[i + 1] - self.waypoints[i]
-        s0 = P.polyval(tau, _S9)
-        s1 = P.polyval(tau, P.polyder(_S9, 1)) / T
-        s2 = P.polyval(tau, P.polyder(_S9, 2)) / T ** 2
-        return self.waypoints[i] + D * s0, D * s1, D * s2
-
-
-def smooth_timing(model, path, dt_s: float, scale: float = 1.0, margin: float = 0.7, paper_bounds: bool = True) -> RestToRest:
-    """Time a (K, n) joint path so that every joint respects ``scale`` × its velocity,
-    acceleration and jerk limits and the paper-definition jerk and snap (max differences of
-    successive samples at ``dt_s``, :mod:`labarm.metrics`) stay below ``margin`` × the
-    paper's table: per segment of displacement D_j the duration is the largest of
-    c₁D/v, √(c₂D/a), ∛(c₃D/j), (c₄D·dt/J_paper)^¼, (c₅D·dt/S_paper)^⅕ over the joints
-    (c_k = max |s⁽ᵏ⁾| of the blend; max |Δx| ≤ max |ẋ|·dt bounds the sample differences).
-    ``paper_bounds=False`` keeps only the robot-limit terms."""
+def smooth_timing(model, path, dt_s: float, scale: float = 1.0, margin: float = _PAPER_MARGIN, paper_bounds: bool = True):
+    """:func:`labarm.trajectory.rest_to_rest` of a (K, n) joint path within ``scale`` × the
+    velocity, acceleration and jerk limits and, with ``paper_bounds``, the paper-definition
+    jerk and snap below ``margin`` × the paper's table (as the skills time their moves)."""
     from labarm import metrics
 
-    P_ = np.asarray(path, float)
-    keep = np.concatenate([[True], np.linalg.norm(np.diff(P_, axis=0), axis=1) > 1e-12])
-    P_ = P_[keep]
+    if not paper_bounds:
+        return rest_to_rest(model, path, dt_s, scale=scale)
     pv = metrics.PAPER_VALUES["joint_motion"]
-    J = np.radians(pv["jerk"]) * margin
-    S = np.radians(pv["snap"]) * margin
-    v, a, j = (scale * x for x in (model.qd_max, model.qdd_max, model.qddd_max))
-    c1, c2, c3, c4, c5 = _S9_MAX
-    segs = []
-    for qa, qb in zip(P_[:-1], P_[1:]):
-        D = np.abs(qb - qa)
-        terms = [c1 * D / v, np.sqrt(c2 * D / a), np.cbrt(c3 * D / j)]
-        if paper_bounds:
-            terms += [(c4 * D * dt_s / J) ** 0.25, (c5 * D * dt_s / S) ** 0.2]
-        T = np.max(np.stack(terms))
-        segs.append(max(float(np.ceil(T / dt_s) * dt_s), dt_s))
-    segs = np.array(segs)
-    if len(segs) == 0:
-        t = np.array([0.0])
-        return RestToRest(P_, segs, t, P_[:1].copy(), np.zeros((1, model.dof)), np.zeros((1, model.dof)))
-    t = np.arange(0.0, segs.sum() + 0.5 * dt_s, dt_s)
-    tr = RestToRest(P_, segs, t, np.zeros((len(t), model.dof)), np.zeros((len(t), model.dof)), np.zeros((len(t), model.dof)))
-    for k, tk in enumerate(t):
-        tr.q[k], tr.qd[k], tr.qdd[k] = tr.sample(tk)
-    return tr
+    return rest_to_rest(model, path, dt_s, scale=scale, sample_jerk_max=np.radians(pv["jerk"]) * margin, sample_snap_max=np.radians(pv["snap"]) * margin)
 
 
 def _checked_scenario(scenario, cfg: DemoConfig, default_scenario, load_scenario):
