@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,7 +64,7 @@ def test_values_are_typed_and_degrees_become_radians():
 @pytest.mark.parametrize("data, message", [
     ({"name": "t", "steps": [{"skill": "fly"}]}, r"^steps\[0\]\.skill: unknown skill 'fly'; known: approach, grasp, hold, home, lift, locate, move_to, place, track$"),
     ({"name": "t", "steps": [{"object": "book"}]}, r"^steps\[0\]\.skill: required; known: approach"),
-    ({"name": "t", "steps": [{"skill": "locate", "object": "book", "speed": 1}]}, r"^steps\[0\]\.speed: unknown argument of skill 'locate'; known: camera, confirm_frames, consistency_deg, consistency_m, max_age_s, min_confidence, name, object, timeout_s$"),
+    ({"name": "t", "steps": [{"skill": "locate", "object": "book", "speed": 1}]}, r"^steps\[0\]\.speed: unknown argument of skill 'locate'; known: camera, confirm_frames, consistency_deg, consistency_m, max_age_s, min_confidence, motion, name, object, timeout_s$"),
     ({"name": "t", "steps": [{"skill": "locate"}]}, r"^steps\[0\]\.object: required by skill 'locate'$"),
     ({"name": "t", "steps": [{"skill": "home"}, {"skill": "track", "object": "book", "max_s": "long"}]}, r"^steps\[1\]\.max_s: expected a finite number, got 'long'$"),
     ({"name": "t", "steps": [{"skill": "track", "object": "book", "until_settled": 1}]}, r"^steps\[0\]\.until_settled: expected true or false, got 1$"),
@@ -73,7 +72,7 @@ def test_values_are_typed_and_degrees_become_radians():
     ({"name": "t", "steps": [{"skill": "move_to", "q_deg": [0, "a"]}]}, r"^steps\[0\]\.q_deg\[1\]: expected a finite number"),
     ({"name": "t", "steps": [{"skill": "place"}]}, r"^steps\[0\]: place needs exactly one target: station"),
     ({"name": "t", "steps": [{"skill": "home"}], "finally": [{"skill": "home", "name": "home"}]}, r"^finally\[0\]\.name: duplicate step name 'home'"),
-    ({"name": "t", "steps": [{"skill": "home"}], "verify": [{"check": "gone"}]}, r"^verify\[0\]\.check: unknown check 'gone'; known: command_limits, no_contact, placed, released$"),
+    ({"name": "t", "steps": [{"skill": "home"}], "verify": [{"check": "gone"}]}, r"^verify\[0\]\.check: unknown check 'gone'; known: at_goal, command_limits, held, no_contact, placed, released, smooth, tracked, wall_time$"),
     ({"name": "t", "steps": [{"skill": "home"}], "verify": [{"check": "no_contact", "during": ["transfer"]}]}, r"^verify\[0\]\.during\[0\]: unknown step 'transfer'; known: home$"),
     ({"name": "t", "steps": [{"skill": "home"}], "verify": [{"check": "placed", "object": "book", "station": "s", "within_mm": -1}]}, r"^verify\[0\]\.within_mm: must be > 0"),
     ({"name": "t", "steps": [{"skill": "home"}], "verify": [{"check": "placed", "object": "book"}]}, r"^verify\[0\]\.station: required by check 'placed'$"),
@@ -98,6 +97,43 @@ def test_unknown_names_list_the_known_ones(step, message):
     t = _task({"skill": "home"}, step)
     with pytest.raises(TaskError, match=message):
         check_names(t, **DEFAULT_NAMES)
+
+
+def test_the_demo_task_reads_its_motion_and_goals():
+    from labarm.scenario import Circular
+
+    t = find_task("demo")
+    assert [s.label for s in t.steps] == ["locate", "approach", "track", "settle", "grasp", "lift", "hold"] and t.finally_steps == ()
+    obj, motion = t.steps[2].motion
+    assert obj == "book" and motion == Circular(radius_m=0.05, period_s=6.2832, axis=(0.0, 0.0, 1.0), start_s=1.0)
+    assert 2 * math.pi * motion.radius_m / motion.period_s == pytest.approx(0.05, rel=1e-4)  # 5 cm/s
+    assert t.steps[2].args == {"obj": "book", "duration_s": 7.3} and t.steps[3].motion is None
+    assert {c.check: c.args for c in t.verify}["tracked"] == {"step": "track", "object": "book", "within_mm": 5.0, "min_accuracy_pct": 99.0, "skip_s": None}
+    assert [c.check for c in t.verify] == ["at_goal", "smooth", "tracked", "held", "command_limits", "wall_time"]
+    check_names(t, **DEFAULT_NAMES)
+
+
+@pytest.mark.parametrize("motion, message", [
+    ({"type": "linear", "velocity_mps": [0, 0.05, 0]}, r"^steps\[0\]\.motion\.object: required"),
+    ({"object": "book", "type": "spiral"}, r"^steps\[0\]\.motion\.type: unknown motion 'spiral'; known: circular, linear$"),
+    ({"object": "book", "type": "linear"}, r"^steps\[0\]\.motion\.velocity_mps: required by a linear motion$"),
+    ({"object": "book", "type": "linear", "velocity_mps": [0, 1]}, r"^steps\[0\]\.motion\.velocity_mps: expected a list of 3 finite numbers"),
+    ({"object": "book", "type": "circular", "radius_m": 0.05, "period_s": 0}, r"^steps\[0\]\.motion\.period_s: must be > 0"),
+    ({"object": "book", "type": "circular", "radius_m": 0.05, "period_s": 6, "speed": 1}, r"^steps\[0\]\.motion\.speed: unknown key of a circular motion; known: axis, object, period_s, radius_m, rotate, start_s, type$"),
+])
+def test_malformed_step_motions_name_the_field(motion, message):
+    with pytest.raises(TaskError, match=message):
+        _task({"skill": "track", "object": "book", "duration_s": 2.0, "motion": motion})
+
+
+def test_a_moving_object_must_exist_and_checks_name_their_steps():
+    t = _task({"skill": "track", "object": "book", "duration_s": 2.0, "motion": {"object": "flask", "type": "linear", "velocity_mps": [0, 0.05, 0]}})
+    with pytest.raises(TaskError, match=r"^steps\[0\]\.motion\.object: unknown object 'flask'; known: book, microplate, reagent_bottle$"):
+        check_names(t, **DEFAULT_NAMES)
+    with pytest.raises(TaskError, match=r"^verify\[0\]\.step: unknown step 'approach'; known: home$"):
+        _task({"skill": "home"}, verify=[{"check": "at_goal", "step": "approach"}])
+    with pytest.raises(TaskError, match=r"^verify\[0\]\.within_s: required by check 'wall_time'$"):
+        _task({"skill": "home"}, verify=[{"check": "wall_time"}])
 
 
 def test_files_toml_and_yaml_and_their_errors(tmp_path):
@@ -319,3 +355,44 @@ def test_sigterm_mid_run_writes_the_report_and_exits_143(tmp_path):
     assert m["command_limits"]["ok"] is True
     assert "INTERRUPTED by SIGTERM" in (out / "report.html").read_text() and "INTERRUPTED by SIGTERM" in stdout
     prepare_out_dir(out, force=True).release()  # the lock ended with the run
+
+
+@pytest.fixture(scope="module")
+def demo():
+    """The shipped demo task once on a quick SimCell."""
+    from labarm.cell import SimCell
+    from labarm.tasks import run_task
+
+    task = find_task("demo")
+    cell = SimCell.from_scenario(task.scenario, quick=True)
+    T_book0 = cell.truth.T_base_obj("book")
+    evs = []
+    res = run_task(task, cell, recorder=evs.append)
+    return dict(res=res, cell=cell, T_book0=T_book0, events=evs)
+
+
+def test_the_demo_task_meets_the_demo_goals(demo):
+    r, cell = demo["res"], demo["cell"]
+    assert r.ok, r.reason
+    g = r.check("at_goal").figures
+    assert g["position_error_mm"] < 0.1 and g["rotation_error_deg"] < 0.05 and g["ik_position_error_mm"] < 1e-3
+    tr = r.check("tracked").figures
+    assert 0 < tr["position_rmse_mm"] <= 5.0 and tr["accuracy_pct"] >= 99.0 and tr["frames"] >= 100
+    assert tr["object_travel_m"] == pytest.approx(0.10, abs=0.003)  # the book went once around the 5 cm circle (truth)
+    assert tr["window_s"][0] == pytest.approx(r.step("track").t_start_s + 1.0, abs=0.011)  # from the motion's start
+    h = r.check("held").figures
+    assert h["lift_m"] == pytest.approx(0.08, abs=0.005) and h["held_s"] == pytest.approx(2.0, abs=0.011) and h["grasped_all_along"] and h["slip_m"] < 0.002
+    assert cell.truth.is_grasped("book") and cell.truth.T_base_obj("book")[2, 3] - demo["T_book0"][2, 3] == pytest.approx(0.08, abs=0.005)
+    sm = r.check("smooth").figures
+    assert len(sm["jerk_deg_s3"]) == 7 and all(x < p for x, p in zip(sm["jerk_deg_s3"], sm["paper_jerk_deg_s3"])) and sm["jerk_below_paper"] and sm["snap_below_paper"]
+    assert r.check("command_limits").ok and r.check("wall_time").figures["wall_s"] < 180
+
+
+def test_the_scene_moves_the_object_only_during_its_step(demo):
+    r, cell = demo["res"], demo["cell"]
+    # the hand let go after the tracking step: the book rests on the bench, back where it started
+    T_settle = r.step("settle").result.T_base_obj
+    assert np.linalg.norm(T_settle[:3, 3] - demo["T_book0"][:3, 3]) < 0.005
+    assert not cell.sim.is_held("book")
+    frames = [e for e in demo["events"] if e["kind"] == "frame" and e.get("phase") == "track"]
+    assert len(frames) >= 100  # the loop's frame records still reach the recorder

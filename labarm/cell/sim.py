@@ -15,7 +15,7 @@ The adapters expose only what a real camera and a real arm would (images, joint 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -117,13 +117,16 @@ class SimTruth:
 
     ``T_base_obj(name)``; ``is_grasped(name)`` (both finger pads touch it); ``arm_contacts()``
     now; and, while :meth:`watch` is on, every contact of the arm with the scene (anything
-    but the arm itself and the objects in ``ignore``) in ``contact_log`` as (t, geom, geom, depth)."""
+    but the arm itself and the objects in ``ignore``) in ``contact_log`` as (t, geom, geom, depth);
+    while :meth:`record` is on, the tool and object poses after every command in ``samples``."""
 
     def __init__(self, sim) -> None:
         self.sim = sim
         self.T_base_world = lie.inverse(np.asarray(sim.T_world_base, float))
         self.contact_log: list[tuple[float, str, str, float]] = []
         self._watch: tuple[str, ...] | None = None
+        self.samples: list[tuple[float, np.ndarray, dict, dict]] = []
+        self._record: tuple[str, ...] | None = None
 
     def T_base_obj(self, name: str) -> np.ndarray:
         return self.T_base_world @ self.sim.T_world_obj(name)
@@ -152,11 +155,20 @@ class SimTruth:
             out.append(c)
         return out
 
+    def record(self, objects: Sequence[str] | None = ()) -> None:
+        """Sample ``(t, T_base_tcp, {obj: T_base_obj}, {obj: is_grasped})`` of ``objects``
+        after every command into ``samples`` (``None`` stops sampling)."""
+        for n in objects or ():
+            self.sim.T_world_obj(n)  # checks the name
+        self._record = None if objects is None else tuple(objects)
+
     def watch(self, ignore: Sequence[str] | None = ()) -> None:
         """Log arm–scene contacts after every command (``None`` stops watching)."""
         self._watch = None if ignore is None else tuple(ignore)
 
     def on_step(self) -> None:
+        if self._record is not None:
+            self.samples.append((float(self.sim.time_s), self.T_base_tcp(), {n: self.T_base_obj(n) for n in self._record}, {n: self.is_grasped(n) for n in self._record}))
         if self._watch is None:
             return
         for c in self.arm_contacts(self._watch):
@@ -172,7 +184,7 @@ class SimCell(Cell):
     @classmethod
     def from_scenario(cls, scenario=None, *, quick: bool = False, render_scale: float | None = None, vision_latency_s: float = 0.075, drop_rate: float = 0.0,
                       occlusions: Mapping[str, Sequence[tuple[float, float]]] | None = None, rng: np.random.Generator | None = None,
-                      recorder=None, progress=None, control_dt_s: float = 0.01, camera_fps: float = 15.0) -> "SimCell":
+                      recorder=None, progress=None, control_dt_s: float = 0.01, camera_fps: float = 15.0) -> SimCell:
         """The cell of ``scenario`` (None = the default scene, a Scenario or a path).
 
         Args:
@@ -210,7 +222,9 @@ class SimCell(Cell):
         for spec in scn.cameras:
             name = spec.name
             spans = [tuple(map(float, s)) for s in occ.get(name, ())]
-            occlude = (lambda t, n=name, sp=spans: n in covered or any(a <= t < b for a, b in sp))
+            def occlude(t, n=name, sp=spans) -> bool:
+                return n in covered or any(a <= t < b for a, b in sp)
+
             drop = (lambda t: bool(rng.random() < drop_rate)) if drop_rate > 0 else None
             mount = CameraMount("flange", sim.T_flange_cam(name)) if spec.mount == "flange" else CameraMount("fixed", T_base_world @ sim.T_world_cam(name))
             cameras[name] = CellCamera(SimCamera(sim, name, drop=drop, occlude=occlude), mount, sim.intrinsics(name))
@@ -218,6 +232,17 @@ class SimCell(Cell):
         cell = cls(robot, cameras, world, recorder=recorder, progress=progress, control_dt_s=control_dt_s, camera_fps=camera_fps, vision_latency_s=vision_latency_s)
         cell.sim, cell.truth, cell.scenario, cell._covered = sim, truth, scn, covered
         return cell
+
+    def move_object(self, name: str, motion) -> None:
+        """Stage direction of a simulated lab: the scene's invisible hand carries ``name``
+        along ``motion`` (a :mod:`labarm.scenario` Linear, Circular or RandomWalk: offsets
+        from where it is now, starting now); ``None``: the hand lets go where the object is
+        (it rests on what is below it). The skills never call this: it is the world moving."""
+        self.world.object(name)
+        if motion is None:
+            self.sim.release_object(name)
+        else:
+            self.sim.set_motion(name, motion)
 
     def cover(self, camera: str, covered: bool = True) -> None:
         """Cover (black frames, no depth) or uncover ``camera`` — a test fixture."""

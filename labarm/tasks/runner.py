@@ -20,8 +20,9 @@ import dataclasses
 import inspect
 import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -29,7 +30,7 @@ from labarm import events as ev
 from labarm.control import interrupt_reason
 from labarm.errors import LabarmError
 from labarm.outcome import Outcome, Status
-from labarm.tasks.spec import SKILLS, Check, Step, Task, check_names
+from labarm.tasks.spec import SKILLS, Step, Task, check_names
 
 __all__ = ["TaskContext", "StepResult", "CheckResult", "TaskResult", "run_task", "TaskStarted", "StepStarted", "StepEnded", "CheckEnded", "TaskEnded"]
 
@@ -203,6 +204,26 @@ class TaskContext:
             self.poses[step.obj] = res
 
 
+@dataclass
+class RunRecord:
+    """What the runner observed per step label, for the ``verify`` checks (private to the
+    runner and :mod:`labarm.tasks.verify`): arm ``contacts`` (held object, log), ground-truth
+    ``samples`` (t, T_base_tcp, {obj: T_base_obj}, {obj: grasped}) after every command,
+    camera ``frames`` (the loops' frame records), ``commands`` (first, end) indices into the
+    command tap, robot-time ``spans`` (start, end), ``T_base_tcp_end`` (truth), the step
+    objects, and the task's start on the wall clock."""
+
+    wall0: float
+    steps: dict = field(default_factory=dict)
+    contacts: dict = field(default_factory=dict)
+    samples: dict = field(default_factory=dict)
+    frames: dict = field(default_factory=dict)
+    commands: dict = field(default_factory=dict)
+    spans: dict = field(default_factory=dict)
+    T_base_tcp_end: dict = field(default_factory=dict)
+    results: dict = field(default_factory=dict)
+
+
 def _call(cell, step: Step, ctx: TaskContext) -> Outcome:
     fn = SKILLS[step.skill][0]
     params = inspect.signature(fn).parameters
@@ -266,18 +287,35 @@ def run_task(task: Task, cell, *, recorder: Callable[[dict], None] | None = None
         cell.emit(TaskStarted(t0, task.name, task.description, str(task.scenario) if task.scenario else None, seed_used,
                               tuple((s.label, s.skill) for s in task.steps), tuple((s.label, s.skill) for s in task.finally_steps), tuple((c.label, c.check) for c in task.verify)))
         _snapshot(cell, snapshot, "start", interrupted)
-        watch = {lab for c in task.verify if c.check == "no_contact" for lab in c.args["during"]} if hasattr(cell, "truth") else set()
-        contacts: dict[str, list] = {}
+        sim = hasattr(cell, "truth")
+        watch = {lab for c in task.verify if c.check == "no_contact" for lab in c.args["during"]} if sim else set()
+        sample: dict[str, set] = {}  # step label → objects whose ground truth is sampled during it
+        for c in task.verify if sim else ():
+            for key in ("step", "lift_step", "hold_step"):
+                if c.check in ("tracked", "held") and key in c.args:
+                    sample.setdefault(c.args[key], set()).add(c.args["object"])
+        rec = RunRecord(wall0, {s.label: s for s in task.steps + task.finally_steps}, results=ctx.results)
+        downstream = cell.recorder
+
+        def recorder_(e) -> None:  # the camera frames of the sampled steps, for the tracking check
+            if e.get("kind") == "frame" and current[0] in sample:
+                rec.frames.setdefault(current[0], []).append(e)
+            if downstream is not None:
+                downstream(e)
+
+        if sample:
+            cell.recorder = recorder_
+        run_step = lambda step, section, i, n: _run_step(cell, step, section, i, n, ctx, say, watch, sample, rec, interrupted, current)  # noqa: E731
         done: list[StepResult] = []
         for i, step in enumerate(task.steps):
-            r = _run_step(cell, step, "steps", i, len(task.steps), ctx, say, watch, contacts, interrupted, current)
+            r = run_step(step, "steps", i, len(task.steps))
             done.append(r)
             if not r.ok:
                 break
         fin: list[StepResult] = []
         if not interrupted:
             for i, step in enumerate(task.finally_steps):
-                r = _run_step(cell, step, "finally", i, len(task.finally_steps), ctx, say, watch, contacts, interrupted, current)
+                r = run_step(step, "finally", i, len(task.finally_steps))
                 fin.append(r)
                 if interrupted:
                     break
@@ -290,7 +328,7 @@ def run_task(task: Task, cell, *, recorder: Callable[[dict], None] | None = None
                 from labarm.tasks.verify import run_check
 
                 for c in task.verify:
-                    res = run_check(cell, c, contacts, n0)
+                    res = run_check(cell, c, rec, n0)
                     if res is None:
                         unverified.append(c.label)
                         continue
@@ -324,18 +362,24 @@ def _snapshot(cell, snapshot, name: str, interrupted: list[str]) -> None:
         interrupted.append(interrupt_reason(exc))
 
 
-def _run_step(cell, step: Step, section: str, i: int, n: int, ctx: TaskContext, say, watch: set[str], contacts: dict, interrupted: list[str], current: list[str]) -> StepResult:
+def _run_step(cell, step: Step, section: str, i: int, n: int, ctx: TaskContext, say, watch: set[str], sample: dict, rec: RunRecord, interrupted: list[str], current: list[str]) -> StepResult:
     current[0] = step.label
-    t_start, w_start = cell.time_s, time.perf_counter()
+    t_start, w_start, n_cmd = cell.time_s, time.perf_counter(), len(cell.robot.t)
     res: Outcome | None = None
     truth = getattr(cell, "truth", None)
     n_contacts = len(truth.contact_log) if truth is not None else 0
+    n_samples = len(truth.samples) if truth is not None else 0
     held = cell.world.held  # the carried object's contacts with the fingers are not the scene's
+    moving = step.motion is not None and hasattr(cell, "move_object")
     try:
         cell.emit(StepStarted(t_start, step.label, step.skill, section, i, ev.to_jsonable(step.values)))
-        say(step.label, f"{'step' if section == 'steps' else 'finally'} {i + 1}/{n}: {step.skill}")
+        say(step.label, f"{'step' if section == 'steps' else 'finally'} {i + 1}/{n}: {step.skill}" + (f" while the {step.motion[0]} moves ({type(step.motion[1]).__name__})" if moving else ""))
         if step.label in watch:
             truth.watch(ignore=())
+        if step.label in sample:
+            truth.record(sorted(sample[step.label]))
+        if moving:
+            cell.move_object(*step.motion)
         res = _call(cell, step, ctx)
         status, reason = res.status, res.reason
         if status is Status.INTERRUPTED:
@@ -346,9 +390,19 @@ def _run_step(cell, step: Step, section: str, i: int, n: int, ctx: TaskContext, 
     except LabarmError as exc:  # a value the skill does not accept: the arm stops, `finally` runs
         status, reason = Status.ERROR, f"{step.where} ({step.skill}): invalid argument: {exc}"
     finally:
+        if moving:
+            cell.move_object(step.motion[0], None)  # the scene's hand lets go where the object is
         if step.label in watch:
             truth.watch(None)
-            contacts[step.label] = (held, list(truth.contact_log[n_contacts:]))
+            rec.contacts[step.label] = (held, list(truth.contact_log[n_contacts:]))
+        if step.label in sample:
+            truth.record(None)
+            rec.samples[step.label] = truth.samples[n_samples:]
+            del truth.samples[n_samples:]
+        rec.commands[step.label] = (n_cmd, len(cell.robot.t))
+        rec.spans[step.label] = (t_start, cell.time_s)
+        if truth is not None:
+            rec.T_base_tcp_end[step.label] = truth.T_base_tcp()
     if res is not None:
         ctx.note(step, res)
     r = StepResult(status, reason, step.label, step.skill, section, i, res, t_start, cell.time_s - t_start, time.perf_counter() - w_start)

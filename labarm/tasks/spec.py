@@ -31,6 +31,10 @@ numbered when repeated: ``move_to_2``). Targets: ``move_to`` takes ``pose`` (a n
 frame); ``place`` takes ``station`` or ``xyz`` [m] + ``rpy_deg`` (the object's pose in the
 base frame). Arguments that flow between steps (the pose a grasp acts on, the planner's
 random generator) are not written: the runner passes them (:class:`~labarm.tasks.TaskContext`).
+``motion`` (a table: ``object``, ``type = "linear"`` or ``"circular"`` and the keys of a
+scenario file's motion) is a stage direction for a simulated cell: the scene's hand moves
+that object while the step runs and lets go when it ends. ``hold`` (``duration_s``) keeps the
+arm still. The ``verify`` kinds and their keys are :data:`CHECKS` (:mod:`labarm.tasks.verify`).
 
 Every mistake raises :class:`labarm.errors.TaskError` naming the field (``steps[2].station``,
 0-based like a list index) and what is allowed. Names of objects, stations, cameras and poses
@@ -42,9 +46,10 @@ from __future__ import annotations
 import inspect
 import math
 import tomllib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -80,20 +85,27 @@ CHECKS: dict[str, dict[str, tuple[str, Any]]] = {
     "released": {"object": ("str", ...)},
     "no_contact": {"during": ("labels", ...), "ignore": ("names", ())},
     "command_limits": {},
+    "at_goal": {"step": ("label", ...), "within_mm": ("float", 0.1), "within_deg": ("float", 0.05)},
+    "tracked": {"step": ("label", ...), "object": ("str", ...), "within_mm": ("float", 5.0), "min_accuracy_pct": ("float", 99.0), "skip_s": ("float", None)},
+    "held": {"object": ("str", ...), "lift_step": ("label", ...), "hold_step": ("label", ...), "min_lift_m": ("float", 0.05), "min_hold_s": ("float", 2.0), "max_slip_m": ("float", 0.01)},
+    "smooth": {"step": ("label", ...)},
+    "wall_time": {"within_s": ("float", ...)},
 }
 
 
 @dataclass(frozen=True, eq=False)
 class Step:
     """One step: ``label`` (unique in the task), ``skill``, ``args`` (keyword arguments of the
-    skill, converted: radians, tuples, arrays), ``values`` (as written in the file) and
-    ``where`` (``steps[2]`` or ``finally[0]``) for messages."""
+    skill, converted: radians, tuples, arrays), ``values`` (as written in the file),
+    ``where`` (``steps[2]`` or ``finally[0]``) for messages, and ``motion``: (object, a
+    :mod:`labarm.scenario` Motion) the scene plays while the step runs (simulated cells)."""
 
     label: str
     skill: str
     args: Mapping[str, Any]
     values: Mapping[str, Any]
     where: str
+    motion: tuple[str, Any] | None = None  # (object, scenario Motion) played during the step (simulated cells)
 
     @property
     def obj(self) -> str | None:
@@ -175,6 +187,8 @@ def _convert(where: str, kind: str, v):
         return v
     if kind in ("names", "labels"):
         return _names(where, v)
+    if kind == "label":
+        return _convert(where, "str", v)
     raise AssertionError(kind)  # pragma: no cover - the tables above are fixed
 
 
@@ -239,6 +253,43 @@ def _rpy(rpy: np.ndarray) -> np.ndarray:
     return lie.matrix_from_rpy(rpy)
 
 
+# motion tables: the keys of a scenario file's ``motion`` (labarm.scenario), plus ``object``
+_MOTION_KEYS = {"linear": {"velocity_mps": "vec3", "duration_s": "float", "start_s": "float", "back_and_forth": "bool"},
+                "circular": {"radius_m": "float", "period_s": "float", "axis": "vec3", "start_s": "float", "rotate": "bool"}}
+_MOTION_REQUIRED = {"linear": ("velocity_mps",), "circular": ("radius_m", "period_s")}
+
+
+def _motion(where: str, raw) -> tuple[str, Any]:
+    """(object, Motion) from a step's ``motion`` table: ``object`` and a scenario motion
+    (``type = "linear"``: velocity_mps, duration_s, start_s, back_and_forth; ``"circular"``:
+    radius_m, period_s, axis, start_s, rotate), offsets from where the object is when the
+    step starts, time from the step's start."""
+    from labarm.scenario import Circular, Linear
+
+    if not isinstance(raw, Mapping):
+        raise TaskError(f"{where}: expected a table with object, type and the motion's keys, got {raw!r}")
+    obj = _convert(f"{where}.object", "str", raw.get("object")) if "object" in raw else None
+    if obj is None:
+        raise TaskError(f"{where}.object: required (the object the scene moves)")
+    kind = raw.get("type")
+    if kind not in _MOTION_KEYS:
+        raise TaskError(f"{where}.type: {'required' if kind is None else f'unknown motion {kind!r}'}; known: {_listing(_MOTION_KEYS)}")
+    kw = {}
+    for k, v in raw.items():
+        if k in ("object", "type"):
+            continue
+        if k not in _MOTION_KEYS[kind]:
+            raise TaskError(f"{where}.{k}: unknown key of a {kind} motion; known: {_listing(set(_MOTION_KEYS[kind]) | {'object', 'type'})}")
+        t = _MOTION_KEYS[kind][k]
+        kw[k] = tuple(_numbers(f"{where}.{k}", v, 3)) if t == "vec3" else _convert(f"{where}.{k}", t, v)
+        if t == "float" and (kw[k] < 0 or (k != "start_s" and kw[k] == 0)):
+            raise TaskError(f"{where}.{k}: must be {'>= 0' if k == 'start_s' else '> 0'}, got {v!r}")
+    for k in _MOTION_REQUIRED[kind]:
+        if k not in kw:
+            raise TaskError(f"{where}.{k}: required by a {kind} motion")
+    return obj, (Linear(**kw) if kind == "linear" else Circular(**kw))
+
+
 def _step(where: str, raw, seen: dict[str, int]) -> Step:
     if not isinstance(raw, Mapping):
         raise TaskError(f"{where}: expected a table with 'skill' and its arguments, got {type(raw).__name__}")
@@ -249,11 +300,12 @@ def _step(where: str, raw, seen: dict[str, int]) -> Step:
         raise TaskError(f"{where}.skill: unknown skill {skill!r}; known: {_listing(SKILLS)}")
     keys = _file_keys(skill)
     args, used = _target(where, skill, raw)
+    motion = _motion(f"{where}.motion", raw["motion"]) if "motion" in raw else None
     for k, v in raw.items():
-        if k in ("skill", "name") or k in used:
+        if k in ("skill", "name", "motion") or k in used:
             continue
         if k not in keys:
-            allowed = set(keys) | set(SKILLS[skill][1]) | {"name"}
+            allowed = set(keys) | set(SKILLS[skill][1]) | {"name", "motion"}
             raise TaskError(f"{where}.{k}: unknown argument of skill {skill!r}; known: {_listing(allowed)}")
         pname, kind, deg = keys[k]
         val = _convert(f"{where}.{k}", kind, v)
@@ -269,7 +321,7 @@ def _step(where: str, raw, seen: dict[str, int]) -> Step:
         label = skill if seen[skill] == 1 else f"{skill}_{seen[skill]}"
     elif not isinstance(label, str) or not label:
         raise TaskError(f"{where}.name: expected a non-empty string, got {label!r}")
-    return Step(label, skill, args, dict(raw), where)
+    return Step(label, skill, args, dict(raw), where, motion)
 
 
 def _check(where: str, raw, labels: Sequence[str], seen: dict[str, int]) -> Check:
@@ -290,6 +342,8 @@ def _check(where: str, raw, labels: Sequence[str], seen: dict[str, int]) -> Chec
             for i, lab in enumerate(args[k]):
                 if lab not in labels:
                     raise TaskError(f"{where}.{k}[{i}]: unknown step {lab!r}; known: {_listing(labels)}")
+        if spec[k][0] == "label" and args[k] not in labels:
+            raise TaskError(f"{where}.{k}: unknown step {args[k]!r}; known: {_listing(labels)}")
         if spec[k][0] == "float" and args[k] <= 0:
             raise TaskError(f"{where}.{k}: must be > 0, got {v!r}")
     for k, (_, default) in spec.items():
@@ -418,6 +472,8 @@ def check_names(task: Task, *, objects, stations, cameras, poses) -> None:
             key, what, names = ("station", "station", stations) if s.skill == "place" else ("pose", "pose", poses)
             if t not in names:
                 raise TaskError(f"{s.where}.{key}: unknown {what} {t!r}; known: {_listing(names)}")
+        if s.motion is not None and s.motion[0] not in objects:
+            raise TaskError(f"{s.where}.motion.object: unknown object {s.motion[0]!r}; known: {_listing(objects)}")
         for i, o in enumerate(s.args.get("exclude", ())):
             if o not in objects:
                 raise TaskError(f"{s.where}.exclude[{i}]: unknown object {o!r}; known: {_listing(objects)}")
