@@ -17,7 +17,6 @@ import base64
 import html
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -363,7 +362,7 @@ def run_line(m: dict) -> str:
 def goal_rows(m: dict) -> list[tuple[str, str, str, str, str]]:
     """(goal, ours, target, paper, verdict) rows for the summary table."""
     rows = []
-    for key, g in m["goals"].items():
+    for _key, g in m["goals"].items():
         v = g["value"]
         if v is None:
             ours = "n/a"
@@ -590,9 +589,9 @@ _VERDICT_CLASS = {"PASS": "pass", "FAIL": "fail", "NOT REACHED": "fail"}
 
 def _write_text(path: Path, text: str) -> None:
     """Write all of ``text`` or nothing: a run killed while writing keeps the old file (or none)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    from labarm.tasks.report import write_atomic  # one implementation for the demo's and the tasks' reports
+
+    write_atomic(path, text)
 
 
 def _html(m: dict, tables_md: str, images: list[str], video: str | None, out: Path) -> None:
@@ -605,7 +604,7 @@ def _html(m: dict, tables_md: str, images: list[str], video: str | None, out: Pa
     )
     vid = ""
     if video:
-        vid = f'<h2>Camera views</h2><p>Left: wrist camera, right: scene camera. Thick axes: estimated pose; thin axes with white tips: ground truth.</p>' + (
+        vid = '<h2>Camera views</h2><p>Left: wrist camera, right: scene camera. Thick axes: estimated pose; thin axes with white tips: ground truth.</p>' + (
             f'<video src="{video}" controls style="max-width:100%"></video>' if video.endswith(".mp4") else f'<img src="{video}" style="max-width:100%">'
         )
     r = m["run"]

@@ -34,13 +34,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
 
 import numpy as np
 
 from labarm import lie
+from labarm.cell import CommandTap
+from labarm.cell.sim import scaled_scenario as _scaled_scenario  # (labarm.bench.soak imports this name)
 from labarm.control import (
     TRACKING,
     CameraMount,
@@ -53,10 +55,7 @@ from labarm.control import (
     follow_trajectory,
     interrupt_reason,
     run_servo,
-    smoothstep,
 )
-from labarm.cell import CommandTap
-from labarm.cell.sim import scaled_scenario as _scaled_scenario  # (labarm.bench.soak imports this name)
 from labarm.errors import InputError, ScenarioError
 from labarm.experiments.adapters import SimCamera, SimRobot, VisionPoseSource
 from labarm.experiments.log import RunLog
@@ -371,7 +370,7 @@ def run_demo(
     sim = None
     video = None
     try:
-        from labarm import ik, vision
+        from labarm import vision
         from labarm.collision import CollisionChecker, scene_from_scenario
         from labarm.planning import plan_rrt_star
         from labarm.sim import LabSim
@@ -415,7 +414,7 @@ def run_demo(
 
         hold_home(int(round(0.3 / cfg.control_dt_s)))  # let the arm settle on its servos
         T_base_obj0 = None
-        for attempt in range(10):
+        for attempt in range(10):  # noqa: B007 - the count is reported after the loop
             rgb, depth = sim.render(cfg.scene_camera)
             r = est_scene.estimate(rgb, depth)
             if video is not None:
@@ -813,11 +812,10 @@ def _grasp(sim, robot: SimRobot, model, cfg: DemoConfig, lr, truth: _Truth, log:
                 "lift_m": 0.0, "held_s": 0.0, "drift_m": nan, "gripper_closed_m": width_closed, "T_base_obj_estimate": T_bo}
     tick("lift")
     q, _ = _servo_path(robot, servo, _se3_min_jerk(T_now, T_lift, 2.0 / chk.speed_scale), 2.0 / chk.speed_scale, dt, q, log, "lift", tick=tick)
-    t_h0 = float(sim.time_s)
     zs = []
     n_hold = int(round(cfg.hold_s / dt))
     tick("hold")
-    for k in range(n_hold):
+    for _ in range(n_hold):
         q, _ = _servo_path(robot, servo, hold(T_lift), dt, dt, q, log, "hold", tick=tick)
         zs.append(float(truth.T_base_obj()[2, 3]))
     zs = np.array(zs)
