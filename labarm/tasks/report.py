@@ -122,10 +122,11 @@ def _plot(events: list[dict], out: Path) -> str | None:
     axs[0].set_ylabel("q_cmd [rad]")
     axs[1].set_ylabel("q̇_cmd [rad/s]")
     axs[1].set_xlabel("robot time [s]")
-    for s in (e for e in events if e.get("kind") == "step_started"):
+    top, span = axs[0].get_ylim()[1], np.ptp(axs[0].get_ylim())
+    for k, s in enumerate(e for e in events if e.get("kind") == "step_started"):
         for ax in axs:
             ax.axvline(s["t"], color="k", lw=0.5, ls=":")
-        axs[0].text(s["t"], axs[0].get_ylim()[1], f" {s['label']}", fontsize=8, va="top")
+        axs[0].text(s["t"], top - 0.08 * span * (k % 3), f" {s['label']}", fontsize=8, va="top")  # staggered: short steps do not overprint
     for ax in axs:
         ax.grid(alpha=0.3)
     axs[0].legend([f"θ{i + 1}" for i in range(q.shape[1])], ncol=7, fontsize=7, loc="lower left")
