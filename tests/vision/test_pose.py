@@ -55,10 +55,20 @@ def _errors(T, T_true):
     return np.linalg.norm(T[:3, 3] - T_true[:3, 3]), math.degrees(rotation_distance(T[:3, :3], T_true[:3, :3]))
 
 
-def test_fused_pose_accuracy_on_random_frames(est, gen):
-    """Goal of issue 4: ≤ 1 mm and ≤ 0.3° mean within 0.8 m (here on 8 frames, with noise)."""
-    pe, re = [], []
-    for _ in range(8):
+def _own_generator(template, label, seed):
+    """A generator of its own for a test whose figures are tolerances: the module's shared ``gen``
+    hands out frames in test order (and pytest-xdist changes that order)."""
+    opts = SceneOptions(p_absent=0.0, p_occluder=0.0, n_distractors=(0, 1))
+    return SceneGenerator({"cat": (template, SIZE), "label": (label, (0.12, 0.12))}, np.random.default_rng(seed),
+                          backgrounds=[photo("coffee"), photo("hubble_deep_field")], options=opts)
+
+
+def test_fused_pose_accuracy_on_random_frames(est, template, label):
+    """Goal of issue 4: ≤ 1 mm and ≤ 0.3° mean within 0.8 m; here on 12 seeded frames (with
+    noise) against the figures measured on them, and no systematic error per object axis."""
+    gen = _own_generator(template, label, 7)
+    pe, re, d_obj = [], [], []
+    for _ in range(12):
         f = gen.frame("cat", T_cam_obj=None, present=True)
         while f.T_cam_obj[2, 3] > 0.8 or f.visible_fraction < 0.6:
             f = gen.frame("cat", present=True)
@@ -68,6 +78,8 @@ def test_fused_pose_accuracy_on_random_frames(est, gen):
         p, a = _errors(r.T_cam_obj, f.T_cam_obj)
         pe.append(p)
         re.append(a)
+        # the origin's error in the true object frame (x right, y up, z out of the face)
+        d_obj.append(f.T_cam_obj[:3, :3].T @ (r.T_cam_obj[:3, 3] - f.T_cam_obj[:3, 3]))
         np.testing.assert_allclose(r.corners_px, f.corners_px, atol=3.0)
         assert 0.5 < r.confidence <= 1.0
         assert r.reprojection_error_px < 1.5
@@ -75,8 +87,33 @@ def test_fused_pose_accuracy_on_random_frames(est, gen):
         R = r.T_cam_obj[:3, :3]
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
         assert np.linalg.det(R) == pytest.approx(1.0)
-    assert np.mean(pe) < 1.0e-3 and max(pe) < 3e-3
-    assert np.mean(re) < 0.3 and max(re) < 1.0
+    # measured on these 12 frames (OpenCV of requirements.lock): position mean 0.344 mm, max
+    # 0.761 mm; rotation mean 0.091°, max 0.175°. Tolerances ≈ 1.3× the measured figures.
+    assert np.mean(pe) < 0.45e-3 and max(pe) < 1.0e-3
+    assert np.mean(re) < 0.12 and max(re) < 0.25
+    # bias: mean signed error per object axis, measured (−0.036, −0.005, −0.006) mm (standard
+    # error ≈ 0.07 mm); half a template pixel is 0.25 mm on x and y (the x bias of a
+    # template_to_object without its +0.5 px: 0.21 mm here). Tolerance 0.12 mm per axis.
+    bias = np.mean(d_obj, axis=0)
+    assert np.all(np.abs(bias) < 0.12e-3), bias
+
+
+def test_template_to_object_pixel_centres(est, gen):
+    """Pixel (u, v) covers [u − ½, u + ½]: the template's corners (−½, −½) and (w − ½, h − ½) are
+    the face's top-left and bottom-right corners; its centre pixel ((w − 1)/2, (h − 1)/2) is the
+    origin. Checked against values written out and against the renderer's homography
+    (synthetic.object_homography, which draws the frames the pose tests use)."""
+    w, h = est.template_size_px
+    sw, sh = SIZE
+    uv = np.array([[-0.5, -0.5], [w - 0.5, h - 0.5], [(w - 1) / 2, (h - 1) / 2], [0.0, 0.0]])
+    want = np.array([[-sw / 2, sh / 2, 0], [sw / 2, -sh / 2, 0], [0, 0, 0], [-sw / 2 + sw / (2 * w), sh / 2 - sh / (2 * h), 0]])
+    np.testing.assert_allclose(est.template_to_object(uv), want, atol=1e-15)
+    np.testing.assert_allclose(est.object_to_template(want[:, :2]), uv, atol=1e-9)
+    T = look_at_pose([0.03, -0.02, 0.55], math.radians(30), 0.4, 0.7)
+    H = object_homography(gen.K.K, T, (w, h), SIZE)
+    grid = np.stack(np.meshgrid(np.linspace(-0.5, w - 0.5, 7), np.linspace(-0.5, h - 0.5, 5)), -1).reshape(-1, 2)
+    np.testing.assert_allclose(project(gen.K, transform_points(T, est.template_to_object(grid))), apply_homography(H, grid),
+                               atol=1e-9)
 
 
 def test_object_frame_convention(est, gen):
@@ -108,16 +145,22 @@ def test_rgb_only_and_paper_methods(template, gen):
     assert "needs a depth" in paper.estimate(f.rgb, None).reason
 
 
-def test_paper_border_points_read_background_and_are_recovered(template, gen):
+def test_paper_border_points_read_background_and_are_recovered(template, label):
     """With the paper's P_x = (w, h/2), P_y = (w/2, 0) (inset 0) the depth patch straddles the
     border; the patch median/nearest-valid fallbacks must still give a usable pose."""
+    gen = _own_generator(template, label, 7)
     T = look_at_pose([0.0, 0.0, 0.6], math.radians(35), 1.0, 0.3)
     f = gen.frame("cat", T_cam_obj=T, present=True)
     border = PlanarPoseEstimator(template, SIZE, gen.K, pose_method="paper", reference_inset=0.0, affine_tilts=())
     inner = PlanarPoseEstimator(template, SIZE, gen.K, pose_method="paper", reference_inset=0.5, affine_tilts=())
     rb, ri = border.estimate(f.rgb, f.depth_m), inner.estimate(f.rgb, f.depth_m)
     assert ri.found and rb.found
-    assert _errors(ri.T_cam_obj, T)[1] < 3.0
+    # measured on this frame: border (inset 0) 1.0 mm / 1.62°, inset ½ 1.0 mm / 1.51°;
+    # tolerances 2× on position, ≈ 1.5× on rotation
+    pb, ab = _errors(rb.T_cam_obj, T)
+    pi, ai = _errors(ri.T_cam_obj, T)
+    assert pb < 2e-3 and ab < 2.5, (pb, ab)
+    assert pi < 2e-3 and ai < 2.5, (pi, ai)
 
 
 def test_absent_object_is_not_found(est, gen):

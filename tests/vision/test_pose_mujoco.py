@@ -82,13 +82,21 @@ def test_pose_on_mujoco_render(tmp_path, rpy, p):
     fused = PlanarPoseEstimator(tex, (SW, SH), K).estimate(rgb, depth)
     assert fused.found, fused.reason
     assert fused.depth_used
-    assert np.linalg.norm(fused.T_cam_obj[:3, 3] - T[:3, 3]) < 1.5e-3
-    assert math.degrees(rotation_distance(fused.T_cam_obj[:3, :3], T[:3, :3])) < 0.5
+    # measured over the three poses (position / rotation error): fused 0.38, 0.47, 0.30 mm /
+    # 0.014, 0.048, 0.036°; RGB-only PnP 0.39, 0.43, 0.34 mm; tracker 0.33, 0.37, 0.31 mm.
+    # Tolerances ≈ 1.3× the worst case (2× on rotation). Without template_to_object's +0.5 px
+    # on x the fused error of the second pose is 0.68 mm, the tracker's 0.61 mm.
+    # (These renders keep a +0.14 to +0.36 mm offset along the object's x in every pose, with
+    # and without depth; the seeded synthetic frames of test_pose.py show none, so the bias
+    # check lives there.)
+    assert np.linalg.norm(fused.T_cam_obj[:3, 3] - T[:3, 3]) < 0.6e-3
+    assert math.degrees(rotation_distance(fused.T_cam_obj[:3, :3], T[:3, :3])) < 0.1
     rgb_only = PlanarPoseEstimator(tex, (SW, SH), K, pose_method="pnp", affine_tilts=()).estimate(rgb, None)
     assert rgb_only.found
-    assert np.linalg.norm(rgb_only.T_cam_obj[:3, 3] - T[:3, 3]) < 4e-3
+    assert np.linalg.norm(rgb_only.T_cam_obj[:3, 3] - T[:3, 3]) < 0.6e-3
+    assert math.degrees(rotation_distance(rgb_only.T_cam_obj[:3, :3], T[:3, :3])) < 0.4  # measured ≤ 0.285°
     tracker = PlanarTracker(PlanarPoseEstimator(tex, (SW, SH), K, affine_tilts=()))
     for k in range(3):  # a static object: detection then tracking frames agree with the truth
         r = tracker.update(rgb, depth, k / 30)
-        assert r.found and np.linalg.norm(r.T_cam_obj[:3, 3] - T[:3, 3]) < 1.5e-3
+        assert r.found and np.linalg.norm(r.T_cam_obj[:3, 3] - T[:3, 3]) < 0.5e-3
     assert r.mode == "track"
