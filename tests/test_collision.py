@@ -349,3 +349,77 @@ def test_collision_entry_points_raise_only_labarm_errors(iiwa_hand_e, where, jun
         _only_labarm_errors(lambda: Scene((Sphere((0, 0, 0), 0.1, junk),)))
         _only_labarm_errors(lambda: Scene((), junk))
         _only_labarm_errors(lambda: lab_scene().without(junk))
+
+
+def test_penetration_depth_matches_coal_where_both_define_it():
+    """Inside a box or a cylinder, labarm's depth (deepest point of the segment minus the radius)
+    is coal's EPA penetration depth whenever the capsule leaves the shape fastest along the
+    direction that frees its deepest point: a point-like capsule (a = b) anywhere inside, and a
+    segment parallel to a box face that is not the nearest exit. Measured over these seeds:
+    |ours − coal| ≤ 2.5e-9 m (box, point), 9.9e-7 m (cylinder, point: EPA on the curved side),
+    ≤ 1e-8 m (box, parallel: 71 cases) for depths of 13–164 mm; tolerances 1e-8 m, 3e-6 m, 1e-8 m."""
+    # the case written out: a capsule (r = 1 cm, 10 cm long) in the middle of a 0.4 m box is
+    # 0.21 m deep (0.2 m to the nearest face plus its radius)
+    box = Box(np.eye(4), (0.2, 0.2, 0.2))
+    a, b = np.array([-0.05, 0.0, 0.0]), np.array([0.05, 0.0, 0.0])
+    assert capsule_primitive_distance(a, b, 0.01, box) == pytest.approx(-0.21, abs=1e-9)
+    assert coal_distance(coal_shape(box), coal_capsule(a, b, 0.01)) == pytest.approx(-0.21, abs=1e-8)
+    rng = np.random.default_rng(5)
+    n_par = 0
+    for _ in range(100):
+        T = lie.make_transform(lie.so3_exp(rng.normal(size=3)), rng.uniform(-0.2, 0.2, 3))
+        h = rng.uniform(0.05, 0.3, 3)
+        box = Box(T, h)
+        r = rng.uniform(0.005, 0.05)
+        p = lie.transform_points(T, rng.uniform(-h, h))
+        ref = coal_distance(coal_shape(box), coal_capsule(p, p + 1e-9 * rng.normal(size=3), r))
+        assert ref < 0
+        assert capsule_primitive_distance(p, p, r, box) == pytest.approx(ref, abs=1e-8)
+        k = rng.integers(3)  # a segment along box axis k
+        c = rng.uniform(-h, h)
+        c[k] = 0.0
+        L = rng.uniform(0.1, 1.8) * h[k]
+        side = min(h[j] - abs(c[j]) for j in range(3) if j != k)  # depth of the segment toward the side faces
+        if h[k] - L / 2 > side:  # the end faces are farther: coal frees it sideways, like labarm
+            n_par += 1
+            u = np.eye(3)[k] * L / 2
+            A, B = lie.transform_points(T, c - u), lie.transform_points(T, c + u)
+            ref = coal_distance(coal_shape(box), coal_capsule(A, B, r))
+            assert ref == pytest.approx(-side - r, abs=1e-8)
+            assert capsule_primitive_distance(A, B, r, box) == pytest.approx(ref, abs=1e-8)
+        R, hl = rng.uniform(0.03, 0.2), rng.uniform(0.03, 0.3)
+        cyl = Cylinder(T, R, hl)
+        p = lie.transform_points(T, np.array([*rng.uniform(-R, R, 2) * 0.7, rng.uniform(-hl, hl)]))
+        ref = coal_distance(coal_shape(cyl), coal_capsule(p, p + 1e-9 * rng.normal(size=3), r))
+        assert ref < 0
+        assert capsule_primitive_distance(p, p, r, cyl) == pytest.approx(ref, abs=3e-6)
+    assert n_par > 50  # measured 71 of 100
+
+
+def test_penetration_never_exceeds_coal_depth_and_is_the_deepest_sample():
+    """For any penetrating capsule: |ours| ≤ coal's depth (coal's translation frees the deepest
+    point too), and ours equals the minimum over 2001 samples of the segment of a box sdf written
+    here from the faces (not labarm's formula), within the sampling step."""
+    rng = np.random.default_rng(8)
+    n = 0
+    s = np.linspace(0.0, 1.0, 2001)
+    for _ in range(200):
+        T = lie.make_transform(lie.so3_exp(rng.normal(size=3)), rng.uniform(-0.1, 0.1, 3))
+        h = rng.uniform(0.05, 0.3, 3)
+        box = Box(T, h)
+        a, b = rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, 3)
+        r = rng.uniform(0.005, 0.05)
+        ours = capsule_primitive_distance(a, b, r, box)
+        ref = coal_distance(coal_shape(box), coal_capsule(a, b, r))
+        if ref >= 0:
+            continue
+        n += 1
+        assert ref - 1e-6 <= ours < 0
+        P = lie.transform_points(np.linalg.inv(T), a + s[:, None] * (b - a))  # in the box frame
+        inside = np.all(np.abs(P) <= h, axis=1)
+        depth_in = np.min(h - np.abs(P), axis=1)  # distance to the nearest face from inside
+        gap_out = np.linalg.norm(np.clip(np.abs(P) - h, 0.0, None), axis=1)
+        sdf = np.where(inside, -depth_in, gap_out)
+        step = np.linalg.norm(b - a) / 2000
+        assert sdf.min() - r - step <= ours <= sdf.min() - r + 1e-9
+    assert n > 40
