@@ -181,23 +181,53 @@ class Texture:
 
 @dataclass(frozen=True)
 class Linear:
-    """Constant velocity ``velocity_mps`` (world, m/s) from ``start_s`` for ``duration_s``,
-    then hold (or come back when ``back_and_forth``: a triangle wave of that period/2)."""
+    """Velocity ``velocity_mps`` (world, m/s) from ``start_s`` for ``duration_s``, then hold
+    (or come back when ``back_and_forth``: legs of ``duration_s`` out and back, forever).
+
+    ``ramp_s`` > 0 gives every leg smooth speed ramps of that length at both ends (speed
+    v·σ(τ/ramp_s) with σ the minimum-jerk blend 10x³ − 15x⁴ + 6x⁵: starts and ends at rest
+    with zero acceleration, peak acceleration 1.875·v/ramp_s), so a leg covers
+    v·(duration_s − ramp_s); ``ramp_s`` = 0 is the constant velocity (instant reversals).
+    Needs 2·ramp_s ≤ duration_s."""
 
     velocity_mps: tuple[float, float, float]
     duration_s: float = math.inf
     start_s: float = 0.0
     back_and_forth: bool = False
+    ramp_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (_finite_number(self.ramp_s) and self.ramp_s >= 0):
+            raise ScenarioError(f"Linear.ramp_s: expected a finite number >= 0 [s], got {self.ramp_s!r}")
+        if self.ramp_s > 0 and not 2.0 * self.ramp_s <= self.duration_s:
+            raise ScenarioError(f"Linear.ramp_s: {self.ramp_s:g} s ramps at both ends need duration_s >= 2·ramp_s = {2 * self.ramp_s:g} s, got duration_s {self.duration_s:g}")
+
+    def _travel_s(self, tau: float) -> float:
+        """Time-equivalent distance of one leg after ``tau`` s (distance / speed)."""
+        r = self.ramp_s
+        if r <= 0:
+            return min(tau, self.duration_s)
+
+        def ramp_integral(x: float) -> float:  # ∫₀ˣ σ(u/r) du, σ = min-jerk blend
+            if x <= 0:
+                return 0.0
+            if x >= r:
+                return r / 2 + (x - r)
+            z = x / r
+            return r * z ** 4 * (2.5 - 3.0 * z + z * z)
+
+        tau = min(max(tau, 0.0), self.duration_s)
+        return ramp_integral(tau) - ramp_integral(tau - (self.duration_s - r))
 
     def offset(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         tau = max(0.0, t_s - self.start_s)
         if self.back_and_forth and math.isfinite(self.duration_s):
             period = 2.0 * self.duration_s
             ph = tau % period
-            tau = ph if ph <= self.duration_s else period - ph
+            tau = ph if ph <= self.duration_s else period - ph  # the legs are symmetric in time
         else:
             tau = min(tau, self.duration_s)
-        return np.asarray(self.velocity_mps, float) * tau, np.eye(3)
+        return np.asarray(self.velocity_mps, float) * self._travel_s(tau), np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -769,11 +799,15 @@ def _motion(s: _Section | None) -> Motion | None:
         return None
     kind = s.string("type", choices=("linear", "circular", "random_walk"))
     if kind == "linear":
+        duration, ramp = s.number("duration_s", default=math.inf, positive=True), s.number("ramp_s", default=0.0, nonneg=True)
+        if ramp > 0 and not 2.0 * ramp <= duration:
+            raise ScenarioError(f"{s.path('ramp_s')}: ramps of {ramp:g} s at both ends of a leg need duration_s >= {2 * ramp:g} s, got duration_s {duration:g}")
         m = Linear(
             velocity_mps=s.vector("velocity_mps", 3),
-            duration_s=s.number("duration_s", default=math.inf, positive=True),
+            duration_s=duration,
             start_s=s.number("start_s", default=0.0, nonneg=True),
             back_and_forth=s.boolean("back_and_forth", False),
+            ramp_s=ramp,
         )
     elif kind == "circular":
         axis = s.vector("axis", 3, default=(1.0, 0.0, 0.0))

@@ -493,3 +493,44 @@ def test_scenario_station_and_pose_errors_name_the_field(change, message):
     change(d)
     with pytest.raises(ScenarioError, match=message):
         scenario_from_dict(d)
+
+
+def test_linear_motion_with_speed_ramps():
+    # back and forth along y at 5 cm/s, 2.1 s legs with 0.5 s minimum-jerk ramps: each leg
+    # covers v·(duration − ramp) = 8 cm, starts and ends at rest, no jump in speed anywhere
+    m = Linear((0.0, 0.05, 0.0), duration_s=2.1, start_s=1.0, back_and_forth=True, ramp_s=0.5)
+    dt = 1e-3
+    t = np.arange(0.0, 1.0 + 4 * 2.1 + 0.5, dt)
+    y = np.array([m.offset(float(x))[0][1] for x in t])
+    v = np.diff(y) / dt
+    a = np.diff(v) / dt
+    assert y[t <= 1.0] == pytest.approx(0.0, abs=1e-15)
+    for k in range(5):  # at rest at every reversal, alternately at 0 and at 8 cm
+        i = int(round((1.0 + k * 2.1) / dt))
+        assert y[i] == pytest.approx(0.08 if k % 2 else 0.0, abs=1e-9)
+        assert abs(v[i]) < 1e-4
+    assert np.max(np.abs(v)) == pytest.approx(0.05, rel=1e-3)  # cruises at the asked speed
+    assert np.max(np.abs(a)) == pytest.approx(1.875 * 0.05 / 0.5, rel=1e-2)  # min-jerk ramp's peak, not a spike
+    # the integral of the speed profile by independent quadrature: x(τ) = v ∫ σ(u/r) du
+    from scipy.integrate import quad
+
+    def sigma(u):
+        z = min(max(u / 0.5, 0.0), 1.0)
+        return z ** 3 * (10 - 15 * z + 6 * z * z)
+
+    assert m.offset(1.3)[0][1] == pytest.approx(0.05 * quad(sigma, 0.0, 0.3)[0], rel=1e-9)
+    assert Linear((0.1, 0, 0), duration_s=1.0, ramp_s=0.0).offset(0.5)[0][0] == pytest.approx(0.05)  # no ramp: constant velocity
+    with pytest.raises(ScenarioError, match=r"Linear\.ramp_s: .*duration_s >= 2"):
+        Linear((0.1, 0, 0), duration_s=0.8, ramp_s=0.5)
+    with pytest.raises(ScenarioError, match=r"Linear\.ramp_s: expected a finite number >= 0"):
+        Linear((0.1, 0, 0), ramp_s=-1.0)
+
+
+def test_linear_ramp_errors_name_the_field():
+    d = _raw()
+    d["objects"][0]["motion"] = {"type": "linear", "velocity_mps": [0, 0.05, 0], "duration_s": 0.6, "ramp_s": 0.5}
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.motion\.ramp_s: ramps of 0\.5 s .* need duration_s >= 1 s"):
+        scenario_from_dict(d)
+    d["objects"][0]["motion"]["duration_s"] = 2.0
+    m = scenario_from_dict(d).objects[0].motion
+    assert m.ramp_s == 0.5 and m.offset(2.0)[0][1] == pytest.approx(0.05 * 1.5)

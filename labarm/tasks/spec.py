@@ -254,14 +254,14 @@ def _rpy(rpy: np.ndarray) -> np.ndarray:
 
 
 # motion tables: the keys of a scenario file's ``motion`` (labarm.scenario), plus ``object``
-_MOTION_KEYS = {"linear": {"velocity_mps": "vec3", "duration_s": "float", "start_s": "float", "back_and_forth": "bool"},
+_MOTION_KEYS = {"linear": {"velocity_mps": "vec3", "duration_s": "float", "start_s": "float", "back_and_forth": "bool", "ramp_s": "float"},
                 "circular": {"radius_m": "float", "period_s": "float", "axis": "vec3", "start_s": "float", "rotate": "bool"}}
 _MOTION_REQUIRED = {"linear": ("velocity_mps",), "circular": ("radius_m", "period_s")}
 
 
 def _motion(where: str, raw) -> tuple[str, Any]:
     """(object, Motion) from a step's ``motion`` table: ``object`` and a scenario motion
-    (``type = "linear"``: velocity_mps, duration_s, start_s, back_and_forth; ``"circular"``:
+    (``type = "linear"``: velocity_mps, duration_s, start_s, back_and_forth, ramp_s; ``"circular"``:
     radius_m, period_s, axis, start_s, rotate), offsets from where the object is when the
     step starts, time from the step's start."""
     from labarm.scenario import Circular, Linear
@@ -282,11 +282,14 @@ def _motion(where: str, raw) -> tuple[str, Any]:
             raise TaskError(f"{where}.{k}: unknown key of a {kind} motion; known: {_listing(set(_MOTION_KEYS[kind]) | {'object', 'type'})}")
         t = _MOTION_KEYS[kind][k]
         kw[k] = tuple(_numbers(f"{where}.{k}", v, 3)) if t == "vec3" else _convert(f"{where}.{k}", t, v)
-        if t == "float" and (kw[k] < 0 or (k != "start_s" and kw[k] == 0)):
-            raise TaskError(f"{where}.{k}: must be {'>= 0' if k == 'start_s' else '> 0'}, got {v!r}")
+        zero_ok = k in ("start_s", "ramp_s")
+        if t == "float" and (kw[k] < 0 or (not zero_ok and kw[k] == 0)):
+            raise TaskError(f"{where}.{k}: must be {'>= 0' if zero_ok else '> 0'}, got {v!r}")
     for k in _MOTION_REQUIRED[kind]:
         if k not in kw:
             raise TaskError(f"{where}.{k}: required by a {kind} motion")
+    if kw.get("ramp_s", 0.0) > 0 and not 2.0 * kw["ramp_s"] <= kw.get("duration_s", math.inf):
+        raise TaskError(f"{where}.ramp_s: ramps of {kw['ramp_s']:g} s at both ends of a leg need duration_s >= {2 * kw['ramp_s']:g} s, got {kw.get('duration_s')!r}")
     return obj, (Linear(**kw) if kind == "linear" else Circular(**kw))
 
 
