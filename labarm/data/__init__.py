@@ -10,6 +10,14 @@ Built-in textures (``"builtin:<name>"`` in a scenario):
 * ``microplate`` (640 × 428 px): the top of a 96-well SBS plate with row/column labels and
   coloured wells.
 * ``checker`` (512 × 512 px): a black/white checkerboard (for calibration-style tests).
+* ``apriltag_36h11_0`` … ``apriltag_36h11_3`` (360 × 360 px): one AprilTag 36h11 marker, the black
+  square 2/3 of the side on a white quiet zone (a 6 cm print carries a 4 cm marker).
+* ``apriltag_board_36h11`` (720 × 720 px): four of them in a 2 × 2 grid, ids 0 1 / 2 3 (top row
+  first); on a 12 cm face the 4 cm markers sit at (±3 cm, ±3 cm) (:data:`APRILTAG_BOARD_LAYOUT`).
+
+The microplate texture marks the A1 corner with a dark chamfer triangle (real plates cut one
+corner; the simulated plate is a plain box, so the mark is printed) — the asymmetric feature
+that resolves the plate's 180° ambiguity.
 
 :func:`load_texture` returns any texture (built-in, file or array) as (H, W, 3) uint8 RGB.
 """
@@ -23,7 +31,7 @@ import numpy as np
 
 from labarm.errors import ScenarioError
 
-__all__ = ["BUILTIN_TEXTURES", "builtin_texture", "load_texture"]
+__all__ = ["BUILTIN_TEXTURES", "APRILTAG_BOARD_LAYOUT", "builtin_texture", "load_texture"]
 
 
 def _cv2():
@@ -114,6 +122,9 @@ def _microplate() -> np.ndarray:
             cv2.circle(img, (cx, cy), r, (70, 70, 70), 1, cv2.LINE_AA)
     for j in range(12):
         _text(img, str(j + 1), (int(x0 + j * pitch - 6), 10), 0.35, (40, 40, 40), 1)
+    # A1 corner chamfer (5 mm legs), printed dark: the plate's asymmetric feature
+    c = int(round(5.0 / 127.76 * W))
+    cv2.fillConvexPoly(img, np.array([[0, 0], [c, 0], [0, c]], np.int32), (40, 40, 48), cv2.LINE_AA)
     return img
 
 
@@ -123,11 +134,33 @@ def _checker() -> np.ndarray:
     return np.repeat(b[:, :, None], 3, axis=2)
 
 
+def _apriltag(marker_id: int, side_px: int = 240) -> np.ndarray:
+    """One AprilTag 36h11 marker (black square ``side_px``) on a quiet zone of side/4 each edge."""
+    cv2 = _cv2()
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    img = cv2.aruco.generateImageMarker(d, int(marker_id), int(side_px), borderBits=1)
+    q = side_px // 4
+    img = cv2.copyMakeBorder(img, q, q, q, q, cv2.BORDER_CONSTANT, value=255)
+    return np.repeat(img[:, :, None], 3, axis=2)
+
+
+# (id, centre x, centre y) in units of the board's side (x right, y up, origin at the centre),
+# marker side = board side / 3: the layout of ``apriltag_board_36h11``
+APRILTAG_BOARD_LAYOUT = ((0, -0.25, 0.25), (1, 0.25, 0.25), (2, -0.25, -0.25), (3, 0.25, -0.25))
+
+
+def _apriltag_board() -> np.ndarray:
+    tiles = {i: _apriltag(i) for i, _, _ in APRILTAG_BOARD_LAYOUT}
+    return np.vstack([np.hstack([tiles[0], tiles[1]]), np.hstack([tiles[2], tiles[3]])])
+
+
 BUILTIN_TEXTURES: dict[str, Callable[[], np.ndarray]] = {
     "book_cover": _book_cover,
     "reagent_label": _reagent_label,
     "microplate": _microplate,
     "checker": _checker,
+    **{f"apriltag_36h11_{i}": functools.partial(_apriltag, i) for i in range(4)},
+    "apriltag_board_36h11": _apriltag_board,
 }
 
 
