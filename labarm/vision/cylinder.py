@@ -1,0 +1,423 @@
+"""6-DoF pose of a labelled bottle or vial (the label lies on a cylinder) from one RGB-D frame.
+
+1. Depth → points on a ``stride_px`` grid with normals (cross product of the neighbours'
+   differences); the bench plane (RANSAC, :func:`~labarm.vision.microplate.ransac_plane`) and
+   everything on it is removed.
+2. Robust cylinder fit: RANSAC on pairs of nearby points with normals — the axis is
+   n₁ × n₂, the circle centre where the two normal lines meet in the plane across the axis,
+   the radius their distance (within ``radius_range_m``; with ``upright``, the axis within
+   ``max_tilt_deg`` of the bench normal); inliers lie within ``fit_tol_m`` of the surface with
+   a normal pointing away from the axis. Then a least-squares refit (``scipy.optimize``,
+   soft-L1) of axis, centre and radius on the inliers.
+3. Rotation about the axis and height: the image is unwrapped onto (arc length, height) of the
+   fitted cylinder (``px_per_mm``, the visible ±``view_half_angle_deg``); SIFT matches of the
+   label template against the unwrapped view vote for one translation (1-point RANSAC), which
+   ECC (``cv2.findTransformECC``, translation) refines to a fraction of a pixel; arc offset /
+   radius is the label's angle about the axis.
+
+Frames: camera = OpenCV optical. Object frame (the scenario's for a cylinder label): origin on
+the surface at the label's centre, y along the axis toward the label's top (up), z out of the
+surface (radial), x = y × z toward the label's right edge.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from labarm.errors import InputError
+from labarm.vision.camera import Intrinsics, as_camera_matrix, project
+from labarm.vision.features import to_gray
+from labarm.vision.microplate import ransac_plane
+from labarm.vision.pose import check_depth, make_options
+
+__all__ = ["CylinderOptions", "CylinderEstimate", "CylinderDetector", "fit_cylinder"]
+
+
+@dataclass(frozen=True)
+class CylinderOptions:
+    """Tunables of :class:`CylinderDetector`.
+
+    radius_range_m: accepted radii (default ±25 % of ``radius_m`` when given, else 5–60 mm).
+    upright / max_tilt_deg: the axis must be within this of the bench normal (objects standing).
+    axis_from_bench: with ``upright``, a fitted axis within 3° of the bench normal is replaced by
+    it (fitted from thousands of bench points, it is the better estimate) and the centre refitted.
+    fit_tol_m: RANSAC / refit inlier distance to the surface. min_inliers: fewer → not found.
+    ransac_iters: pair samples. stride_px: depth sampling step. px_per_mm: unwrapped resolution.
+    view_half_angle_deg: unwrapped angles either side of the direction to the camera.
+    min_matches: label matches consistent with one translation. min_score: lowest ECC
+    correlation of the label with the unwrapped view. depth_range_m: valid depth. seed: RANSAC.
+    """
+
+    radius_range_m: tuple | None = None
+    upright: bool = True
+    max_tilt_deg: float = 20.0
+    axis_from_bench: bool = True
+    fit_tol_m: float = 0.0015
+    min_inliers: int = 60
+    ransac_iters: int = 400
+    stride_px: int = 2
+    px_per_mm: float = 3.0
+    view_half_angle_deg: float = 70.0
+    min_matches: int = 8
+    min_score: float = 0.5
+    depth_range_m: tuple = (0.1, 4.0)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.radius_range_m is not None and not (len(self.radius_range_m) == 2 and 0 < self.radius_range_m[0] < self.radius_range_m[1]):
+            raise InputError(f"radius_range_m: expected (min, max) with 0 < min < max, got {self.radius_range_m}")
+        if not (isinstance(self.stride_px, int) and 1 <= self.stride_px <= 8):
+            raise InputError(f"stride_px: expected an integer in [1, 8], got {self.stride_px!r}")
+        if not 0.5 <= self.px_per_mm <= 10:
+            raise InputError(f"px_per_mm: expected a value in [0.5, 10], got {self.px_per_mm}")
+        if not 10 <= self.view_half_angle_deg <= 89:
+            raise InputError(f"view_half_angle_deg: expected a value in [10, 89], got {self.view_half_angle_deg}")
+
+
+@dataclass(frozen=True, eq=False)
+class CylinderEstimate:
+    """Result of one estimate (``found`` False: ``reason`` says why, pose fields None).
+
+    T_cam_obj: (4, 4) label frame (module doc). confidence: [0, 1]. axis_cam / axis_point_cam:
+    unit axis (up) and a point on it; radius_m: fitted radius; inliers: cylinder inlier count;
+    fit_rms_m: RMS radial residual; label_matches: consistent SIFT matches; score: ECC
+    correlation; angle_rad: the label centre's angle about the axis from the camera's side.
+    """
+
+    found: bool
+    T_cam_obj: np.ndarray | None = None
+    confidence: float = 0.0
+    reason: str = ""
+    name: str = ""
+    axis_cam: np.ndarray | None = None
+    axis_point_cam: np.ndarray | None = None
+    radius_m: float = float("nan")
+    inliers: int = 0
+    fit_rms_m: float = float("nan")
+    label_matches: int = 0
+    score: float = float("nan")
+    angle_rad: float = float("nan")
+    timings_s: dict = field(default_factory=dict)
+
+
+def _point_map(depth, K, stride, lo, hi):
+    d = depth[::stride, ::stride].astype(np.float64)
+    d[~(np.isfinite(d) & (d > lo) & (d < hi))] = np.nan
+    vv, uu = np.mgrid[0:d.shape[0], 0:d.shape[1]]
+    x = (uu * stride - K[0, 2]) / K[0, 0] * d
+    y = (vv * stride - K[1, 2]) / K[1, 1] * d
+    Pm = np.stack([x, y, d], -1)
+    dx = np.full_like(Pm, np.nan)
+    dy = np.full_like(Pm, np.nan)
+    dx[:, 1:-1] = Pm[:, 2:] - Pm[:, :-2]
+    dy[1:-1] = Pm[2:] - Pm[:-2]
+    N = np.cross(dx, dy)
+    nn = np.linalg.norm(N, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        N = N / nn
+    flip = np.sum(N * Pm, -1) > 0  # normals toward the camera
+    N[flip] *= -1
+    ok = np.isfinite(Pm).all(-1) & np.isfinite(N).all(-1)
+    # a normal across a depth edge is meaningless: neighbours must be within 1 cm
+    ok &= np.linalg.norm(np.nan_to_num(dx, nan=1.0), axis=-1) < 0.01 * stride
+    ok &= np.linalg.norm(np.nan_to_num(dy, nan=1.0), axis=-1) < 0.01 * stride
+    return Pm[ok], N[ok], np.stack([uu[ok] * stride, vv[ok] * stride], -1)
+
+
+def _cyl_residual(P, a, c, r):
+    q = P - c
+    q = q - np.outer(q @ a, a)
+    return np.linalg.norm(q, axis=1) - r
+
+
+def fit_cylinder(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior=None, max_tilt_deg=20.0, min_inliers=60):
+    """Robust cylinder through points P (N, 3) with normals N (N, 3): RANSAC on nearby pairs,
+    then least squares. → (axis (3,), point on axis (3,), radius, inlier mask, rms) or None."""
+    from scipy.optimize import least_squares
+
+    n = len(P)
+    if n < max(10, min_inliers):
+        return None
+    rlo, rhi = radius_range_m
+    cos_tilt = math.cos(math.radians(max_tilt_deg))
+    best, best_cnt = None, 0
+    I = rng.integers(0, n, n_iter)
+    J = rng.integers(0, n, (n_iter, 24))
+    for i, js in zip(I, J):
+        dd = np.linalg.norm(P[js] - P[i], axis=1)
+        ok = np.nonzero((dd > 0.3 * rlo) & (dd < 2.0 * rhi))[0]
+        if not len(ok):
+            continue
+        j = js[ok[0]]
+        a = np.cross(N[i], N[j])
+        na = np.linalg.norm(a)
+        if na < 0.15:
+            continue
+        a /= na
+        if axis_prior is not None and abs(a @ axis_prior) < cos_tilt:
+            continue
+        # centre: p_i − t_i n_i = p_j − t_j n_j in the plane across the axis (least squares)
+        ni = N[i] - (N[i] @ a) * a
+        nj = N[j] - (N[j] @ a) * a
+        M = np.column_stack([-ni, nj])
+        b = P[j] - P[i]
+        b = b - (b @ a) * a
+        t, *_ = np.linalg.lstsq(M, b, rcond=None)
+        if t[0] <= 0 or t[1] <= 0:
+            continue
+        r = 0.5 * (t[0] * np.linalg.norm(ni) + t[1] * np.linalg.norm(nj))
+        if not rlo <= r <= rhi:
+            continue
+        c = P[i] - t[0] * ni
+        res = _cyl_residual(P, a, c, r)
+        q = P - c
+        q = q - np.outer(q @ a, a)
+        outward = np.sum(q * N, axis=1) > 0.7 * np.linalg.norm(q, axis=1)
+        inl = (np.abs(res) < tol_m) & outward
+        cnt = int(inl.sum())
+        if cnt > best_cnt:
+            best, best_cnt = (a, c, r, inl), cnt
+    if best is None or best_cnt < min_inliers:
+        return None
+    a, c, r, inl = best
+    # the inliers within 3 cm of the RANSAC model's densest part (one object)
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+
+    def unpack(x):
+        ax = a + x[0] * e1 + x[1] * e2
+        ax /= np.linalg.norm(ax)
+        return ax, c + x[2] * e1 + x[3] * e2, x[4]
+
+    for _ in range(2):
+        Q = P[inl]
+
+        def f(x, Q=Q):
+            ax, cc, rr = unpack(x)
+            return _cyl_residual(Q, ax, cc, rr)
+
+        sol = least_squares(f, np.array([0.0, 0.0, 0.0, 0.0, r]), loss="soft_l1", f_scale=tol_m / 2, max_nfev=60)
+        a2, c2, r2 = unpack(sol.x)
+        if not rlo <= r2 <= rhi:
+            break
+        a, c, r = a2, c2, r2
+        e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(a, e1)
+        q = P - c
+        q = q - np.outer(q @ a, a)
+        outward = np.sum(q * N, axis=1) > 0.7 * np.linalg.norm(q, axis=1)
+        inl = (np.abs(_cyl_residual(P, a, c, r)) < tol_m) & outward
+        if inl.sum() < min_inliers:
+            return None
+    rms = float(np.sqrt(np.mean(_cyl_residual(P[inl], a, c, r) ** 2)))
+    return a, c, float(r), inl, rms
+
+
+def _refit_fixed_axis(Q, a, c, r):
+    """Centre and radius of points Q about a fixed axis direction a (least squares, soft-L1)."""
+    from scipy.optimize import least_squares
+
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+
+    def f(x):
+        return _cyl_residual(Q, a, c + x[0] * e1 + x[1] * e2, x[2])
+
+    sol = least_squares(f, np.array([0.0, 0.0, r]), loss="soft_l1", f_scale=0.0007, max_nfev=60)
+    c2 = c + sol.x[0] * e1 + sol.x[1] * e2
+    rms = float(np.sqrt(np.mean(f(sol.x) ** 2)))
+    return a, c2, float(sol.x[2]), rms
+
+
+class CylinderDetector:
+    """Pose of a labelled cylinder (bottle, vial) in frames of a camera ``K``.
+
+    ``label_rgb``: the label as printed (h, w, 3) uint8; ``label_size_m`` = (arc width, height)
+    of the label on the cylinder; ``radius_m``: the declared radius (sets the default
+    ``radius_range_m`` to ±25 %; the pose origin uses the fitted radius). Caller mistakes raise
+    ``InputError``; :meth:`estimate` never raises for a bad frame.
+    """
+
+    def __init__(self, label_rgb, label_size_m, K, dist=None, *, radius_m: float | None = None, name: str = "", **options):
+        self.options = make_options(CylinderOptions, options)
+        o = self.options
+        self.K, self.dist = as_camera_matrix(K, dist)
+        self.intrinsics = K if isinstance(K, Intrinsics) else None
+        self.name = str(name)
+        try:
+            aw, ah = (float(s) for s in label_size_m)
+        except (TypeError, ValueError):
+            raise InputError(f"label_size_m: expected (arc_width_m, height_m), got {label_size_m!r}") from None
+        if not (aw > 0 and ah > 0 and math.isfinite(aw) and math.isfinite(ah)):
+            raise InputError(f"label_size_m: expected positive finite (arc_width_m, height_m), got {label_size_m!r}")
+        self.label_size_m = (aw, ah)
+        if radius_m is not None:
+            radius_m = float(radius_m)
+            if not (math.isfinite(radius_m) and radius_m > 0):
+                raise InputError(f"radius_m: expected a positive radius in metres, got {radius_m!r}")
+        self.radius_m = radius_m
+        if o.radius_range_m is not None:
+            self.radius_range_m = tuple(float(v) for v in o.radius_range_m)
+        elif radius_m is not None:
+            self.radius_range_m = (0.75 * radius_m, 1.25 * radius_m)
+        else:
+            self.radius_range_m = (0.005, 0.06)
+        g = to_gray(label_rgb, "label_rgb")
+        if float(g.std()) < 2.0:
+            raise InputError("label_rgb: the label is (nearly) uniform; a textured label is needed")
+        ppm = o.px_per_mm
+        self.label_px = (max(16, round(aw * 1000 * ppm)), max(16, round(ah * 1000 * ppm)))
+        self.label = cv2.resize(g, self.label_px, interpolation=cv2.INTER_AREA)
+        self.sift = cv2.SIFT_create()
+        self.kp, self.des = self.sift.detectAndCompute(self.label, None)
+        if self.des is None or len(self.kp) < o.min_matches:
+            raise InputError(f"label_rgb: only {0 if self.des is None else len(self.kp)} SIFT features on the label at "
+                             f"{ppm} px/mm (need ≥ {o.min_matches})")
+        self.label_xy = np.float32([k.pt for k in self.kp])
+        self.matcher = cv2.BFMatcher(cv2.NORM_L2)
+
+    def _fail(self, reason, t0, **kw) -> CylinderEstimate:
+        return CylinderEstimate(False, reason=reason, name=self.name, timings_s={"total": time.perf_counter() - t0}, **kw)
+
+    def estimate(self, rgb, depth_m=None) -> CylinderEstimate:
+        """Pose in one frame: ``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) float32 metres (needed)."""
+        t0 = time.perf_counter()
+        o = self.options
+        try:
+            gray = to_gray(rgb, "rgb")
+        except InputError as exc:
+            return self._fail(str(exc), t0)
+        k = self.intrinsics
+        if k is not None and gray.shape != (k.height, k.width):
+            return self._fail(f"rgb: frame is {gray.shape[1]}×{gray.shape[0]} px but the intrinsics are for {k.width}×{k.height} px", t0)
+        depth, why = check_depth(depth_m, gray.shape)
+        if why:
+            return self._fail(why, t0)
+        if depth is None:
+            return self._fail("depth_m: the cylinder detector needs a depth image (axis and radius come from depth)", t0)
+        lo, hi = o.depth_range_m
+        if self.dist.size and np.any(self.dist):
+            return self._fail("distortion: undistort the frame first (the cylinder detector takes pinhole frames)", t0)
+        P, N, uv = _point_map(depth, self.K, o.stride_px, lo, hi)
+        if len(P) < 200:
+            return self._fail(f"too few valid depth pixels ({len(P)})", t0)
+        rng = np.random.default_rng(o.seed)
+        bench = ransac_plane(P, rng, 0.004, 150)
+        up = None
+        if bench is not None:
+            n, d, keep = bench
+            h = P @ n - d
+            rest = h > 0.004  # above the bench
+            up = n
+            P, N, uv = P[rest], N[rest], uv[rest]
+        fit = fit_cylinder(P, N, rng, self.radius_range_m, o.fit_tol_m, o.ransac_iters,
+                           up if (o.upright and up is not None) else None, o.max_tilt_deg, o.min_inliers)
+        if fit is None:
+            return self._fail(f"no cylinder of radius {1000 * self.radius_range_m[0]:.0f}–{1000 * self.radius_range_m[1]:.0f} mm in the depth image", t0)
+        a, c, r, inl, rms = fit
+        if o.upright and o.axis_from_bench and up is not None and abs(a @ up) > math.cos(math.radians(3.0)):
+            a, c, r, rms = _refit_fixed_axis(P[inl], up, c, r)
+        if up is not None:
+            if a @ up < 0:
+                a = -a
+        elif a @ np.array([0.0, -1.0, 0.0]) < 0:  # no bench: up = image up
+            a = -a
+        hs = (P[inl] - c) @ a
+        c = c + float(np.median(hs)) * a  # axis point at the middle of the seen surface
+        kw = dict(axis_cam=a, axis_point_cam=c, radius_m=r, inliers=int(inl.sum()), fit_rms_m=rms)
+        # unwrap onto (arc, height): e1 toward the camera, e2 = a × e1 (toward the label's right)
+        tocam = -c - (-c @ a) * a
+        e1 = tocam / np.linalg.norm(tocam)
+        e2 = np.cross(a, e1)
+        ppm = o.px_per_mm
+        half = math.radians(o.view_half_angle_deg)
+        h_lo, h_hi = float(hs.min() - np.median(hs)) - 0.005, float(hs.max() - np.median(hs)) + 0.005
+        nw = max(8, int(round(2 * half * r * 1000 * ppm)))
+        nh = max(8, int(round((h_hi - h_lo) * 1000 * ppm)))
+        s = (np.arange(nw) + 0.5) / ppm / 1000 - half * r  # arc length, left → right
+        hh = h_hi - (np.arange(nh) + 0.5) / ppm / 1000  # height, top → bottom
+        th = s / r
+        S = (c[None, None, :] + hh[:, None, None] * a[None, None, :]
+             + r * (np.cos(th)[None, :, None] * e1 + np.sin(th)[None, :, None] * e2))
+        uvm = project(self.K, S.reshape(-1, 3)).reshape(nh, nw, 2).astype(np.float32)
+        view = cv2.remap(gray, uvm[..., 0], uvm[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        inside = ((uvm[..., 0] >= 0) & (uvm[..., 0] <= gray.shape[1] - 1) & (uvm[..., 1] >= 0) & (uvm[..., 1] <= gray.shape[0] - 1))
+        kp, des = self.sift.detectAndCompute(view, inside.astype(np.uint8) * 255)
+        n_good = 0
+        t = None
+        if des is not None and len(kp) >= 2:
+            pairs = self.matcher.knnMatch(des, self.des, k=2)
+            good = [m for m, n2 in (p for p in pairs if len(p) == 2) if m.distance < 0.8 * n2.distance]
+            if good:
+                v_xy = np.float32([kp[m.queryIdx].pt for m in good])
+                l_xy = self.label_xy[[m.trainIdx for m in good]]
+                off = l_xy - v_xy  # label px = view px + offset (a pure translation on the unwrapped surface)
+                votes = np.linalg.norm(off[:, None, :] - off[None, :, :], axis=2) < 2.0
+                best = int(np.argmax(votes.sum(1)))
+                n_good = int(votes[best].sum())
+                if n_good >= o.min_matches:
+                    t = off[votes[best]].mean(0)
+        if t is None:
+            # too few features (a far or blurred view): normalized cross-correlation of the whole
+            # unwrapped view over the label padded with its mean (the view may show glass beside it)
+            t = self._ncc_offset(view)
+        # ECC refinement of the translation on the overlap of the label and the visible surface
+        t, score = self._ecc(view, inside, t)
+        kw.update(label_matches=n_good, score=score)
+        if not score >= o.min_score:
+            return self._fail(f"the label correlates poorly with the surface (ECC {score:.2f} < {o.min_score})", t0, **kw)
+        lw, lh = self.label_px
+        # label centre in view px → arc length and height
+        ucv = (lw - 1) / 2.0 - t[0]
+        vcv = (lh - 1) / 2.0 - t[1]
+        s_c = (ucv + 0.5) / ppm / 1000 - half * r
+        h_c = h_hi - (vcv + 0.5) / ppm / 1000
+        ang = s_c / r
+        z = math.cos(ang) * e1 + math.sin(ang) * e2
+        T = np.eye(4)
+        T[:3, 1] = a
+        T[:3, 2] = z
+        T[:3, 0] = np.cross(a, z)
+        T[:3, 3] = c + h_c * a + r * z
+        conf = float(max(0.0, min(1.0, score)) * (1.0 - 0.5 * math.exp(-n_good / 10.0)))
+        return CylinderEstimate(True, T, conf, "", self.name, a, c, r, int(inl.sum()), rms, n_good, score, ang,
+                                {"total": time.perf_counter() - t0})
+
+    def _ncc_offset(self, view) -> np.ndarray:
+        lw, lh = self.label_px
+        nh, nw = view.shape
+        m = int(round(float(self.label.mean())))
+        big = cv2.copyMakeBorder(self.label, nh, nh, nw, nw, cv2.BORDER_CONSTANT, value=m)
+        res = cv2.matchTemplate(big, view, cv2.TM_CCOEFF_NORMED)
+        _, _, _, (x0, y0) = cv2.minMaxLoc(res)
+        return np.array([x0 - nw, y0 - nh], np.float64)
+
+    def _ecc(self, view, inside, t):
+        """Refine the label offset t (label px = view px + t) by ECC (translation) → (t, ρ): the view
+        is the template, the label the input, masked to the label pixels on the visible surface."""
+        lw, lh = self.label_px
+        M = np.float32([[1, 0, t[0]], [0, 1, t[1]]])
+        vis = cv2.warpAffine(inside.astype(np.uint8) * 255, M, (lw, lh), flags=cv2.INTER_NEAREST,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        vis = cv2.erode(vis, np.ones((5, 5), np.uint8))
+        if np.count_nonzero(vis) < 200:
+            return t, float("nan")
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
+        try:
+            rho, W = cv2.findTransformECC(cv2.GaussianBlur(view, (0, 0), 0.8).astype(np.float32),
+                                          cv2.GaussianBlur(self.label, (0, 0), 0.8).astype(np.float32),
+                                          M.copy(), cv2.MOTION_TRANSLATION, crit, vis, 3)
+        except cv2.error:
+            return t, float("nan")
+        t2 = np.array([W[0, 2], W[1, 2]], np.float64)
+        if np.linalg.norm(t2 - t) > 6.0:  # ECC walked off the SIFT estimate: keep the vote
+            return t, float(rho)
+        return t2, float(rho)
