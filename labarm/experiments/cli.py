@@ -25,8 +25,10 @@ BENCHES: dict[str, tuple[str, str]] = {
     "ik": ("labarm.bench.ik", "IK success/time on random targets (TRAC-IK protocol), vs TRAC-IK and pinocchio"),
     "plan": ("labarm.bench.plan", "approach planning in the lab scene vs OMPL"),
     "vision": ("labarm.bench.vision", "planar pose on synthetic RGB-D and the Oxford graf sequence vs plain OpenCV"),
+    "labware": ("labarm.bench.labware", "fiducial board, microplate and labelled bottle on LabSim renders with ground truth"),
     "sim": ("labarm.bench.sim", "physics steps/s and RGB-D frames/s of the MuJoCo world"),
     "demo": ("labarm.bench.demo", "the demo's goals over several seeds"),
+    "calibration": ("labarm.bench.calibration", "hand-eye on synthetic ChArUco views: labarm refined vs OpenCV's five methods, same detections"),
     "soak": ("labarm.bench.soak", "the tracking loop for simulated minutes with drops and occlusions: memory, limits, log, recovery"),
     "all": ("labarm.bench.run_all", "every benchmark in its own process, then one table of ratios against the anchors (make bench)"),
 }

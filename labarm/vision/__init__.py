@@ -15,7 +15,9 @@ from labarm.vision.camera import (
     project,
     save_rgbd,
 )
+from labarm.vision.cylinder import CylinderDetector, CylinderEstimate, CylinderOptions, fit_cylinder
 from labarm.vision.features import FeatureMatcher, Features, SiftDetector, detect_affine, to_gray
+from labarm.vision.fiducials import FiducialDetector, FiducialEstimate, FiducialOptions, Marker, marker_image
 from labarm.vision.filters import SE3Filter
 from labarm.vision.homography import (
     HOMOGRAPHY_METHODS,
@@ -25,6 +27,7 @@ from labarm.vision.homography import (
     quad_reason,
     template_corners_px,
 )
+from labarm.vision.microplate import MicroplateDetector, MicroplateEstimate, MicroplateOptions, well_grid_template
 from labarm.vision.pose import (
     EstimatorOptions,
     PlanarPoseEstimator,
@@ -66,4 +69,17 @@ __all__ = [
     "SE3Filter",
     "PlanarTracker",
     "TrackerOptions",
+    "Marker",
+    "FiducialOptions",
+    "FiducialEstimate",
+    "FiducialDetector",
+    "marker_image",
+    "MicroplateOptions",
+    "MicroplateEstimate",
+    "MicroplateDetector",
+    "well_grid_template",
+    "CylinderOptions",
+    "CylinderEstimate",
+    "CylinderDetector",
+    "fit_cylinder",
 ]

@@ -233,12 +233,24 @@ class MicroplateDetector:
         if len(P) < 200:
             return self._fail(f"too few valid depth pixels ({len(P)}) to find the bench", t0)
         rng = np.random.default_rng(o.seed)
-        bench = ransac_plane(P, rng, o.plane_tol_m, o.ransac_iters)
-        if bench is None:
+        # the bench is the dominant plane, or the second one when the floor or a wall dominates
+        left = np.ones(len(P), bool)
+        top = None
+        for _ in range(2):
+            bench = ransac_plane(P[left], rng, o.plane_tol_m, o.ransac_iters)
+            if bench is None:
+                break
+            n, d, keep = bench
+            h = P @ n - d
+            top = np.abs(h - o.height_m) < o.height_tol_m
+            if top.sum() >= 50:
+                break
+            idx = np.nonzero(left)[0]
+            left[idx[keep]] = False
+            if left.sum() < 200:
+                break
+        if top is None:
             return self._fail("no bench plane in the depth image", t0)
-        n, d, _ = bench
-        h = P @ n - d
-        top = np.abs(h - o.height_m) < o.height_tol_m
         if top.sum() < 50:
             return self._fail(f"nothing {1000 * o.height_m:.1f} mm above the bench plane (no plate in view)", t0, bench_plane=(n, d))
         s = o.stride_px

@@ -1,0 +1,76 @@
+"""labarm.vision.cylinder against ground truth on LabSim (MuJoCo) renders of the labelled reagent
+bottle on the bench; frames without it; bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labarm.data import builtin_texture
+from labarm.errors import InputError
+from labarm.lie import rotation_distance
+from labarm.vision.cylinder import CylinderDetector
+from labarm.vision.synthetic import default_intrinsics
+
+LABEL = (0.075, 0.07)
+
+
+@pytest.fixture(scope="module")
+def views():
+    pytest.importorskip("mujoco")
+    from labarm.bench.labware import render_views
+
+    try:
+        return list(render_views("bottle", 3, 4, 1 / 3, (0.3, 0.55), np.random.default_rng(3)))
+    except Exception as exc:  # no GL context on this machine
+        pytest.skip(f"MuJoCo rendering unavailable: {exc}")
+
+
+def test_bottle_pose_on_labsim_renders(views):
+    det = CylinderDetector(builtin_texture("reagent_label"), LABEL, views[0]["K"], radius_m=0.0225)
+    n_pos = 0
+    for v in views:
+        r = det.estimate(v["rgb"], v["depth"])
+        T = v["T_cam_obj"]
+        if T is None:
+            assert not r.found, "a bottle found where there is none"
+            continue
+        if v["visible"] < 0.9:  # occluded by other labware or cut by the image border
+            continue
+        n_pos += 1
+        assert r.found, r.reason
+        pe = float(np.linalg.norm(r.T_cam_obj[:3, 3] - T[:3, 3]))
+        re = math.degrees(float(rotation_distance(r.T_cam_obj[:3, :3], T[:3, :3])))
+        # measured at 0.3–0.55 m: ≤ 0.8 mm, ≤ 1.3° (the rotation about the axis: the label's angle
+        # is arc offset / 22.5 mm radius); margins ×1.5–2 (the issue's 1° goal is not met everywhere)
+        assert pe < 1.5e-3 and re < 2.0, (pe, re, T[2, 3])
+        assert abs(r.radius_m - 0.0225) < 1.5e-3  # fitted radius (label skin 0.8 mm proud)
+        assert abs(r.axis_cam @ T[:3, 1]) > math.cos(math.radians(1.0))
+    assert n_pos >= 6
+
+
+def test_bad_frames_give_reasons():
+    det = CylinderDetector(builtin_texture("reagent_label"), LABEL, default_intrinsics(), radius_m=0.0225)
+    rgb = np.full((480, 640, 3), 128, np.uint8)
+    assert "needs a depth image" in det.estimate(rgb, None).reason
+    assert not det.estimate(np.zeros((0, 0, 3), np.uint8)).found
+    assert "intrinsics are for 640×480" in det.estimate(np.zeros((240, 320, 3), np.uint8)).reason
+    assert "differs from the RGB image" in det.estimate(rgb, np.zeros((10, 10), np.float32)).reason
+    assert "too few valid depth" in det.estimate(rgb, np.zeros((480, 640), np.float32)).reason
+    r = det.estimate(rgb, np.full((480, 640), 0.6, np.float32))
+    assert not r.found and "no cylinder" in r.reason
+
+
+def test_caller_mistakes_raise():
+    K = default_intrinsics()
+    lab = builtin_texture("reagent_label")
+    with pytest.raises(InputError, match="label_size_m"):
+        CylinderDetector(lab, (0.0, 0.07), K)
+    with pytest.raises(InputError, match="radius_m"):
+        CylinderDetector(lab, LABEL, K, radius_m=-1)
+    with pytest.raises(InputError, match="uniform"):
+        CylinderDetector(np.zeros((60, 60, 3), np.uint8), LABEL, K)
+    with pytest.raises(InputError, match="radius_range_m"):
+        CylinderDetector(lab, LABEL, K, radius_range_m=(0.03, 0.01))
