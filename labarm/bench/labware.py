@@ -216,11 +216,11 @@ def _summarize(rows):
     det = [r for r in rows if r["found"]]
     tp = [r for r in det if r["correct"]]
     pos = [r for r in rows if r["present"] and r["in_view"]]
-    out = dict(frames=len(rows), positives=len(pos), negatives=len(rows) - len(pos), detections=len(det),
+    out = dict(frames=len(rows), positives=len(pos), negatives=sum(1 for r in rows if not r["present"]), detections=len(det),
                false_positives=sum(1 for r in det if not r["present"]),
                occluded_or_cut=sum(1 for r in rows if r["present"] and not r["in_view"]),
                precision=len(tp) / len(det) if det else float("nan"),
-               recall=len(tp) / len(pos) if pos else float("nan"))
+               recall=sum(1 for r in pos if r["correct"]) / len(pos) if pos else float("nan"))
     for key, scale in (("pos", 1000.0), ("rot", 1.0)):
         v = np.array([r[f"{key}_err"] * scale for r in tp])
         out[f"{key}_mean"] = float(v.mean()) if len(v) else float("nan")
