@@ -100,14 +100,15 @@ def test_unknown_names_list_the_known_ones(step, message):
 
 
 def test_the_demo_task_reads_its_motion_and_goals():
-    from labarm.scenario import Circular
+    from labarm.scenario import Linear
 
     t = find_task("demo")
     assert [s.label for s in t.steps] == ["locate", "approach", "track", "settle", "grasp", "lift", "hold"] and t.finally_steps == ()
     obj, motion = t.steps[2].motion
-    assert obj == "book" and motion == Circular(radius_m=0.05, period_s=6.2832, axis=(0.0, 0.0, 1.0), start_s=1.0)
-    assert 2 * math.pi * motion.radius_m / motion.period_s == pytest.approx(0.05, rel=1e-4)  # 5 cm/s
-    assert t.steps[2].args == {"obj": "book", "duration_s": 7.3} and t.steps[3].motion is None
+    assert obj == "book" and motion == Linear((0.0, 0.05, 0.0), duration_s=2.1, start_s=1.0, back_and_forth=True, ramp_s=0.5)
+    assert np.linalg.norm(motion.velocity_mps) == pytest.approx(0.05)  # 5 cm/s, legs of 8 cm with 0.5 s ramps
+    assert motion.offset(1.0 + 2.1)[0][1] == pytest.approx(0.08) and motion.offset(1.0 + 4 * 2.1)[0][1] == pytest.approx(0.0, abs=1e-12)
+    assert t.steps[2].args == {"obj": "book", "duration_s": 9.4} and t.steps[3].motion is None
     assert {c.check: c.args for c in t.verify}["tracked"] == {"step": "track", "object": "book", "within_mm": 5.0, "min_accuracy_pct": 99.0, "skip_s": None}
     assert [c.check for c in t.verify] == ["at_goal", "smooth", "tracked", "held", "command_limits", "wall_time"]
     check_names(t, **DEFAULT_NAMES)
@@ -378,7 +379,7 @@ def test_the_demo_task_meets_the_demo_goals(demo):
     assert g["position_error_mm"] < 0.1 and g["rotation_error_deg"] < 0.05 and g["ik_position_error_mm"] < 1e-3
     tr = r.check("tracked").figures
     assert 0 < tr["position_rmse_mm"] <= 5.0 and tr["accuracy_pct"] >= 99.0 and tr["frames"] >= 100
-    assert tr["object_travel_m"] == pytest.approx(0.10, abs=0.003)  # the book went once around the 5 cm circle (truth)
+    assert tr["object_travel_m"] == pytest.approx(0.08, abs=0.003)  # the book went 8 cm out and back, twice (truth)
     assert tr["window_s"][0] == pytest.approx(r.step("track").t_start_s + 1.0, abs=0.011)  # from the motion's start
     h = r.check("held").figures
     assert h["lift_m"] == pytest.approx(0.08, abs=0.005) and h["held_s"] == pytest.approx(2.0, abs=0.011) and h["grasped_all_along"] and h["slip_m"] < 0.002

@@ -90,11 +90,18 @@ def resolve_goals(
     n_ik: int = 8,
     q_seed=None,
     ik_options: dict | None = None,
+    local_seeds: int = 0,
+    local_sigma_rad: float = 0.6,
 ) -> GoalSet:
     """Goal configurations from ``goal``: an (n,) configuration, (K, n) configurations or a
     (4, 4) end-effector pose T_base_ee (then up to ``n_ik`` IK solutions, seeded from
     ``q_seed`` and random configurations, de-duplicated). Only those within the limits and
-    collision-free are kept; ``reason`` explains an empty set."""
+    collision-free are kept; ``reason`` explains an empty set.
+
+    ``local_seeds`` (needs ``q_seed``): that many of the ``n_ik`` seeds are drawn near
+    ``q_seed`` first — q_seed + N(0, ``local_sigma_rad``²) per joint, clipped to the limits —
+    so the solutions stay on the arm configuration (IK branch) the robot is in; the rest are
+    uniform over the joint space. ``local_seeds = n_ik − 1`` seeds only locally."""
     if not isinstance(robot, RobotModel):
         raise InputError(f"robot: expected a RobotModel, got {type(robot).__name__}")
     if not isinstance(checker, CollisionChecker):
@@ -113,9 +120,14 @@ def resolve_goals(
             if q_seed.shape != (n,):
                 raise InputError(f"q_seed: expected a ({n},) configuration, got shape {q_seed.shape}")
             q_seed = robot.clip(q_seed)  # an IK seed must lie within the limits
+        local_seeds = check_int("local_seeds", local_seeds, 0, MAX_IK_GOALS)
+        if local_seeds > 0 and q_seed is None:
+            raise InputError("local_seeds: needs q_seed (the configuration to seed near), got q_seed=None")
+        if not (isinstance(local_sigma_rad, (int, float, np.integer, np.floating)) and not isinstance(local_sigma_rad, bool) and np.isfinite(local_sigma_rad) and local_sigma_rad > 0):
+            raise InputError(f"local_sigma_rad: expected a finite number > 0 [rad], got {local_sigma_rad!r}")
         if ik_options is not None and not isinstance(ik_options, dict):
             raise InputError(f"ik_options: expected a dict of labarm.ik options or None, got {type(ik_options).__name__}")
-        cands = _ik_goals(robot, g, rng, n_ik, q_seed, ik_options or {})
+        cands = _ik_goals(robot, g, rng, n_ik, q_seed, ik_options or {}, min(local_seeds, n_ik - 1), float(local_sigma_rad))
         if len(cands) == 0:
             return GoalSet(np.zeros((0, n)), 0, f"IK found no configuration for the goal pose ({n_ik} attempts)")
     elif g.shape == (n,):
@@ -136,12 +148,14 @@ def _looks_rigid(T) -> bool:
     return bool(np.allclose(T[3], [0, 0, 0, 1]))
 
 
-def _ik_goals(robot, T_goal, rng, n_ik, q_seed, ik_options) -> np.ndarray:
+def _ik_goals(robot, T_goal, rng, n_ik, q_seed, ik_options, n_local=0, sigma=0.6) -> np.ndarray:
     from labarm import ik  # layer above planning's inputs; imported only for pose goals
 
     n = robot.dof
     seeds = [robot.q_mid if q_seed is None else np.asarray(q_seed, float)]
-    seeds += list(robot.random_q(rng, max(0, n_ik - 1)))
+    if n_local > 0:
+        seeds += list(robot.clip(q_seed + rng.normal(0.0, sigma, (n_local, n))))
+    seeds += list(robot.random_q(rng, max(0, n_ik - 1 - n_local)))
     res = ik.solve_batch(robot, np.broadcast_to(T_goal, (len(seeds), 4, 4)).copy(), q0=np.array(seeds), method="dls", **ik_options)
     sols = res.q[np.asarray(res.success)]
     out: list[np.ndarray] = []

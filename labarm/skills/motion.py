@@ -11,16 +11,43 @@ from labarm import metrics
 from labarm.control import follow_trajectory
 from labarm.errors import InputError
 from labarm.outcome import Status
-from labarm.planning import plan_rrt_star, resolve_goals
+from labarm.planning import plan_rrt_star, resolve_goals, shortcut
 from labarm.skills._common import check_pose, positive, run_skill
 from labarm.skills.results import MoveResult
-from labarm.trajectory import rest_to_rest
+from labarm.trajectory import rest_to_rest, time_parameterize
 
-__all__ = ["move_to", "approach", "home", "best_goal"]
+__all__ = ["move_to", "approach", "home", "best_goal", "time_path", "MOVE_LIMIT_SCALE"]
 
 # the paper's joint jerk and snap (max sample differences) with a margin, as the demo's approach
 _PAPER = metrics.PAPER_VALUES["joint_motion"]
 _J_PAPER, _S_PAPER = np.radians(_PAPER["jerk"]) * 0.7, np.radians(_PAPER["snap"]) * 0.7
+# moves other than the approach: this fraction of the velocity/acceleration/jerk limits (a held
+# object rides along; the old demo swung at 0.4)
+MOVE_LIMIT_SCALE = 0.5
+
+
+def time_path(model, path, dt_s: float, *, checker=None, rng: np.random.Generator | None = None, scale: float = 1.0, paper_bounds: bool = False):
+    """Time a valid (K, n) joint path for playing from rest to rest.
+
+    ``paper_bounds`` (the approach): :func:`labarm.trajectory.rest_to_rest` per segment within
+    ``scale`` × the limits and the paper's jerk/snap table (stops at every waypoint). Otherwise
+    one trajectory that does not stop at the waypoints: the path shortcut
+    (:func:`labarm.planning.shortcut`, with ``checker``), then
+    :func:`labarm.trajectory.time_parameterize` "blend" (jerk-limited Ruckig segments with
+    pass-through velocities at the corners, re-checked against ``checker``) within ``scale`` ×
+    :data:`MOVE_LIMIT_SCALE` × the velocity, acceleration and jerk limits; every sample is
+    collision-checked, and when one collides the rest-to-rest timing of the (shortcut) path is
+    used instead (its samples stay on the checked straight segments)."""
+    P = np.asarray(path, float)
+    if paper_bounds:
+        return rest_to_rest(model, P, dt_s, scale=scale, sample_jerk_max=_J_PAPER, sample_snap_max=_S_PAPER)
+    if checker is not None and len(P) > 2:
+        P = shortcut(P, checker, rng if rng is not None else np.random.default_rng(0), time_budget_s=0.1)
+    s = scale * MOVE_LIMIT_SCALE
+    traj = time_parameterize(model, P, dt_s, method="blend", scale=s, checker=checker)
+    if checker is not None and not bool(np.all(checker.is_valid(traj.q))):
+        return rest_to_rest(model, P, dt_s, scale=s)
+    return traj
 
 
 def best_goal(model, goals: np.ndarray, q_start) -> np.ndarray:
@@ -49,16 +76,18 @@ def _target(cell, target):
 
 
 def move_to(cell, target, *, plan_budget_s: float = 2.0, speed_scale: float = 1.0, exclude=(), rng: np.random.Generator | None = None, settle_s: float = 0.5,
-            n_ik: int = 24) -> MoveResult:
+            n_ik: int = 24, local_seeds: int = 0) -> MoveResult:
     """Move to ``target``: a named pose, a joint configuration (n,) [rad] or a tool pose
     T_base_tcp (4, 4).
 
     Goal configurations by :func:`labarm.planning.resolve_goals` (pose: ``n_ik`` DLS IK seeds
-    from the current set-point and random ones; the collision-free one farthest from the joint
-    limits is taken), a path by RRT* in the world model's collision scene (the held object
-    attached, ``exclude`` objects left out) within ``plan_budget_s``, timed rest to rest
-    (9th order) within ``speed_scale`` × the velocity, acceleration and jerk limits and the
-    paper's jerk/snap, played, then held ``settle_s``.
+    from the current set-point, ``local_seeds`` of them near it, the rest random; the
+    collision-free one farthest from the joint limits is taken), a path by RRT* in the world
+    model's collision scene (the held object attached, ``exclude`` objects left out) within
+    ``plan_budget_s`` (when it does not reach the preferred goal, once more to any of the
+    goal configurations), timed as one trajectory that does not stop at the waypoints
+    (:func:`time_path`: shortcut + jerk-limited blends within ``speed_scale`` ×
+    :data:`MOVE_LIMIT_SCALE` × the limits, collision-checked), played, then held ``settle_s``.
 
     FAILED when no goal configuration exists or the planner does not reach it; ERROR /
     INTERRUPTED from the robot."""
@@ -67,26 +96,34 @@ def move_to(cell, target, *, plan_budget_s: float = 2.0, speed_scale: float = 1.
     positive("speed_scale", speed_scale, hi=1.0)
     rng = _rng(rng)
     args = dict(target=target if isinstance(target, str) else np.asarray(target, float), plan_budget_s=plan_budget_s, speed_scale=speed_scale, exclude=list(exclude))
-    return run_skill(cell, "move_to", args, MoveResult, lambda: _move(cell, goal, T_goal, plan_budget_s, speed_scale, exclude, rng, settle_s, n_ik))
+    from labarm._validate import check_int
+
+    local_seeds = check_int("local_seeds", local_seeds, 0, n_ik)
+    return run_skill(cell, "move_to", args, MoveResult, lambda: _move(cell, goal, T_goal, plan_budget_s, speed_scale, exclude, rng, settle_s, n_ik, local_seeds=local_seeds))
 
 
-def _move(cell, goal, T_goal, budget_s, speed_scale, exclude, rng, settle_s, n_ik) -> MoveResult:
+def _move(cell, goal, T_goal, budget_s, speed_scale, exclude, rng, settle_s, n_ik, *, local_seeds=0, paper_bounds=False) -> MoveResult:
     q0 = cell.brake_to_rest()
     checker = cell.world.checker(exclude)
     model = checker.robot  # with the held object's capsules
     w0 = time.perf_counter()
-    goals = resolve_goals(model, checker, goal, rng, n_ik=n_ik, q_seed=q0)
+    goals = resolve_goals(model, checker, goal, rng, n_ik=n_ik, q_seed=q0, local_seeds=local_seeds)
     if len(goals.q) == 0:
         return MoveResult(Status.FAILED, f"no goal configuration: {goals.reason}", T_base_tcp_goal=T_goal)
     q_goal = best_goal(cell.model, goals.q, q0)
     if not checker.is_valid(q0):
         return MoveResult(Status.FAILED, "the start configuration is in collision in the world model (pass exclude= for the object being handled)", q_goal=q_goal, T_base_tcp_goal=T_goal)
     plan = plan_rrt_star(model, checker, q0, q_goal, time_budget_s=budget_s, rng=rng)
+    if not plan.status.solved and len(goals.q) > 1:  # the preferred goal unreached: any of them will do
+        cell.say(f"RRT* did not reach the preferred goal ({plan.status.value}); planning to all {len(goals.q)} goal configurations")
+        plan = plan_rrt_star(model, checker, q0, goals.q, time_budget_s=budget_s, rng=rng)
+        if plan.status.solved:
+            q_goal = np.asarray(plan.path[-1], float).copy()
     wall = time.perf_counter() - w0
     figures = dict(q_goal=q_goal, T_base_tcp_goal=T_goal, plan_status=plan.status.value, waypoints=int(len(plan.path)), path_length_rad=float(plan.length_rad), plan_wall_s=wall)
     if not plan.status.solved:
         return MoveResult(Status.FAILED, f"RRT* did not reach the goal: {plan.status.value} ({plan.reason})", **figures)
-    traj = rest_to_rest(cell.model, plan.path, cell.control_dt_s, scale=speed_scale, sample_jerk_max=_J_PAPER, sample_snap_max=_S_PAPER)
+    traj = time_path(cell.model, plan.path, cell.control_dt_s, checker=checker, rng=rng, scale=speed_scale, paper_bounds=paper_bounds)
     cell.say(f"RRT*: {len(plan.path)} waypoints, {plan.length_rad:.2f} rad; {traj.duration_s:.1f} s")
     tr = follow_trajectory(cell.robot, traj, cell.control_dt_s, recorder=cell.record, phase=cell.skill)
     if tr.status != "completed":
@@ -99,7 +136,11 @@ def _move(cell, goal, T_goal, budget_s, speed_scale, exclude, rng, settle_s, n_i
 def approach(cell, obj: str, pose=None, *, standoff_m: float | None = None, plan_budget_s: float = 3.0, rng: np.random.Generator | None = None) -> MoveResult:
     """Move to the object's viewing pose — the wrist camera face to face with it at the
     stand-off (the demo's 15 cm; ``standoff_m`` overrides) — from ``pose`` (a
-    :class:`~labarm.skills.LocateResult` / T_base_obj (4, 4)) or the world model's belief."""
+    :class:`~labarm.skills.LocateResult` / T_base_obj (4, 4)) or the world model's belief.
+
+    As :func:`move_to`, except: the IK seeds are all near the current configuration (the
+    tracking that follows needs the arm's present branch), and the path is timed rest to rest
+    per segment within the paper's jerk/snap table (the paper's approach)."""
     spec = cell.world.object(obj)
     if spec.T_obj_view is None:
         raise InputError(f"obj: {obj!r} has no viewing pose (no perception spec); objects with one: {sorted(k for k, o in cell.world.objects.items() if o.T_obj_view is not None)}")
@@ -112,7 +153,7 @@ def approach(cell, obj: str, pose=None, *, standoff_m: float | None = None, plan
     positive("plan_budget_s", plan_budget_s)
     T_goal = T_base_obj @ T_view
     args = dict(obj=obj, T_base_obj=T_base_obj, standoff_m=standoff_m, plan_budget_s=plan_budget_s)
-    return run_skill(cell, "approach", args, MoveResult, lambda: _move(cell, T_goal, T_goal, plan_budget_s, 1.0, (), _rng(rng), 0.5, 24))
+    return run_skill(cell, "approach", args, MoveResult, lambda: _move(cell, T_goal, T_goal, plan_budget_s, 1.0, (), _rng(rng), 0.5, 24, local_seeds=23, paper_bounds=True))
 
 
 def _pose_of(cell, obj: str, pose) -> np.ndarray | None:
