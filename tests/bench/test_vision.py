@@ -15,9 +15,11 @@ def test_bench_vision_smoke(capsys):
     s = res["synthetic"]
     assert s["labarm"]["frames"] == 5 and s["plain"]["frames"] == 5
     assert s["tracking"]["frames"] == 4
-    for k in ("precision", "recall"):
-        v = s["labarm"][k]
-        assert v is None or 0.0 <= v <= 1.0
+    # seeded (--seed 0): measured labarm precision = recall = 1.0 on these 5 frames (plain OpenCV
+    # 0.6 / 0.6), labarm pose error mean 0.339 mm / 0.064°; tolerances ≈ 1.3× on the errors
+    assert s["labarm"]["precision"] == 1.0 and s["labarm"]["recall"] == 1.0
+    assert s["plain"]["precision"] <= s["labarm"]["precision"] and s["plain"]["recall"] <= s["labarm"]["recall"]
+    assert 0.0 < s["labarm"]["pos_err_mm_mean"] < 0.45 and 0.0 < s["labarm"]["rot_err_deg_mean"] < 0.09
 
 
 def test_bench_vision_skips_graf_with_a_reason_when_the_folder_is_absent(tmp_path, capsys):

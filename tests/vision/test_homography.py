@@ -50,8 +50,9 @@ def test_find_homography_recovers_truth_with_outliers(method, rng):
 def test_find_homography_degenerate_inputs():
     H, mask = find_homography(np.zeros((3, 2)), np.zeros((3, 2)))
     assert H is None and not mask.any()
-    H, mask = find_homography(np.zeros((10, 2)), np.zeros((10, 2)))  # all coincident
-    assert H is None or not np.isfinite(H).all() or mask.sum() <= 10
+    for method in sorted(HOMOGRAPHY_METHODS):  # all coincident: no homography, no inliers (measured for every method)
+        H, mask = find_homography(np.zeros((10, 2)), np.zeros((10, 2)), method)
+        assert H is None and mask.shape == (10,) and mask.dtype == bool and not mask.any(), method
     with pytest.raises(InputError, match="shape"):
         find_homography(np.zeros((5, 2)), np.zeros((6, 2)))
     with pytest.raises(InputError, match="unknown"):
