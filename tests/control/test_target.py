@@ -80,5 +80,15 @@ def test_target_filter_blend_makes_the_prediction_continuous(rng):
     mid = f.predict(0.25)[0][:3, 3]
     after = f.predict(0.3 + 1e-9)[0][:3, 3]
     assert before[0, 3] < mid[0] < after[0]
-    T_end, _ = f.predict(0.3 + 1e-9)
-    np.testing.assert_allclose(T_end[:3, 3], f._predict_state(f._p, f._R, f._v, f._w, f._a, f._t, 0.3 + 1e-9, 0.5, 0.25)[0], atol=1e-12)
+    # oracles through the public API: a filter without blending (applies the update at once)
+    # and one that never saw T1; after blend_s the blended filter is the unblended one, and
+    # half-way (smoothstep(½) = ½) it is the midpoint of the two predictions
+    sharp = TargetFilter(TargetFilterConfig(blend_s=0.0, gamma=0.0))
+    old = TargetFilter(TargetFilterConfig(blend_s=0.0, gamma=0.0))
+    sharp.update(T0, 0.0)
+    old.update(T0, 0.0)
+    assert sharp.update(T1, 0.1, t_now=0.2)
+    for t in (0.3 + 1e-9, 0.35, 0.5):
+        np.testing.assert_allclose(f.predict(t)[0], sharp.predict(t)[0], atol=1e-12)
+        np.testing.assert_allclose(f.predict(t)[1], sharp.predict(t)[1], atol=1e-12)
+    np.testing.assert_allclose(mid, 0.5 * (old.predict(0.25)[0][:3, 3] + sharp.predict(0.25)[0][:3, 3]), atol=1e-12)
