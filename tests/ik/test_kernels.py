@@ -109,9 +109,16 @@ def test_pinv_transpose_sdls_steps(iiwa, rng):
         e = rng.normal(size=6) * 1e-3
         np.testing.assert_allclose(ik.pinv_step(J, e), np.linalg.pinv(J) @ e, atol=1e-10)
         np.testing.assert_allclose(ik.dls_step(J, e, 0.0), np.linalg.pinv(J) @ e, atol=1e-8)
+        # Buss's transpose step: along Jᵀe, with the β that minimises |e − β J Jᵀ e| — found
+        # here by least squares (lstsq) and checked as a minimum, not re-typed from the formula
+        dq = ik.transpose_step(J, e)
         jt = J.T @ e
+        beta = np.linalg.lstsq((J @ jt)[:, None], e, rcond=None)[0][0]
+        assert beta > 0
+        np.testing.assert_allclose(dq, beta * jt, rtol=1e-9, atol=1e-15)
         u = J @ jt
-        np.testing.assert_allclose(ik.transpose_step(J, e), (e @ u) / (u @ u) * jt, atol=1e-12)
+        res = [np.linalg.norm(e - b * u) for b in (beta, 0.99 * beta, 1.01 * beta)]
+        assert res[0] < min(res[1:])
         # a small error away from singularities: SDLS's clamps are inactive and it is the
         # pseudoinverse step
         if np.linalg.svd(J, compute_uv=False)[-1] > 0.05:
