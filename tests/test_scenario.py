@@ -314,12 +314,24 @@ def test_callable_motion_is_absolute():
 
 def test_builtin_textures_deterministic_and_feature_rich():
     import cv2
+    from skimage import data as skdata
 
-    from labarm.data import BUILTIN_TEXTURES, _book_cover, builtin_texture
+    from labarm.data import BUILTIN_TEXTURES, builtin_texture
 
     cover = builtin_texture("book_cover")
     assert cover.shape == (700, 500, 3) and cover.dtype == np.uint8
-    np.testing.assert_array_equal(_book_cover(), cover)  # regenerated identically
+    assert not cover.flags.writeable  # the cached array cannot be changed by a caller
+    # its content, from the cover's layout (not from the generator): navy margins, the title
+    # band's colour, the astronaut photograph at rows 170–550 × columns 30–470, the coffee photo
+    # at 565–685 × 30–200 and the white barcode strip at 570–680 × 220–470
+    assert tuple(cover[690, 5]) == (28, 46, 92) and tuple(cover[300, 10]) == (28, 46, 92)
+    assert tuple(cover[5, 5]) == (236, 200, 64) and tuple(cover[140, 490]) == (236, 200, 64)
+    astro = cv2.resize(skdata.astronaut(), (440, 380), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(cover[175:545, 35:465], astro[5:375, 5:435])
+    coffee = cv2.resize(skdata.coffee(), (170, 120), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(cover[565:685, 30:200], coffee)
+    strip = cover[570:680, 220:470]
+    assert (strip[:5] == 250).all() and 0.1 < (strip == 15).mean() < 0.5  # white, with dark bars (measured 0.18)
     assert cover.shape[0] / cover.shape[1] == pytest.approx(0.21 / 0.15)
     kps = cv2.SIFT_create().detect(cv2.cvtColor(cover, cv2.COLOR_RGB2GRAY), None)
     assert len(kps) > 800
