@@ -416,39 +416,76 @@ def save_rgbd(frame_or_rgb, depth_m, rgb_path, depth_path, *, depth_scale: float
         cv2.imwrite(str(depth_path), np.clip(np.round(d / scale), 0, 65535).astype(np.uint16))
 
 
+def _import_rs():
+    try:
+        import pyrealsense2 as rs
+    except ModuleNotFoundError:
+        raise InputError("RealSenseSource: the optional package 'pyrealsense2' is not installed "
+                         "(pip install 'labarm[realsense]')") from None
+    except ImportError as exc:  # the wheel is there, a system library is not
+        raise InputError(f"RealSenseSource: pyrealsense2 cannot load ({exc}); it needs the system library "
+                         "libusb-1.0 (Debian/Ubuntu: apt-get install libusb-1.0-0)") from None
+    return rs
+
+
 class RealSenseSource:
     """Aligned colour + depth frames from an Intel RealSense through ``pyrealsense2``.
 
-    Optional: needs ``pyrealsense2`` and a connected camera. Depth is aligned to colour, so the
-    exposed :attr:`intrinsics` are the colour stream's (OpenCV optical frame). Use as an
-    iterator of :class:`RGBDFrame` or call :meth:`read`; close with :meth:`close` or ``with``.
+    Optional: needs ``pyrealsense2`` and a connected camera — or a recording: with
+    ``recording=PATH`` (a librealsense ``.db3`` recording, e.g. from :meth:`write_recording` or
+    ``labarm record``) the same pipeline plays the file back (not in real time: every frame, in
+    order; iteration ends with the file). Depth is aligned to colour (``rs.align``), so the exposed
+    :attr:`intrinsics` are the colour stream's (OpenCV optical frame), depth is float32 metres
+    (the device's depth scale applied, 0 = no return). Use as an iterator of :class:`RGBDFrame`
+    or call :meth:`read`; close with :meth:`close` or ``with``.
     """
 
-    def __init__(self, width: int = 640, height: int = 480, fps: int = 30, serial: str | None = None):
-        try:
-            import pyrealsense2 as rs
-        except ModuleNotFoundError:
-            raise InputError("RealSenseSource: the optional package 'pyrealsense2' is not installed "
-                             "(pip install 'labarm[realsense]')") from None
-        except ImportError as exc:  # the wheel is there, a system library is not
-            raise InputError(f"RealSenseSource: pyrealsense2 cannot load ({exc}); it needs the system library "
-                             "libusb-1.0 (Debian/Ubuntu: apt-get install libusb-1.0-0)") from None
+    def __init__(self, width: int = 640, height: int = 480, fps: int = 30, serial: str | None = None, *, recording=None):
+        rs = _import_rs()
         self._rs = rs
         self._pipe = rs.pipeline()
+        self._playback = None
         cfg = rs.config()
-        if serial:
-            cfg.enable_device(serial)
-        cfg.enable_stream(rs.stream.color, int(width), int(height), rs.format.rgb8, int(fps))
-        cfg.enable_stream(rs.stream.depth, int(width), int(height), rs.format.z16, int(fps))
-        profile = self._pipe.start(cfg)
-        self._scale = profile.get_device().first_depth_sensor().get_depth_scale()
+        if recording is not None:
+            p = Path(recording)
+            if not p.is_file():
+                raise InputError(f"recording: {str(p)!r} does not exist (expected a librealsense .db3 recording)")
+            try:
+                cfg.enable_device_from_file(str(p), repeat_playback=False)
+                profile = self._pipe.start(cfg)
+            except RuntimeError as exc:
+                raise InputError(f"recording: librealsense cannot play {str(p)!r} ({exc})") from None
+            self._playback = profile.get_device().as_playback()
+            self._playback.set_real_time(False)
+        else:
+            if serial:
+                cfg.enable_device(serial)
+            cfg.enable_stream(rs.stream.color, int(width), int(height), rs.format.rgb8, int(fps))
+            cfg.enable_stream(rs.stream.depth, int(width), int(height), rs.format.z16, int(fps))
+            profile = self._pipe.start(cfg)
+        self.depth_scale_m = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        self._scale = self.depth_scale_m
         self._align = rs.align(rs.stream.color)
         vp = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
         dist = list(vp.coeffs) if any(vp.coeffs) else ()
         self.intrinsics = Intrinsics(vp.fx, vp.fy, vp.ppx, vp.ppy, vp.width, vp.height, dist)
+        self._stopped = False
 
     def read(self, timeout_ms: int = 1000) -> RGBDFrame:
-        frames = self._align.process(self._pipe.wait_for_frames(int(timeout_ms)))
+        """The next aligned frame; a finished recording raises ``StopIteration``."""
+        for _ in range(100):
+            try:
+                frames = self._pipe.wait_for_frames(int(timeout_ms))
+            except RuntimeError:
+                if self._playback is not None:
+                    raise StopIteration("the recording has no more frames") from None
+                raise
+            c, d = frames.get_color_frame(), frames.get_depth_frame()
+            # a playback (not real time) may pair a colour frame with the previous depth frame:
+            # wait for a set whose colour and depth were captured together
+            if self._playback is None or (c and d and abs(c.get_timestamp() - d.get_timestamp()) < 1e-3):
+                break
+        frames = self._align.process(frames)
         c, d = frames.get_color_frame(), frames.get_depth_frame()
         rgb = np.asanyarray(c.get_data()).copy()
         depth = (np.asanyarray(d.get_data()).astype(np.float32) * np.float32(self._scale))
@@ -456,13 +493,87 @@ class RealSenseSource:
 
     def __iter__(self) -> Iterator[RGBDFrame]:
         while True:
-            yield self.read()
+            try:
+                yield self.read()
+            except StopIteration:
+                return
 
     def close(self) -> None:
-        self._pipe.stop()
+        if not self._stopped:
+            self._stopped = True
+            self._pipe.stop()
 
     def __enter__(self) -> RealSenseSource:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    @staticmethod
+    def write_recording(path, frames, intrinsics: Intrinsics, *, depth_scale_m: float = 0.001, fps: int = 30, depth_intrinsics: Intrinsics | None = None) -> Path:
+        """Record ``frames`` (anything with ``rgb`` and ``depth_m``, e.g. :class:`RGBDFrame`, or (rgb, depth_m) pairs; colour (H, W, 3) uint8 RGB,
+        depth (H, W) metres) into a librealsense ``.db3`` file, as a RealSense would: a software
+        device with a depth sensor (z16 in units of ``depth_scale_m``) and a colour sensor (rgb8)
+        with ``intrinsics`` (depth: ``depth_intrinsics``, default the same; extrinsics identity)."""
+        rs = _import_rs()
+        p = Path(path)
+        if p.suffix != ".db3":
+            raise InputError(f"path: librealsense records to a .db3 file, got {str(p)!r}")
+        scale = _positive("depth_scale_m", depth_scale_m)
+        di = depth_intrinsics or intrinsics
+        W, H = intrinsics.width, intrinsics.height
+
+        def rs_intr(k: Intrinsics):
+            i = rs.intrinsics()
+            i.width, i.height, i.fx, i.fy, i.ppx, i.ppy = k.width, k.height, k.fx, k.fy, k.cx, k.cy
+            d = list(k.dist[:5]) + [0.0] * (5 - min(5, len(k.dist)))
+            i.model = rs.distortion.brown_conrady if any(d) else rs.distortion.none
+            i.coeffs = [float(v) for v in d]
+            return i
+
+        def stream(kind, uid, k, bpp, fmt):
+            vs = rs.video_stream()
+            vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp, vs.fmt = kind, 0, uid, k.width, k.height, int(fps), bpp, fmt
+            vs.intrinsics = rs_intr(k)
+            return vs
+
+        if p.exists():
+            p.unlink()
+        dev = rs.software_device()
+        ds, cs = dev.add_sensor("Depth"), dev.add_sensor("Color")
+        dp = ds.add_video_stream(stream(rs.stream.depth, 0, di, 2, rs.format.z16))
+        cp = cs.add_video_stream(stream(rs.stream.color, 1, intrinsics, 3, rs.format.rgb8))
+        ds.add_read_only_option(rs.option.depth_units, scale)
+        ext = rs.extrinsics()
+        ext.rotation, ext.translation = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0, 0.0, 0.0]
+        dp.register_extrinsics_to(cp, ext)
+        dev.create_matcher(rs.matchers.dlr_c)
+        rec = rs.recorder(str(p), dev)
+        ds.open(dp)
+        cs.open(cp)
+        sync = rs.syncer()
+        ds.start(sync)
+        cs.start(sync)
+        for i, fr in enumerate(frames):
+            rgb, depth = (fr.rgb, fr.depth_m) if hasattr(fr, "rgb") else fr
+            rgb = np.ascontiguousarray(rgb, np.uint8)
+            if rgb.shape != (H, W, 3):
+                raise InputError(f"frames[{i}]: colour must be ({H}, {W}, 3) uint8, got {rgb.shape}")
+            z = np.nan_to_num(np.asarray(depth, np.float64), nan=0.0)
+            if z.shape != (di.height, di.width):
+                raise InputError(f"frames[{i}]: depth must be ({di.height}, {di.width}), got {z.shape}")
+            z16 = np.ascontiguousarray(np.clip(np.round(z / scale), 0, 65535).astype(np.uint16))
+            t_ms = (i + 1) * 1000.0 / fps
+            for sensor, prof, pix, bpp in ((ds, dp, z16, 2), (cs, cp, rgb, 3)):
+                f = rs.software_video_frame()
+                f.pixels, f.bpp, f.stride, f.timestamp = pix, bpp, bpp * pix.shape[1], t_ms
+                f.domain, f.frame_number, f.profile = rs.timestamp_domain.hardware_clock, i, prof.as_video_stream_profile()
+                if sensor is ds:
+                    f.depth_units = scale
+                sensor.on_video_frame(f)
+            sync.wait_for_frames(1000)
+        for s_ in (ds, cs):
+            s_.stop()
+            s_.close()
+        del rec
+        return p
