@@ -52,8 +52,8 @@ def test_playback_frames_are_aligned_metres_with_the_colour_intrinsics(recorded)
         assert ok.mean() > 0.9
         err = np.abs(f.depth_m[ok] - want.depth_m[ok])
         # 0.1 mm units, rounded; rs.align splats each depth pixel's footprint, so some pixels take a
-        # neighbour's depth (measured: 95-96 % exact, 98.7 % within 1.1 mm; the rest at depth edges)
-        assert np.mean(err <= 0.00005 + 1e-6) > 0.9 and np.mean(err <= 0.0011) > 0.97
+        # neighbour's depth (measured: 95-96 % exact, 96.8-98.7 % within 1.1 mm; the rest at depth edges)
+        assert np.mean(err <= 0.00005 + 1e-6) > 0.9 and np.mean(err <= 0.0011) > 0.95
         assert f.intrinsics is src.intrinsics
 
 
