@@ -138,13 +138,13 @@ def noisy_pose(T: np.ndarray, rng: np.random.Generator, pos_m: float, rot_rad: f
 
 def hand_eye_views(board: CharucoSpec, intrinsics, mode: str, X: np.ndarray, Z: np.ndarray, n: int, rng: np.random.Generator, *,
                    pose_noise=(0.0002, 0.00034907), wrong: dict | None = None, occluded: tuple[int, ...] = (), distance_m=(0.3, 0.6),
-                   max_tilt_deg: float = 40.0):
+                   max_tilt_deg: float = 40.0, images: list | None = None):
     """``n`` synthetic hand-eye views with ground truth: camera poses from :func:`view_poses`,
     the flange poses they imply (``X`` = T_flange_cam, ``Z`` = T_base_board for "eye_in_hand";
     ``X`` = T_base_cam, ``Z`` = T_flange_board for "eye_to_hand"), reported with ``pose_noise``
     (m, rad 1-σ per axis; default 0.2 mm, 0.02°); ``wrong``: view index → (m, rad) of an extra error on that view's
     reported pose (a wrong robot pose); ``occluded``: views with part of the board hidden.
-    Returns (views, true flange poses)."""
+    ``images``: a list that receives every rendered image. Returns (views, true flange poses)."""
     from labarm.calibration.board import detect_board
     from labarm.calibration.handeye import HandEyeView
 
@@ -158,6 +158,8 @@ def hand_eye_views(board: CharucoSpec, intrinsics, mode: str, X: np.ndarray, Z: 
             x0 = rng.uniform(0.0, 0.5)
             occ = (x0, 0.0, x0 + 0.35, 1.0)
         img = render_board(board, intrinsics, T_cam_board, rng=rng, occluder=occ)
+        if images is not None:
+            images.append(img)
         F_rep = noisy_pose(F, rng, *pose_noise)
         if wrong and i in wrong:
             dp, dr = wrong[i]

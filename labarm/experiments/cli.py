@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("labarm.experiments.cmd_run", "run a task (a shipped one by name, or a task file) on a simulated cell; writes a report"),
     "workspace": ("labarm.experiments.cmd_workspace", "Monte Carlo workspace analysis: reach, volume, manipulability, plots"),
     "estimate": ("labarm.experiments.cmd_estimate", "6-DoF pose of a textured planar object in one RGB-D frame"),
+    "calibrate": ("labarm.experiments.cmd_calibrate", "camera intrinsics and hand-eye (eye-in-hand / eye-to-hand) from ChArUco images; refuses degenerate sets"),
 }
 BENCHES: dict[str, tuple[str, str]] = {
     "kinematics": ("labarm.bench.kinematics", "batched FK + Jacobian throughput and one-call time vs pinocchio"),
