@@ -7,7 +7,7 @@ wrong shapes, NaN, malformed files. Every message says what was wrong and what i
 
 from __future__ import annotations
 
-__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError", "OutputError", "TaskError"]
+__all__ = ["LabarmError", "InputError", "ModelError", "ScenarioError", "OutputError", "TaskError", "CampaignError"]
 
 
 class LabarmError(Exception):
@@ -34,3 +34,9 @@ class OutputError(LabarmError, OSError):
 class TaskError(LabarmError, ValueError):
     """A task file is malformed: unknown skill, argument, object, station or camera, a value
     of the wrong type; the message names the field (``steps[2].station``) and what is allowed."""
+
+
+class CampaignError(LabarmError, ValueError):
+    """A campaign is malformed: a randomisation spec with an unknown key, object or camera, a
+    range that is not ``[low, high]``; a ``--resume`` into a folder of another campaign. The
+    message names the field (``objects.book.dy_m``) and what is allowed."""

@@ -17,6 +17,7 @@ from labarm.errors import LabarmError
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("labarm.experiments.cmd_demo", "the whole pipeline in simulation: see, plan, approach, track, grasp; writes a report"),
     "run": ("labarm.experiments.cmd_run", "run a task (a shipped one by name, or a task file) on a simulated cell; writes a report"),
+    "campaign": ("labarm.experiments.cmd_campaign", "randomised trials of a task on a local process pool: success rate with its interval, failures by reason"),
     "workspace": ("labarm.experiments.cmd_workspace", "Monte Carlo workspace analysis: reach, volume, manipulability, plots"),
     "estimate": ("labarm.experiments.cmd_estimate", "6-DoF pose of a textured planar object in one RGB-D frame"),
     "calibrate": ("labarm.experiments.cmd_calibrate", "camera intrinsics and hand-eye (eye-in-hand / eye-to-hand) from ChArUco images; refuses degenerate sets"),
