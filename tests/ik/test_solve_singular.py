@@ -42,10 +42,16 @@ def test_targets_at_singularities(iiwa, name, method):
         assert iiwa.within_limits(res.q)
         steps = _first_attempt_steps(res)
         assert np.abs(steps).max(initial=0.0) <= CLAMP + 1e-12
-        if method == "dls":
-            assert res.success, res
-            Tq = fk(iiwa, res.q)
-            assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-5
+        # measured (these seeds, 1500 iterations): every method converges (position error
+        # ≤ 1e-6 m) except the transpose and adaptive steps at the stretched elbow, which stall
+        # 8.8e-6 / 7.6e-6 m short (0 of 4 successes); tolerances 1e-5 m and 2e-5 m
+        Tq = fk(iiwa, res.q)
+        err = np.linalg.norm(Tq[:3, 3] - T[:3, 3])
+        if (method, name) in {("transpose", "elbow"), ("adaptive", "elbow")}:
+            assert err <= 2e-5, (method, name, err)
+        else:
+            assert res.success, (method, name, res)
+            assert err <= 1e-5, (method, name, err)
 
 
 @pytest.mark.parametrize("name", list(SINGULAR))
