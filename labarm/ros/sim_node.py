@@ -1,0 +1,130 @@
+"""``labarm ros sim``: LabSim behind the topics of a real cell, paced by the wall clock.
+
+Publishes ``/clock`` and ``sensor_msgs/JointState`` every control period (the 7 arm joints and
+the gripper joint, whose position × ``width_per_position`` is the opening), colour + aligned depth
+``sensor_msgs/Image`` and ``CameraInfo`` per camera at ``fps``; listens to the position
+commands (``Float64MultiArray`` or ``JointTrajectory``, as configured) and the gripper width
+(``std_msgs/Float64``). Without a new command the last set-point is held (ros2_control's forward
+controller). Test hooks: ``/labarm_sim/pause_joint_states`` (``std_srvs/SetBool``: stop
+publishing joint states while physics runs on, a driver hiccup); ``truth`` writes ground truth
+(t, q, T_base_tcp, objects) as JSON lines every 0.05 s.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from labarm.ros import convert, localhost_only
+from labarm.ros.config import RosConfig
+from labarm.ros.node import qos
+
+__all__ = ["run_sim_node"]
+
+
+def run_sim_node(config: RosConfig, scenario=None, *, quick: bool = False, rate: float = 1.0, fps: float = 15.0, color_encoding: str = "rgb8",
+                 depth_encoding: str = "16UC1", truth_path=None, duration_s: float | None = None, say=None) -> int:
+    localhost_only()
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import CameraInfo, Image, JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+    from std_srvs.srv import SetBool
+    from trajectory_msgs.msg import JointTrajectory
+
+    from labarm import lie
+    from labarm.cell.sim import scaled_scenario
+    from labarm.scenario import Scenario, default_scenario, load_scenario
+    from labarm.sim import LabSim
+
+    scn = default_scenario() if scenario is None else scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    scn = scaled_scenario(scn, 0.5 if quick else 1.0)
+    sim = LabSim(scn)
+    n = sim.robot.dof
+    dt = 0.01
+    state = {"q": np.array(sim.q, float), "qd": None, "qd_until": -1.0, "width": float(sim.gripper_width_m), "pause": False, "commands": 0}
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt("SIGTERM")))
+    node = rclpy.create_node("labarm_sim")
+    names = list(config.joint_names)
+
+    def on_command(msg) -> None:
+        try:
+            q, qd, dur = convert.positions_from_command(msg, names)
+        except Exception as exc:  # noqa: BLE001 - a bad message is logged, not fatal
+            node.get_logger().warning(f"command ignored: {exc}")
+            return
+        state["q"], state["commands"] = q, state["commands"] + 1
+        state["qd"], state["qd_until"] = (qd, sim.time_s + dur) if qd is not None and dur is not None else (None, -1.0)
+
+    def on_gripper(msg) -> None:
+        state["width"] = float(msg.data)
+
+    def on_pause(req, resp):
+        state["pause"] = bool(req.data)
+        resp.success, resp.message = True, f"joint states {'paused' if req.data else 'resumed'} at t = {sim.time_s:.3f} s"
+        return resp
+
+    node.create_subscription(Float64MultiArray if config.command_mode == "position" else JointTrajectory, config.command_topic, on_command, qos(config.command_qos, 10))
+    node.create_subscription(Float64, config.gripper_command_topic, on_gripper, qos("reliable", 10))
+    node.create_service(SetBool, "/labarm_sim/pause_joint_states", on_pause)
+    js_pub = node.create_publisher(JointState, config.joint_state_topic, qos("reliable", 10))
+    clock_pub = node.create_publisher(Clock, config.clock_topic, qos("reliable", 10))
+    cams = []
+    for spec in scn.cameras:
+        t = config.camera(spec.name)
+        latched = qos("reliable", 1)
+        cams.append((spec.name, t, node.create_publisher(Image, t.image_topic, qos("reliable", 2)), node.create_publisher(Image, t.depth_topic, qos("reliable", 2)),
+                     node.create_publisher(CameraInfo, t.info_topic, latched), sim.intrinsics(spec.name)))
+    T_base_world = lie.inverse(np.asarray(sim.T_world_base, float))
+    truth = open(truth_path, "w") if truth_path else None  # noqa: SIM115 - closed in finally
+    grip_names = [*names, config.gripper_joint]
+    wall0, next_frame, next_truth, frames = time.monotonic(), 0.0, 0.0, 0
+    if say:
+        say(f"sim node up: {len(names)} joints on {config.joint_state_topic}, commands on {config.command_topic} ({config.command_mode}), cameras {[c[0] for c in cams]}, rate {rate:g}x")
+    try:
+        while rclpy.ok():
+            t = sim.time_s
+            if duration_s is not None and t >= duration_s:
+                break
+            qd = state["qd"] if state["qd"] is not None and t < state["qd_until"] else np.zeros(n)
+            sim.step(state["q"], qd_cmd=qd, gripper_width_m=state["width"], duration_s=dt)
+            t = sim.time_s
+            clock_pub.publish(Clock(clock=convert.to_time(t)))
+            if not state["pause"]:
+                pos = [*sim.q, sim.gripper_width_m / config.gripper_width_per_position]
+                js_pub.publish(convert.joint_state_msg(grip_names, pos, [*sim.qd, 0.0], t))
+            if t + 1e-9 >= next_frame:
+                next_frame += 1.0 / fps
+                for name, tp, pub_rgb, pub_depth, pub_info, intr in cams:
+                    rgb, depth = sim.render(name)
+                    pub_rgb.publish(convert.image_from_rgb(rgb, t, tp.frame_id, color_encoding))
+                    pub_depth.publish(convert.image_from_depth(depth, t, tp.frame_id, depth_encoding))
+                    pub_info.publish(convert.camera_info_msg(intr, t, tp.frame_id))
+                frames += 1
+            if truth is not None and t + 1e-9 >= next_truth:
+                next_truth += 0.05
+                objs = {o: (T_base_world @ sim.T_world_obj(o)).tolist() for o in sim.object_names}
+                truth.write(json.dumps({"t": t, "q": list(map(float, sim.q)), "T_base_tcp": (T_base_world @ sim.T_world_tcp()).tolist(), "objects": objs,
+                                        "commands": state["commands"], "paused": state["pause"]}) + "\n")
+                truth.flush()
+            wait = wall0 + t / rate - time.monotonic()
+            rclpy.spin_once(node, timeout_sec=max(0.0, wait))
+            while wall0 + t / rate - time.monotonic() > 0:
+                rclpy.spin_once(node, timeout_sec=max(0.0, wall0 + t / rate - time.monotonic()))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if truth is not None:
+            truth.close()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
