@@ -52,6 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed of the planner (default: the task's, else 0)")
     p.add_argument("--quick", action="store_true", help="half-resolution cameras (a fast check)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    p.add_argument("--ros", nargs="?", const="", default=None, metavar="CONFIG", help="run on a ROS 2 cell (labarm.ros.RosCell; CONFIG: topics YAML, default the ros2_control names; docs/ros.md)")
 
 
 def _progress(t_start: float):
@@ -133,7 +134,13 @@ def _run(args: argparse.Namespace, out: Path, task, scn) -> int:
                 from labarm.cell import SimCell
 
                 say("cell", f"task {task.name!r}: building the simulated cell ({scn.name})")
-                cell = SimCell.from_scenario(scn, quick=args.quick, progress=progress)
+                if getattr(args, "ros", None) is not None:  # a ROS 2 cell: the robot and cameras are topics (docs/ros.md)
+                    from labarm.ros.cell import RosCell
+                    from labarm.ros.config import load_config
+
+                    cell = RosCell.connect(load_config(args.ros or None), scn, progress=progress)
+                else:
+                    cell = SimCell.from_scenario(scn, quick=args.quick, progress=progress)
                 cell.record_commands()
                 run_task(task, cell, recorder=log, progress=progress, seed=args.seed, snapshot=lambda name, frame: save_snapshot(out, name, frame))
                 reporting[0] = True
