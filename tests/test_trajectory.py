@@ -94,7 +94,9 @@ def test_blend_is_faster_and_collision_checked(robot):
     from labarm.planning import MotionValidator, plan_rrt_star
 
     q0, q1 = np.array([0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0]), np.array([-0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
-    P = plan_rrt_star(robot, ch, q0, q1, time_budget_s=0.4, rng=np.random.default_rng(0)).path
+    # seeded and iteration-bounded (no wall-clock budget decides the path): 3 waypoints, 1.04× the line
+    P = plan_rrt_star(robot, ch, q0, q1, time_budget_s=60.0, rng=np.random.default_rng(0), max_iterations=300,
+                      shortcut_time_s=60.0, optimize_time_s=0.0).path
     assert len(P) >= 3 and MotionValidator(ch).check_path(P)
     assert check_trajectory(time_parameterize(robot, P), robot, P, checker=ch).collision_free
     stop = time_parameterize(robot, P, method="ruckig")
@@ -154,3 +156,33 @@ def test_rest_to_rest_stays_within_the_limits_and_rests_at_the_ends(iiwa_hand_e)
     with pytest.raises(InputError, match="scale"):
         rest_to_rest(m, path, 0.01, scale=1.5)
     assert math.isclose(rest_to_rest(m, path[:1], 0.01).duration_s, 0.0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_finite_difference_jerk_of_the_positions_is_within_the_limit(robot, method):
+    """Jerk from the sampled positions alone (third backward difference Δ³q/dt³, a weighted mean
+    of q⃛ over three intervals, so it is bounded by max |q⃛|), not from the generator's qd/qdd/
+    qddd arrays; likewise Δ²q/dt² and Δq/dt. Measured max ratios to the limits: jerk 1 + 3.4e-9
+    (ruckig, blend: saturated) and 0.973 (quintic); acceleration ≤ 1 + 2.9e-11. Tolerance
+    1 + 1e-6 (check_trajectory's rtol); 'uses the limit' thresholds 0.999 and 0.95."""
+    dt = 0.004
+    for seed in range(3):
+        P = _path(robot, seed)
+        tr = time_parameterize(robot, P, dt_s=dt, method=method)
+        jr = np.max(np.abs(np.diff(tr.q, 3, axis=0)) / dt**3 / robot.qddd_max)
+        ar = np.max(np.abs(np.diff(tr.q, 2, axis=0)) / dt**2 / robot.qdd_max)
+        vr = np.max(np.abs(np.diff(tr.q, 1, axis=0)) / dt / robot.qd_max)
+        assert jr <= 1 + 1e-6 and ar <= 1 + 1e-6 and vr <= 1 + 1e-6, (jr, ar, vr)
+        assert jr > (0.95 if method == "quintic" else 0.999), jr
+
+
+def test_rest_to_rest_finite_difference_jerk(iiwa_hand_e):
+    """rest_to_rest's per-segment duration bounds the jerk at scale × the limit: checked on the
+    positions it samples (Δ³q/dt³) at 10 ms and 1 ms. Measured 0.9979 and 0.9988 of 0.8 × the
+    limit (the ∛ term decides); tolerance 1 + 1e-6, and > 0.99 so it is not trivially slow."""
+    m = iiwa_hand_e
+    path = np.array([m.q_mid, m.q_mid + 0.4, m.q_mid - np.linspace(0.1, 0.5, 7)])
+    for dt in (0.01, 0.001):
+        tr = rest_to_rest(m, path, dt, scale=0.8)
+        jr = np.max(np.abs(np.diff(tr.q, 3, axis=0)) / dt**3 / (0.8 * m.qddd_max))
+        assert 0.99 < jr <= 1 + 1e-6, (dt, jr)

@@ -22,6 +22,10 @@ from labarm.planning import (
 
 SPHERE_START = np.array([0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
 SPHERE_GOAL = np.array([-0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
+# a seeded run that does not depend on the machine's speed: an iteration budget, a wall-clock
+# budget that is never reached, shortcutting bounded by its rounds (max_rounds) instead of its
+# 0.05 s, and no time-sliced path perturbation
+DETERMINISTIC = dict(time_budget_s=60.0, shortcut_time_s=60.0, optimize_time_s=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -47,20 +51,25 @@ def test_free_space_gives_the_straight_line_at_once(robot):
     assert res.status is PlanStatus.EXACT
     assert len(res.path) == 2 and res.stats["iterations"] == 0
     assert res.length_rad == pytest.approx(np.linalg.norm(q1 - q0))
-    assert res.time_s < 0.5  # the line is checked once; no tree is grown
+    assert res.stats["nodes"] == (1, 1)  # the line is checked once; no tree is grown
 
 
 def test_rrt_star_around_a_sphere(robot, sphere_checker):
-    res = plan_rrt_star(robot, sphere_checker, SPHERE_START, SPHERE_GOAL, time_budget_s=0.6, rng=np.random.default_rng(3))
+    res = plan_rrt_star(robot, sphere_checker, SPHERE_START, SPHERE_GOAL, rng=np.random.default_rng(3), max_iterations=200,
+                        **DETERMINISTIC)
+    again = plan_rrt_star(robot, sphere_checker, SPHERE_START, SPHERE_GOAL, rng=np.random.default_rng(3), max_iterations=200,
+                          **DETERMINISTIC)
+    np.testing.assert_array_equal(res.path, again.path)  # reproducible: no wall clock in the result
+    assert res.stats["iterations"] == 200
     assert res.status is PlanStatus.EXACT, res.reason
     np.testing.assert_array_equal(res.path[0], SPHERE_START)
     np.testing.assert_array_equal(res.path[-1], SPHERE_GOAL)
     assert dense_check(sphere_checker, res.path, 0.002)[0]
     lb = np.linalg.norm(SPHERE_GOAL - SPHERE_START)
     assert not MotionValidator(sphere_checker).check_motion(SPHERE_START, SPHERE_GOAL)
-    # within 25 % of the straight-line lower bound (the straight line itself collides);
-    # OMPL's RRTConnect + simplify gives ~1.7× the bound on this problem (labarm bench plan)
-    assert lb < res.length_rad < 1.25 * lb
+    # measured 1.0691× the straight-line lower bound (the straight line itself collides) after
+    # 200 iterations; tolerance 1.09× (OMPL's RRTConnect + simplify gives ~1.7×, labarm bench plan)
+    assert lb < res.length_rad < 1.09 * lb
     assert res.time_to_first_s <= res.time_s
     costs = [c for _, c in res.stats["cost_history"]]
     assert costs == sorted(costs, reverse=True)
@@ -68,13 +77,14 @@ def test_rrt_star_around_a_sphere(robot, sphere_checker):
 
 def test_goal_given_as_a_pose_and_as_several_configurations(robot, sphere_checker):
     T_goal = robot.fk(SPHERE_GOAL)
-    res = plan_rrt_star(robot, sphere_checker, SPHERE_START, T_goal, time_budget_s=0.5, rng=np.random.default_rng(1), optimality_tol=0.2)
+    res = plan_rrt_star(robot, sphere_checker, SPHERE_START, T_goal, rng=np.random.default_rng(1), optimality_tol=0.2,
+                        max_iterations=300, **DETERMINISTIC)
     assert res.status is PlanStatus.EXACT, res.reason
     T_end = robot.fk(res.path[-1])
     assert np.linalg.norm(T_end[:3, 3] - T_goal[:3, 3]) < 1e-4
     assert lie.rotation_distance(T_end[:3, :3], T_goal[:3, :3]) < 1e-3
     goals = np.stack([SPHERE_GOAL, SPHERE_GOAL + np.array([0, 0, 0.3, 0, 0, 0, 0.5])])
-    res2 = plan_rrt_star(robot, sphere_checker, SPHERE_START, goals, time_budget_s=0.3, rng=np.random.default_rng(2))
+    res2 = plan_rrt_star(robot, sphere_checker, SPHERE_START, goals, rng=np.random.default_rng(2), max_iterations=300, **DETERMINISTIC)
     assert res2.status is PlanStatus.EXACT
     np.testing.assert_array_equal(res2.path[-1], goals[res2.goal_index])
 
