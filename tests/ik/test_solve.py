@@ -64,7 +64,13 @@ def test_solution_checked_with_pinocchio(iiwa, targets):
         Tp = d.oMf[fid].homogeneous @ T_l7_flange
         assert np.linalg.norm(Tp[:3, 3] - Tt[:3, 3]) <= STRICT_POS_M
         assert float(lie.rotation_distance(Tp[:3, :3], Tt[:3, :3])) <= STRICT_ROT_RAD
-        assert np.all(res.q >= m.lowerPositionLimit - 1e-12) and np.all(res.q <= m.upperPositionLimit + 1e-12)
+        assert np.all(res.q >= iiwa.q_lower) and np.all(res.q <= iiwa.q_upper)  # exactly: IK clamps to them
+    # labarm's limits are the datasheet's degrees (±170°, ±120°, ±175°) exactly; the reference URDF
+    # writes them with 11 decimals (2.09439510239 for 120°: 3.2e-12 rad inside, measured), so the
+    # two agree to the URDF's rounding (≤ 5e-12 rad), not to 1e-12
+    np.testing.assert_allclose(iiwa.q_upper, np.radians([170, 120, 170, 120, 170, 120, 175]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(m.lowerPositionLimit, iiwa.q_lower, rtol=0, atol=5e-12)
+    np.testing.assert_allclose(m.upperPositionLimit, iiwa.q_upper, rtol=0, atol=5e-12)
 
 
 def test_transpose_converges_from_nearby_seed(iiwa, rng):
