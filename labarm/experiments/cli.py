@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "campaign": ("labarm.experiments.cmd_campaign", "randomised trials of a task on a local process pool: success rate with its interval, failures by reason"),
     "workspace": ("labarm.experiments.cmd_workspace", "Monte Carlo workspace analysis: reach, volume, manipulability, plots"),
     "estimate": ("labarm.experiments.cmd_estimate", "6-DoF pose of a textured planar object in one RGB-D frame"),
-    "ros": ("labarm.ros.cmd", "ROS 2 nodes (needs the ros extra): the simulator behind a real cell's topics, the pose estimator"),
+    "ros": ("labarm.ros.cmd", "ROS 2 nodes (needs the ros extra): the simulator behind a real cell's topics"),
     "calibrate": ("labarm.experiments.cmd_calibrate", "camera intrinsics and hand-eye (eye-in-hand / eye-to-hand) from ChArUco images; refuses degenerate sets"),
 }
 BENCHES: dict[str, tuple[str, str]] = {

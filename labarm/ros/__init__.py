@@ -6,7 +6,7 @@
   CameraInfo, Float64MultiArray and JointTrajectory ⇄ numpy;
 * :mod:`labarm.ros.cell` — :class:`RosCell`, a :class:`labarm.cell.Cell` whose robot and
   cameras are topics, with the stale-data rules;
-* :mod:`labarm.ros.sim_node`, :mod:`labarm.ros.estimator_node` — ``labarm ros sim|estimator``.
+* :mod:`labarm.ros.sim_node` — ``labarm ros sim`` (the estimator node is not built yet).
 
 Network safety: :func:`localhost_only` (called by everything here before ``rclpy.init``)
 keeps discovery on this machine unless ``LABARM_ROS_WIDE_DISCOVERY=1`` is set.

@@ -1,7 +1,6 @@
-"""``labarm ros sim | estimator``: the ROS 2 nodes (docs/ros.md). Needs the ``ros`` extra.
+"""``labarm ros sim``: the ROS 2 nodes (docs/ros.md). Needs the ``ros`` extra.
 
     labarm ros sim [--config YAML] [--scenario S] [--quick] [--rate R] [--fps F] [--depth 16UC1|32FC1] [--truth JSONL] [--duration S]
-    labarm ros estimator [--config YAML] [--scenario S] [--camera NAME]
 
 Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_LOCALHOST_ONLY=1)
 unless LABARM_ROS_WIDE_DISCOVERY=1 is set.
@@ -19,8 +18,7 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="node", metavar="NODE", required=True)
     s = sub.add_parser("sim", help="LabSim behind joint states, images, camera info, commands and /clock")
-    e = sub.add_parser("estimator", help="PoseStamped per object + MarkerArray from a camera's images")
-    for q in (s, e):
+    for q in (s,):
         q.add_argument("--config", type=Path, default=None, help="topics/QoS YAML (default: the ros2_control / realsense2_camera names)")
         q.add_argument("--scenario", type=Path, default=None, help="scenario file (default: the shipped lab scene)")
     s.add_argument("--quick", action="store_true", help="half-resolution cameras")
@@ -30,7 +28,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--depth", choices=("16UC1", "32FC1"), default="16UC1", help="aligned depth encoding (default 16UC1 mm, as realsense2_camera)")
     s.add_argument("--truth", type=Path, default=None, help="write ground truth as JSON lines here (tests, figures)")
     s.add_argument("--duration", type=float, default=None, help="stop after this much simulated time [s]")
-    e.add_argument("--camera", default="scene", help="camera to estimate from (default scene)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,13 +44,9 @@ def run(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(f"[labarm ros {args.node}] {msg}", file=sys.stderr, flush=True)
 
-    if args.node == "sim":
-        from labarm.ros.sim_node import run_sim_node
+    from labarm.ros.sim_node import run_sim_node
 
-        if not (args.rate > 0 and args.fps > 0):
-            raise InputError(f"--rate and --fps: expected > 0, got {args.rate}, {args.fps}")
-        return run_sim_node(cfg, args.scenario, quick=args.quick, rate=args.rate, fps=args.fps, color_encoding=args.color, depth_encoding=args.depth,
-                            truth_path=args.truth, duration_s=args.duration, say=say)
-    from labarm.ros.estimator_node import run_estimator_node
-
-    return run_estimator_node(cfg, args.scenario, camera=args.camera, say=say)
+    if not (args.rate > 0 and args.fps > 0):
+        raise InputError(f"--rate and --fps: expected > 0, got {args.rate}, {args.fps}")
+    return run_sim_node(cfg, args.scenario, quick=args.quick, rate=args.rate, fps=args.fps, color_encoding=args.color, depth_encoding=args.depth,
+                        truth_path=args.truth, duration_s=args.duration, say=say)

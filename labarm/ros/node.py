@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import threading
 
 from labarm.ros import localhost_only
@@ -38,6 +39,7 @@ class BackgroundNode:
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
         self._thread.start()
+        atexit.register(self.close)  # a spinning executor thread at interpreter exit aborts the process
 
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException
@@ -49,6 +51,7 @@ class BackgroundNode:
             pass
 
     def close(self) -> None:
+        atexit.unregister(self.close)
         if self.context.ok():
             self.context.try_shutdown()
         self._thread.join(timeout=2.0)
