@@ -397,3 +397,106 @@ def test_the_scene_moves_the_object_only_during_its_step(demo):
     assert not cell.sim.is_held("book")
     frames = [e for e in demo["events"] if e["kind"] == "frame" and e.get("phase") == "track"]
     assert len(frames) >= 100  # the loop's frame records still reach the recorder
+
+
+# -- the demo's options as task/cell parts (labarm.tasks.demo) -----------------------------------
+
+
+def test_demo_task_options_change_the_line_and_the_steps():
+    from labarm.errors import InputError
+    from labarm.scenario import Linear
+    from labarm.tasks.demo import demo_task
+
+    t = demo_task()  # the shipped task as written: 8 cm legs at 5 cm/s with 0.5 s ramps, 4 legs from 1 s
+    tr = next(s for s in t.steps if s.label == "track")
+    obj, mo = tr.motion
+    assert obj == "book" and isinstance(mo, Linear) and mo.back_and_forth
+    assert mo.duration_s == pytest.approx(0.08 / 0.05 + 0.5) and tr.args["duration_s"] == pytest.approx(1.0 + 4 * 2.1)
+    assert [s.label for s in t.steps] == [s.label for s in find_task("demo").steps]
+    # a leg covers v·(duration − ramp): the offset at the end of the first leg is the leg length
+    q = demo_task(speed_m_s=0.1, leg_m=0.04, grasp=False, track_s=6.0)
+    obj, mo = next(s for s in q.steps if s.label == "track").motion
+    assert mo.offset(mo.start_s + mo.duration_s)[0] == pytest.approx([0.0, 0.04, 0.0], abs=1e-12)
+    assert mo.offset(mo.start_s + 2 * mo.duration_s)[0] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+    assert next(s for s in q.steps if s.label == "track").args["duration_s"] == 6.0
+    assert not {"grasp", "lift", "hold"} & {s.skill for s in q.steps} and "held" not in {c.check for c in q.verify}
+    for kw, name in ((dict(speed_m_s=-0.1), "speed_m_s"), (dict(leg_m=float("nan")), "leg_m"), (dict(track_s=0), "track_s"), (dict(grasp=1), "grasp")):
+        with pytest.raises(InputError, match=rf"^{name}: expected"):
+            demo_task(**kw)
+
+
+def _fd_limits_ok(cmd, model):
+    """Every command in the log within the model's v/a/j limits, recomputed by divided differences."""
+    t = np.array([e["t"] for e in cmd])
+    q = np.array([e["q_cmd"] for e in cmd])
+    assert np.all(np.diff(t) > 0)  # one monotonic timestamp per command
+    v = np.diff(q, axis=0) / np.diff(t)[:, None]
+    a = np.diff(v, axis=0) / np.diff(t)[1:, None]
+    j = np.diff(a, axis=0) / np.diff(t)[2:, None]
+    assert np.all(q >= model.q_lower) and np.all(q <= model.q_upper)
+    assert np.all(np.abs(v) <= model.qd_max * (1 + 1e-6))
+    assert np.all(np.abs(a) <= model.qdd_max * (1 + 1e-6))
+    assert np.all(np.abs(j) <= model.qddd_max * (1 + 1e-6)), np.abs(j).max(axis=0)
+    return np.abs(j).max()
+
+
+def test_demo_occlusion_from_the_start_of_tracking_progress_and_every_command_logged(tmp_path):
+    from labarm.cell import SimCell
+    from labarm.experiments.log import RunLog, read_log
+    from labarm.tasks import run_task
+    from labarm.tasks.demo import demo_metrics, demo_task, occlusion_recorder
+
+    task = demo_task(leg_m=0.03, grasp=False, track_s=6.0)
+    cell = SimCell.from_scenario(task.scenario, quick=True)
+    cell.record_commands()
+    said = []
+    with RunLog(tmp_path / "log.jsonl") as log:
+        res = run_task(task, cell, recorder=occlusion_recorder(cell, [(1.5, 2.5)], downstream=log), progress=lambda lab, msg: said.append((lab, msg, cell.time_s)))
+    tr = res.step("track")
+    assert [s for _, s, _ in tr.result.transitions] == ["tracking", "holding", "tracking"]
+    t_hold, t_back = tr.result.transitions[1][0] - tr.t_start_s, tr.result.transitions[2][0] - tr.t_start_s
+    assert 1.5 < t_hold <= 1.5 + 0.3 + 0.1 and 2.5 <= t_back < 2.5 + 0.4  # watchdog: 0.3 s + a frame; re-acquired within 0.4 s
+    ev = read_log(tmp_path / "log.jsonl")
+    cmd = [e for e in ev if e["kind"] == "commanded"]
+    assert len(cmd) == res.command_limits["samples"]  # every command recorded once (lines, holds, servo)
+    assert {"approach", "track", "hold"} <= {e["skill"] for e in cmd} or {"approach", "track"} <= {e["skill"] for e in cmd}
+    jmax = _fd_limits_ok(cmd, cell.model)
+    assert jmax == pytest.approx(res.command_limits["max_jerk_rad_s3"], rel=1e-6)
+    ct = np.array([e["t"] for e in cmd]) - tr.t_start_s
+    qd = np.array([e["qd_cmd"] for e in cmd])
+    assert np.abs(qd[(ct > t_hold + 0.6) & (ct < 2.5)]).max() < 1e-9  # came to rest and held while covered
+    # progress once per simulated second of the step, at the first command at or after each mark
+    ticks = [(msg, t - tr.t_start_s) for lab, msg, t in said if lab == "track" and msg.startswith("t =")]
+    assert [round(x) for _, x in ticks] == list(range(1, int(tr.duration_s + 1e-6) + 1)) == [1, 2, 3, 4, 5, 6] and all(-1e-6 <= x - round(x) < 0.011 for _, x in ticks), ticks
+    m = demo_metrics(ev)
+    assert m["goals"]["lift_cm"]["verdict"] == "n/a" and m["goals"]["approach_position_mm"]["verdict"] == "PASS"
+    # accuracy counts the covered frames as misses (ground truth: 1 s of 6 s covered)
+    assert 75 < m["tracking"]["accuracy_pct"] < 95 and m["tracking"]["precision_pct"] == 100.0
+
+
+def test_an_interrupt_stops_the_demo_grasp_at_its_next_progress_report(tmp_path):
+    from labarm.cell import SimCell
+    from labarm.experiments.log import RunLog, read_log
+    from labarm.outcome import Status
+    from labarm.tasks import run_task
+    from labarm.tasks.demo import demo_task, write_demo_report
+
+    def progress(label, msg):
+        if label == "grasp" and msg.startswith("t ="):
+            raise KeyboardInterrupt("SIGTERM")
+
+    task = demo_task(leg_m=0.02)
+    cell = SimCell.from_scenario(task.scenario, quick=True)
+    cell.record_commands()
+    with RunLog(tmp_path / "log.jsonl") as log:
+        res = run_task(task, cell, recorder=log, progress=progress)
+    g = res.step("grasp")
+    assert res.status is Status.INTERRUPTED and g.status is Status.INTERRUPTED and "SIGTERM" in g.reason, g.reason
+    assert "lift" not in {s.label for s in res.steps} and not res.checks  # a stop request means stop
+    ev = read_log(tmp_path / "log.jsonl")
+    t_last = max(e["t"] for e in ev if e["kind"] == "commanded")
+    assert 1.0 - 1e-9 <= t_last - g.t_start_s <= 1.0 + 0.02  # the first report, one simulated second in
+    m = write_demo_report(tmp_path)
+    assert m["run"]["interrupted"] and m["goals"]["lift_cm"]["verdict"] == "NOT REACHED" and m["goals"]["wall_min"]["pass"] is False
+    assert m["goals"]["command_limits_ok"]["verdict"] == "PASS"  # judged on the commands that were sent
+    assert "NaN" not in (tmp_path / "metrics.json").read_text() and (tmp_path / "tables.md").is_file()

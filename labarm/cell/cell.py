@@ -133,7 +133,9 @@ class Cell:
 
     def __init__(self, robot: Robot, cameras: Mapping[str, CellCamera], world: WorldModel, *, recorder=None, progress=None,
                  control_dt_s: float = 0.01, camera_fps: float = 15.0, vision_latency_s: float = 0.075, command_events: bool = False) -> None:
-        self.robot = CommandTap(robot, self._on_command if command_events else None)
+        self.robot = CommandTap(robot, self._on_command)
+        self._command_events = bool(command_events)
+        self._tick_next = math.inf  # robot time of the next progress report of the acting skill
         self.model = robot.model
         self.cameras = dict(cameras)
         self.world = world
@@ -173,10 +175,28 @@ class Cell:
     def record_commands(self, on: bool = True) -> None:
         """From now on, also record a :class:`labarm.events.Commanded` per command (or stop
         when ``on`` is False) — e.g. for a joint-command plot made from the log alone."""
-        self.robot.on_command = self._on_command if on else None
+        self._command_events = bool(on)
+
+    def start_ticker(self, t0_s: float, period_s: float = 1.0, skill: str | None = None) -> None:
+        """Report progress (``"t = 3.0 s"``, robot time since ``t0_s``) every ``period_s`` of
+        robot time from now on, at the first command at or after each mark; the skills start
+        it (:func:`labarm.skills._common.run_skill`). A progress callback that raises
+        ``KeyboardInterrupt`` (a pending SIGINT/SIGTERM) stops the acting skill there."""
+        self._tick_t0, self._tick_period = float(t0_s), float(period_s)
+        self._tick_skill = self.skill if skill is None else skill  # the outermost skill labels the reports
+        self._tick_next = float(t0_s) + float(period_s)
+
+    def stop_ticker(self) -> None:
+        self._tick_next = math.inf
 
     def _on_command(self, t: float, q: np.ndarray, qd: np.ndarray) -> None:
-        self.emit(ev.Commanded(t, q, qd, self.skill))
+        if self._command_events:
+            self.emit(ev.Commanded(t, q, qd, self.skill))
+        if t >= self._tick_next - 1e-9:  # 1e-9: summed time steps
+            while self._tick_next <= t + 1e-9:
+                self._tick_next += self._tick_period
+            if self.progress is not None:
+                self.progress(self._tick_skill, f"t = {t - self._tick_t0:4.1f} s")
 
     # -- lookups ----------------------------------------------------------------------------
     def camera(self, name: str) -> CellCamera:

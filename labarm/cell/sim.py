@@ -15,6 +15,7 @@ The adapters expose only what a real camera and a real arm would (images, joint 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -219,9 +220,10 @@ class SimCell(Cell):
         T_base_world = truth.T_base_world
         cameras = {}
         covered: set[str] = set()
+        occlusion_spans: dict[str, list] = {}
         for spec in scn.cameras:
             name = spec.name
-            spans = [tuple(map(float, s)) for s in occ.get(name, ())]
+            spans = occlusion_spans[name] = [tuple(map(float, s)) for s in occ.get(name, ())]
             def occlude(t, n=name, sp=spans) -> bool:
                 return n in covered or any(a <= t < b for a, b in sp)
 
@@ -230,8 +232,16 @@ class SimCell(Cell):
             cameras[name] = CellCamera(SimCamera(sim, name, drop=drop, occlude=occlude), mount, sim.intrinsics(name))
         world = world_from_scenario(scn, sim.robot)
         cell = cls(robot, cameras, world, recorder=recorder, progress=progress, control_dt_s=control_dt_s, camera_fps=camera_fps, vision_latency_s=vision_latency_s)
-        cell.sim, cell.truth, cell.scenario, cell._covered = sim, truth, scn, covered
+        cell.sim, cell.truth, cell.scenario, cell._covered, cell._occlusions = sim, truth, scn, covered, occlusion_spans
         return cell
+
+    def occlude(self, camera: str, t_start_s: float, t_end_s: float) -> None:
+        """Cover ``camera``'s lens from robot time ``t_start_s`` to ``t_end_s`` (a test
+        fixture, like the ``occlusions`` of :meth:`from_scenario`, but set while running)."""
+        self.camera(camera)
+        if not (math.isfinite(t_start_s) and t_end_s > t_start_s):
+            raise InputError(f"occlusion: expected t_start_s finite and t_end_s > t_start_s, got ({t_start_s!r}, {t_end_s!r})")
+        self._occlusions[camera].append((float(t_start_s), float(t_end_s)))
 
     def move_object(self, name: str, motion) -> None:
         """Stage direction of a simulated lab: the scene's invisible hand carries ``name``

@@ -25,13 +25,18 @@ def run_skill(cell, skill: str, args: Mapping[str, Any], result_type: type, body
     """Emit SkillStarted, run ``body()``, turn Ctrl-C into INTERRUPTED, emit SkillEnded."""
     outer = cell.skill
     cell.skill = skill
-    cell.emit(ev.SkillStarted(cell.time_s, skill, ev.to_jsonable(dict(args))))
+    t0 = cell.time_s
+    cell.emit(ev.SkillStarted(t0, skill, ev.to_jsonable(dict(args))))
+    if not outer:  # progress every simulated second of the outermost skill ("t = 1.0 s")
+        cell.start_ticker(t0)
     try:
         res = body()
     except KeyboardInterrupt as exc:  # the signal's name when a handler gave one ("SIGTERM during track")
         res = result_type(Status.INTERRUPTED, f"{interrupt_reason(exc)} during {skill}")
     finally:
         cell.skill = outer
+        if not outer:
+            cell.stop_ticker()
     figures = {f.name: getattr(res, f.name) for f in dataclasses.fields(res) if f.name not in ("status", "reason")}
     cell.emit(ev.SkillEnded(cell.time_s, skill, res.status, res.reason, ev.to_jsonable(figures)))
     cell.say(f"{skill}: {res.status.value}" + (f" ({res.reason})" if res.reason else ""))

@@ -153,15 +153,16 @@ def _tracked(cell, check, rec, CheckResult):
     err = np.linalg.norm(T_tcp[:, :3, 3] - T_des[:, :3, 3], axis=1)
     rmse = float(np.sqrt(np.mean(err[win] ** 2))) if win.any() else math.nan
     frames = [f for f in rec.frames.get(lab, []) if not f.get("dropped")]
-    good = 0
+    good = found = 0
     for f in frames:
         if f.get("found") and f.get("T_base_obj_meas") is not None:
+            found += 1
             T_true = T_obj[_nearest(t, float(f["t_capture"]))]
             good += float(np.linalg.norm(np.asarray(f["T_base_obj_meas"], float)[:3, 3] - T_true[:3, 3])) <= 0.01
     acc = 100.0 * good / len(frames) if frames else math.nan
     travel = float(np.ptp(T_obj[:, :3, 3], axis=0).max())
     fig = dict(step=lab, object=obj, position_rmse_mm=rmse * 1e3, position_max_mm=float(err[win].max()) * 1e3 if win.any() else None, window_s=[float(t[win][0]), float(t[win][-1])] if win.any() else None,
-               accuracy_pct=acc, frames=len(frames), object_travel_m=travel, within_mm=a["within_mm"], min_accuracy_pct=a["min_accuracy_pct"])
+               accuracy_pct=acc, precision_pct=100.0 * good / found if found else math.nan, recall_pct=acc, frames_with_estimate=found, frames=len(frames), object_travel_m=travel, within_mm=a["within_mm"], min_accuracy_pct=a["min_accuracy_pct"])
     ok = bool(rmse * 1e3 <= a["within_mm"] and acc >= a["min_accuracy_pct"])
     return CheckResult(Status.SUCCEEDED if ok else Status.FAILED, f"tool RMSE {rmse * 1e3:.2f} mm vs the viewing pose (limit {a['within_mm']:g} mm), {acc:.1f} % of {len(frames)} frames within 1 cm (limit {a['min_accuracy_pct']:g} %), the {obj} travelled {travel * 100:.1f} cm",
                        check.label, check.check, fig)
