@@ -151,7 +151,7 @@ def _third_party_imports(folder: Path) -> set[str]:
                 mods.update(a.name.split(".")[0] for a in node.names)
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 mods.add(node.module.split(".")[0])
-    local = {"labarm", "lock", "conftest", *(p.stem for p in folder.glob("*.py"))}
+    local = {"labarm", "tests", "lock", "conftest", *(p.stem for p in folder.glob("*.py"))}
     return {m for m in mods if m not in sys.stdlib_module_names and m not in local}
 
 

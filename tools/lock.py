@@ -31,6 +31,24 @@ HEADER = (
 )
 
 
+# Run inside the locked venv: the names of distributions whose metadata folder is itself a file
+# of another distribution (ROS 2 wheels carry the *.egg-info of each package they bundle). pip
+# freeze lists them, but the index serves no such name, so a lock holding them cannot install.
+NESTED = """
+import importlib.metadata as md, os, re
+owned = set()
+dists = list(md.distributions())
+for d in dists:
+    for f in d.files or []:
+        parts = f.parts
+        if parts and parts[0].endswith((".egg-info", ".dist-info")) and parts[0] != os.path.basename(str(d._path)):
+            owned.add(parts[0])
+for d in dists:
+    if os.path.basename(str(d._path)) in owned:
+        print(re.sub(r"[-_.]+", "-", d.metadata["Name"]).lower())
+"""
+
+
 def bad_lines(lines: list[str]) -> list[tuple[int, str]]:
     """(line number, text) of every lock line that is not a comment, blank or ``name==version``."""
     return [(i, s) for i, s in enumerate(lines, 1) if s.strip() and not s.lstrip().startswith("#") and not PIN.match(s.strip())]
@@ -74,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
         run(str(py), "-m", "pip", "install", "--quiet", *cons, f"{ROOT}[{','.join(names)}]")
         frozen = subprocess.run([str(py), "-m", "pip", "freeze", "--all", "--exclude", "labarm", "--exclude", "pip"],
                                 check=True, capture_output=True, text=True).stdout.splitlines()
+        nested = set(subprocess.run([str(py), "-c", NESTED], check=True, capture_output=True, text=True).stdout.split())
+        if nested:
+            print(f"[lock] left out {len(nested)} metadata folder(s) shipped inside other wheels: {', '.join(sorted(nested))}", file=sys.stderr)
+        frozen = [s for s in frozen if re.sub(r"[-_.]+", "-", s.split("==")[0]).lower() not in nested]
         version = subprocess.run([str(py), "-c", "import sys; print('.'.join(map(str, sys.version_info[:3])))"],
                                  check=True, capture_output=True, text=True).stdout.strip()
     lines = sorted((s.strip() for s in frozen if s.strip()), key=lambda s: re.sub(r"[-_.]+", "-", s.split("==")[0]).lower())
