@@ -61,7 +61,7 @@ def test_motion_report_contract_and_values():
 def test_time_offset_changes_nothing():
     """Every figure depends on durations and spacings, not on where t starts."""
     t = np.linspace(0.0, 2.0, 41)
-    q = np.column_stack([np.sin(2 * t), 0.3 * t**2, np.cos(t)])
+    q = np.column_stack([np.sin(2 * t), 0.3 * t**3, np.cos(t)])
     a, b = metrics.motion_report(t, q), metrics.motion_report(t + 7.25, q)
     assert a["duration_s"] == pytest.approx(b["duration_s"], abs=1e-12) == 2.0
     for k in ("vc", "ap", "jerk", "snap", "smoothness"):
