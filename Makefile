@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.labarm-installed
 PY_OK  := import sys; v = sys.version_info[:2]; sys.exit(0 if (3, 11) <= v <= (3, 13) else \
           f"labarm: Python {v[0]}.{v[1]} ({sys.executable}) cannot install requirements.lock: it needs Python 3.11, 3.12 or 3.13; run make with PYTHON=python3.11 (or 3.12, 3.13)")
 
-.PHONY: demo test bench lock env clean
+.PHONY: demo test bench lock env clean mutate
 
 $(STAMP): pyproject.toml requirements.lock
 	@$(PYTHON) -c '$(PY_OK)'
@@ -30,6 +30,11 @@ test: $(STAMP)
 # every benchmark, then one table of ratios against the anchors (ARGS=--full for the docs' sizes)
 bench: $(STAMP)
 	$(VENV)/bin/labarm bench all $(ARGS)
+
+# mutation testing of the core with mutmut, module by module, outside `make test` (docs/testing.md);
+# MODULES from `$(PY) tests/mutate.py --list` (default lie metrics trajectory), ARGS=--max-children 2
+mutate: $(STAMP)
+	$(PY) tests/mutate.py $(MODULES) $(ARGS)
 
 # regenerate requirements.lock from pyproject.toml (ARGS=--upgrade to move every pin)
 lock:

@@ -1,0 +1,115 @@
+"""Mutation testing of labarm's core with mutmut, one module at a time: ``make mutate``.
+
+    .venv/bin/python tests/mutate.py [MODULE ...] [--max-children N] [--list]
+    make mutate MODULES="lie metrics" ARGS="--max-children 2"
+
+Not part of the test suite (pytest collects ``test_*.py`` only). For each module a working
+directory ``build/mutate/<module>/`` gets a copy of ``labarm/`` and ``tests/`` and a
+``pyproject.toml`` whose ``[tool.mutmut]`` mutates only that module's files and runs only
+that module's test files (``MODULES`` below), so a module's mutants are judged by its own
+tests and the run is bounded. mutmut's results (``mutants/`` and its cache) stay in that
+directory: a second run re-tests only what changed.
+
+numba: mutmut leaves decorated functions alone, so the ``@njit`` kernels of kinematics,
+collision and ik/_kernels would not be mutated at all. For those modules the copy has its
+``@njit(...)`` lines removed and the tests run with ``NUMBA_DISABLE_JIT=1`` (the kernels run
+as plain Python, which is what the mutants change); slower, hence the per-module test lists.
+
+Survivors are listed at the end of each module with ``mutmut show <name>``; the triage
+(killed by a new test, or equivalent with its reason) is in docs/testing.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+WORK = ROOT / "build" / "mutate"
+
+# module: (files to mutate, test files that judge them, strip @njit and disable the JIT)
+MODULES: dict[str, tuple[list[str], list[str], bool]] = {
+    "lie": (["labarm/lie.py"], ["tests/test_lie.py"], False),
+    "metrics": (["labarm/metrics.py"], ["tests/test_metrics.py", "tests/test_metrics_contract.py"], False),
+    "trajectory": (["labarm/trajectory.py"], ["tests/test_trajectory.py"], False),
+    "kinematics": (["labarm/kinematics.py"], ["tests/test_kinematics.py"], True),
+    "ik_kernels": (["labarm/ik/_kernels.py"], ["tests/ik/test_kernels.py"], True),
+    "collision": (["labarm/collision.py"], ["tests/test_collision.py"], True),
+    "vision_homography": (["labarm/vision/homography.py"], ["tests/vision/test_homography.py"], False),
+    "vision_pose": (["labarm/vision/pose.py"], ["tests/vision/test_pose.py"], False),
+}
+NJIT = re.compile(r"^\s*@njit(\(.*\))?\s*$")
+
+
+def prepare(name: str) -> Path:
+    files, tests, strip = MODULES[name]
+    d = WORK / name
+    d.mkdir(parents=True, exist_ok=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc", ".hypothesis")
+    for sub in ("labarm", "tests"):
+        if (d / sub).exists():
+            shutil.rmtree(d / sub)
+        shutil.copytree(ROOT / sub, d / sub, ignore=ignore)
+    if strip:
+        for f in files:
+            p = d / f
+            p.write_text("".join(line for line in p.read_text().splitlines(keepends=True) if not NJIT.match(line)))
+    toml = ["[tool.mutmut]", 'source_paths = ["labarm/"]', f"only_mutate = {files!r}".replace("'", '"'),
+            f"pytest_add_cli_args_test_selection = {tests!r}".replace("'", '"'),
+            'pytest_add_cli_args = ["-q", "-p", "no:cacheprovider"]',
+            "timeout_multiplier = 5.0", ""]
+    # pytest's own settings (testpaths, markers) and the hypothesis profile come from these
+    text = (ROOT / "pyproject.toml").read_text()
+    keep = text[text.index("[tool.pytest.ini_options]"):text.index("[tool.ruff]")]
+    (d / "pyproject.toml").write_text("\n".join(toml) + "\n" + keep)
+    return d
+
+
+def run(name: str, max_children: int) -> int:
+    d = prepare(name)
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    if MODULES[name][2]:
+        env["NUMBA_DISABLE_JIT"] = "1"
+    mutmut = str(Path(sys.executable).with_name("mutmut"))
+    print(f"[mutate] {name}: {', '.join(MODULES[name][0])} judged by {', '.join(MODULES[name][1])} (in {d})", flush=True)
+    rc = subprocess.call([mutmut, "run", "--max-children", str(max_children)], cwd=d, env=env)
+    out = subprocess.run([mutmut, "results", "--all", "true"], cwd=d, env=env, capture_output=True, text=True).stdout
+    counts: dict[str, int] = {}
+    for line in out.splitlines():
+        if ":" in line:
+            status = line.rsplit(":", 1)[1].strip()
+            counts[status] = counts.get(status, 0) + 1
+    total = sum(counts.values())
+    killed = counts.get("killed", 0) + counts.get("timeout", 0) + counts.get("caught by type check", 0)
+    print(f"[mutate] {name}: {total} mutants: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    if total:
+        print(f"[mutate] {name}: killed {killed}/{total} = {100 * killed / total:.1f} % before triage")
+    for line in out.splitlines():
+        if line.strip().endswith(": survived"):
+            print("   survived:", line.split(":")[0].strip())
+    return rc
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("modules", nargs="*", default=["lie", "metrics", "trajectory"], help=f"any of {', '.join(MODULES)}")
+    p.add_argument("--max-children", type=int, default=1, help="parallel mutant workers (default 1: a shared machine)")
+    p.add_argument("--list", action="store_true", help="print the modules and their test files")
+    args = p.parse_args(argv)
+    if args.list:
+        for k, (files, tests, strip) in MODULES.items():
+            print(f"{k:18} {' '.join(files):32} <- {' '.join(tests)}{'  (JIT off)' if strip else ''}")
+        return 0
+    bad = [m for m in args.modules if m not in MODULES]
+    if bad:
+        p.error(f"unknown module(s) {bad}; known: {', '.join(MODULES)}")
+    return max(run(m, args.max_children) for m in args.modules)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
