@@ -62,10 +62,11 @@ def _min_jerk(sim, qa, qb, T, width=None):
 def test_flange_and_tcp_equal_robot_fk(sim, rng):
     r = sim.robot
     T_base_world = lie.inverse(sim.T_world_base)
+    # measured over these 40 configurations: max |ΔT| 1.3e-15 (flange), 1.4e-15 (TCP); tolerance 1e-14
     for q in r.random_q(rng, 40):
         sim.reset(q)
-        np.testing.assert_allclose(T_base_world @ sim.T_world_flange(), r.fk(q, frame="flange"), atol=1e-9)
-        np.testing.assert_allclose(T_base_world @ sim.T_world_tcp(), r.fk(q), atol=1e-9)
+        np.testing.assert_allclose(T_base_world @ sim.T_world_flange(), r.fk(q, frame="flange"), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(T_base_world @ sim.T_world_tcp(), r.fk(q), rtol=0, atol=1e-14)
         np.testing.assert_allclose(sim.q, q, atol=0)
     sim.reset()
 
@@ -86,7 +87,7 @@ def test_other_models_build_consistently(rng):
         s = LabSim(sc.replace(robot=sc.robot.__class__(base=sc.robot.base)), robot=robot)
         for q in robot.random_q(rng, 10):
             s.reset(q)
-            np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), atol=1e-9)
+            np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), rtol=0, atol=1e-14)
         assert s.gripper_width_m == 0.0
         q_hold = s.q
         s.step(q_hold, duration_s=0.2)  # no gripper: the whole period in one mj_step call
@@ -133,7 +134,10 @@ def test_depth_matches_ray_casting_in_default_scene(sim, rng):
             errs.append(depth[v, u] - dist / n)  # z-depth = range · (ray · z) with ray z = 1
     errs = np.abs(errs)
     assert len(errs) > 250
-    assert np.median(errs) < 1e-4 and np.percentile(errs, 95) < 2e-3  # edge pixels may straddle
+    # measured: median 0.096 µm, p95 1.4 µm, max 0.15 mm (an edge pixel) over 274 hits; tolerance
+    # 3× on the median; the p95 (edge pixels straddle two surfaces, and the module's sim may be
+    # left elsewhere by the tests before) at 20 µm
+    assert np.median(errs) < 0.3e-6 and np.percentile(errs, 95) < 2e-5
 
 
 def test_depth_noise_and_quantisation():
@@ -583,7 +587,7 @@ def test_random_chains_build_with_the_same_kinematics(joints, seed):
     rng = np.random.default_rng(seed)
     for q in robot.random_q(rng, 5):
         s.reset(q)
-        np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), atol=1e-9)
+        np.testing.assert_allclose(lie.inverse(s.T_world_base) @ s.T_world_flange(), robot.fk(q, frame="flange"), rtol=0, atol=3e-14)  # docs/sim.md: 6e-15 worst over 150 chains
 
 
 # -- issue 11: what the scenario checks cannot foresee is still a LabarmError ----------------
