@@ -319,12 +319,17 @@ def _check_positive(name: str, value) -> float:
     return v
 
 
+MAX_VOXEL_M = 1e3
+
+
 def voxel_volume(points, voxel_m: float = DEFAULT_VOXEL_M) -> VoxelVolume:
     """Volume of the region a point cloud (N, 3) fills, by voxel occupancy at ``voxel_m``."""
     from scipy import ndimage
 
     P = _check_points(points)
     h = _check_positive("voxel_m", voxel_m)
+    if h > MAX_VOXEL_M:  # a voxel no arm's workspace needs; its volume would overflow a float
+        raise InputError(f"voxel_m: expected a voxel edge in (0, {MAX_VOXEL_M:g}] m, got {voxel_m!r}")
     idx = np.floor(P / h).astype(np.int64)
     idx -= idx.min(axis=0) - 1  # one empty layer all round
     shape = tuple(idx.max(axis=0) + 2)

@@ -375,3 +375,12 @@ def test_cli_bad_out_fails_before_sampling(case, tmp_path, capsys):
     # one line, and no "sampling ..." progress before it: the folder is checked first
     assert capsys.readouterr().err == f"labarm: error: {message}\n"
     assert (tmp_path / "a_file").read_text() == "not a folder"
+
+
+def test_voxel_volume_refuses_an_edge_whose_volume_overflows():
+    from labarm.errors import InputError
+    from labarm.workspace import voxel_volume
+
+    with pytest.raises(InputError, match=r"voxel_m: expected a voxel edge in \(0, 1000\] m"):
+        voxel_volume(np.zeros((1, 3)), 5.643803094122362e102)  # found by tests/test_fuzz.py: h**3 overflowed
+    assert voxel_volume(np.zeros((1, 3)), 1e3).occupied_m3 == pytest.approx(1e9)
