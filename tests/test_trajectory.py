@@ -186,3 +186,147 @@ def test_rest_to_rest_finite_difference_jerk(iiwa_hand_e):
         tr = rest_to_rest(m, path, dt, scale=0.8)
         jr = np.max(np.abs(np.diff(tr.q, 3, axis=0)) / dt**3 / (0.8 * m.qddd_max))
         assert 0.99 < jr <= 1 + 1e-6, (dt, jr)
+
+
+# -- written for the mutation run of labarm.trajectory (docs/testing.md) -----------------------
+
+
+def _hand_made(robot, q, dt=0.1, qd=None, qdd=None, qddd=None):
+    """A Trajectory built by hand, so check_trajectory is judged on values chosen here."""
+    from labarm.trajectory import Trajectory
+
+    M = len(q)
+    z = np.zeros_like(q)
+    return Trajectory(np.arange(M) * dt, q, z if qd is None else qd, z if qdd is None else qdd, z if qddd is None else qddd,
+                      np.array([0.0, (M - 1) * dt]), dt, "hand")
+
+
+def test_check_trajectory_on_hand_made_streams(robot):
+    n = robot.dof
+    q = np.linspace(np.zeros(n), np.full(n, 0.3), 5)
+    c = check_trajectory(_hand_made(robot, q), robot, q[[0, -1]])
+    assert c.ok and c.reason == "ok" and c.within_position_limits and c.starts_and_ends_at_rest
+    assert (c.velocity_ratio, c.acceleration_ratio, c.jerk_ratio) == (0.0, 0.0, 0.0)
+    assert c.max_path_deviation_rad == pytest.approx(0.0, abs=1e-15) and c.collision_free is None and c.first_collision_s is None
+    # ratios are max |x| / limit; exactly 1 + rtol passes, above fails, each with its reason
+    qd = np.zeros((5, n))
+    qd[2, 3] = robot.qd_max[3] * 1.5
+    qdd = np.zeros((5, n))
+    qdd[2, 1] = robot.qdd_max[1] * (1 + 1e-6)
+    qddd = np.zeros((5, n))
+    qddd[1, 0] = -robot.qddd_max[0] * 2.5
+    c = check_trajectory(_hand_made(robot, q, qd=qd, qdd=qdd, qddd=qddd), robot)
+    assert c.velocity_ratio == pytest.approx(1.5) and c.acceleration_ratio == pytest.approx(1 + 1e-6) and c.jerk_ratio == pytest.approx(2.5)
+    assert c.reason == "velocity 1.500× the limit; jerk 2.500× the limit" and not c.ok
+    qdd[2, 1] = robot.qdd_max[1] * 1.2
+    c = check_trajectory(_hand_made(robot, q, qdd=qdd), robot)
+    assert c.reason == "acceleration 1.200× the limit"
+    # rest: a velocity or an acceleration at either end is not rest
+    for arr in ("qd", "qdd"):
+        for k in (0, -1):
+            x = np.zeros((5, n))
+            x[k, 2] = 1e-6
+            c = check_trajectory(_hand_made(robot, q, **{arr: x}), robot)
+            assert not c.starts_and_ends_at_rest and c.reason == "not at rest at both ends", (arr, k)
+    x = np.zeros((5, n))
+    x[0, 2] = 5e-10  # within the 1e-9 tolerance
+    assert check_trajectory(_hand_made(robot, q, qd=x), robot).starts_and_ends_at_rest
+    # positions: 1e-9 past a limit is tolerated, 1e-8 is not
+    for past, inside in ((0.5e-9, True), (1e-8, False)):
+        qq = q.copy()
+        qq[2, 5] = robot.q_upper[5] + past
+        c = check_trajectory(_hand_made(robot, qq), robot)
+        assert c.within_position_limits is inside
+        assert (c.reason == "outside the joint limits") is (not inside)
+    # path deviation: distance to the nearest point of the segments, or to a single point
+    qq = q.copy()
+    qq[2] += np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.02])  # 2 cm off the line at the middle sample
+    c = check_trajectory(_hand_made(robot, qq), robot, q[[0, 2, 4]])
+    assert c.max_path_deviation_rad == pytest.approx(0.02 * math.sqrt(6 / 7), rel=1e-9)  # ⊥ part of the offset
+    c = check_trajectory(_hand_made(robot, qq), robot, q[[0, 4]])
+    assert c.max_path_deviation_rad == pytest.approx(0.02 * math.sqrt(6 / 7), rel=1e-9)
+    beyond = np.vstack([q, q[-1] + 0.1])  # past the end of the last segment: distance to its end point
+    c = check_trajectory(_hand_made(robot, beyond), robot, q[[0, -1]])
+    assert c.max_path_deviation_rad == pytest.approx(0.1 * math.sqrt(n), rel=1e-9)
+    before = np.vstack([q[0] - 0.1, q])
+    c = check_trajectory(_hand_made(robot, before), robot, q[[0, -1]])
+    assert c.max_path_deviation_rad == pytest.approx(0.1 * math.sqrt(n), rel=1e-9)
+    c = check_trajectory(_hand_made(robot, q), robot, q[1:2])
+    assert c.max_path_deviation_rad == pytest.approx(np.linalg.norm(q - q[1], axis=1).max(), rel=1e-12)
+    # the first colliding sample's time
+    ch = CollisionChecker(robot, Scene((Sphere(robot.fk(q[3])[:3, 3], 0.05),)))
+    c = check_trajectory(_hand_made(robot, q), robot, checker=ch)
+    valid = ch.is_valid(q)
+    assert c.collision_free is False and c.first_collision_s == pytest.approx(0.1 * int(np.argmin(valid)))
+    assert c.reason == f"collision at t = {c.first_collision_s:.3f} s"
+
+
+def test_rest_to_rest_samples_its_own_derivatives(iiwa_hand_e):
+    """RestToRest.sample's velocity and acceleration are the derivatives of its position:
+    central differences of sample() at ±1e-5 s agree to 1e-5 relative to the limits."""
+    m = iiwa_hand_e
+    path = np.array([m.q_mid, m.q_mid + 0.4, m.q_mid - np.linspace(0.1, 0.5, 7)])
+    tr = rest_to_rest(m, path, 0.01, scale=0.8)
+    h = 1e-5
+    for t in np.linspace(0.013, tr.duration_s - 0.013, 23):
+        q_m, q_0, q_p = (tr.sample(t + d)[0] for d in (-h, 0.0, h))
+        _, qd, qdd = tr.sample(t)
+        np.testing.assert_allclose(qd, (q_p - q_m) / (2 * h), atol=1e-5 * m.qd_max.max())
+        np.testing.assert_allclose(qdd, (q_p - 2 * q_0 + q_m) / h**2, atol=2e-3 * m.qdd_max.max())
+    np.testing.assert_allclose(tr.qd[5], tr.sample(tr.t[5])[1])
+    # one waypoint: at rest there for ever
+    one = rest_to_rest(m, path[:1], 0.01)
+    q, qd, qdd = one.sample(3.0)
+    np.testing.assert_array_equal(q, path[0])
+    np.testing.assert_array_equal(qd, 0.0)
+    np.testing.assert_array_equal(qdd, 0.0)
+    assert one.q.shape == (1, m.dof) and one.qd.shape == (1, m.dof) and one.qdd.shape == (1, m.dof)
+    np.testing.assert_array_equal(one.waypoints, path[:1])
+    assert len(one.segment_s) == 0 and list(one.t) == [0.0]
+    # a repeated waypoint is dropped (a zero-length segment would divide by zero)
+    rep = rest_to_rest(m, path[[0, 1, 1, 2]], 0.01)
+    assert len(rep.segment_s) == 2 and np.array_equal(rep.waypoints, path)
+
+
+def test_rest_to_rest_sample_jerk_and_snap_bounds(iiwa_hand_e):
+    """The optional bounds on the paper's sampled jerk and snap (max difference of successive
+    samples, metrics.joint_motion_metrics) hold and bind: with J = S = a tenth of what the plain
+    timing gives, the measured ones are ≤ the bound and ≥ half of it."""
+    from labarm import metrics
+
+    m = iiwa_hand_e
+    path = np.array([m.q_mid, m.q_mid + 0.3])
+    dt = 0.01
+    base = rest_to_rest(m, path, dt)
+    mm = metrics.joint_motion_metrics(base.t, base.q, qd=base.qd, qdd=base.qdd)
+    J, S = 0.1 * mm["jerk"].max(), 0.1 * mm["snap"].max()
+    for kw, key, bound in ((dict(sample_jerk_max=J), "jerk", J), (dict(sample_snap_max=S), "snap", S)):
+        tr = rest_to_rest(m, path, dt, **kw)
+        assert tr.duration_s > base.duration_s
+        got = metrics.joint_motion_metrics(tr.t, tr.q, qd=tr.qd, qdd=tr.qdd)[key].max()
+        assert 0.5 * bound <= got <= bound * (1 + 1e-3), (key, got, bound)
+    both = rest_to_rest(m, path, dt, sample_jerk_max=np.full(m.dof, J), sample_snap_max=S)
+    assert both.duration_s >= max(rest_to_rest(m, path, dt, sample_jerk_max=J).duration_s,
+                                  rest_to_rest(m, path, dt, sample_snap_max=S).duration_s) - 1e-12
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(dt_s=0.0), r"^dt_s: expected a positive period in s, got 0.0$"),
+    (dict(dt_s=math.inf), r"^dt_s: expected a positive period in s, got inf$"),
+    (dict(dt_s="0.01"), r"^dt_s: expected a positive period in s, got '0.01'$"),
+    (dict(scale=0.0), r"^scale: expected a fraction in \(0, 1\], got 0.0$"),
+    (dict(scale=math.nan), r"^scale: expected a fraction in \(0, 1\], got nan$"),
+])
+def test_rest_to_rest_bad_arguments(iiwa_hand_e, kw, message):
+    path = np.array([iiwa_hand_e.q_mid, iiwa_hand_e.q_mid + 0.1])
+    with pytest.raises(InputError, match=message):
+        rest_to_rest(iiwa_hand_e, path, **kw)
+
+
+def test_rest_to_rest_bad_paths(iiwa_hand_e):
+    with pytest.raises(InputError, match=r"^path: "):
+        rest_to_rest(iiwa_hand_e, np.zeros((2, 6)))
+    with pytest.raises(InputError, match=r"^path: expected shape \(K, 7\) with K ≥ 1, got \(7,\)$"):
+        rest_to_rest(iiwa_hand_e, np.zeros(7))
+    with pytest.raises(InputError, match=r"^path: expected shape \(K, 7\) with K ≥ 1, got \(0, 7\)$"):
+        rest_to_rest(iiwa_hand_e, np.zeros((0, 7)))
