@@ -167,10 +167,11 @@ class FeatureMatcher:
     When the template holds affine-simulated views, one physical point has several descriptors,
     so the ratio test compares the best neighbour with the best neighbour lying more than
     ``distinct_px`` away in the template (the paper's k = 2 test when all points are distinct).
+    ``seed`` fixes the kd-trees' randomisation: two matchers of the same template are identical.
     """
 
     def __init__(self, train: Features, ratio: float = 0.8, trees: int = 4, checks: int = 32,
-                 distinct_px: float = 3.0, k: int = 2):
+                 distinct_px: float = 3.0, k: int = 2, seed: int = 0):
         if not 0.0 < ratio <= 1.0:
             raise InputError(f"ratio: Lowe's ratio must be in (0, 1], got {ratio}")
         if k < 2:
@@ -182,6 +183,9 @@ class FeatureMatcher:
         self.distinct_px = float(distinct_px)
         self._index = None
         if len(train) >= 2:
+            # the randomized kd-trees draw from OpenCV's (thread-local) RNG: seed it, so the same
+            # template and options always build the same index and give the same matches
+            cv2.setRNGSeed(int(seed))
             self._index = cv2.flann_Index(np.ascontiguousarray(train.desc, np.float32), dict(algorithm=1, trees=int(trees)))
 
     def match(self, query: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
