@@ -70,31 +70,33 @@ def _render(tmp_path, R, p):
     return tex, rgb, depth, T
 
 
-@pytest.mark.parametrize("rpy, p", [
-    ((0.5, 0.3, 0.4), (0.03, 0.02, -0.6)),
-    ((0.9, -0.4, 2.5), (-0.08, 0.05, -0.75)),  # ~60° tilt
-    ((0.1, 0.2, -1.2), (0.1, -0.06, -0.4)),
+# Bounds per pose ≈ 1.2× the worst of 8 FLANN index seeds (FeatureMatcher(seed=0…7); the
+# pipeline is deterministic for one seed, so these cover the choice of seed, not luck):
+# fused mm / fused ° / RGB-only mm — measured maxima 0.344 / 0.015 / 0.473, 0.546 / 0.154 / 1.372
+# (the 60° tilt at 0.75 m without affine views), 0.304 / 0.036 / 0.345; the tracker ≤ 0.403 mm.
+@pytest.mark.parametrize("rpy, p, fused_mm, fused_deg, rgb_mm", [
+    ((0.5, 0.3, 0.4), (0.03, 0.02, -0.6), 0.42, 0.05, 0.57),
+    ((0.9, -0.4, 2.5), (-0.08, 0.05, -0.75), 0.66, 0.19, 1.65),  # ~60° tilt
+    ((0.1, 0.2, -1.2), (0.1, -0.06, -0.4), 0.37, 0.05, 0.42),
 ])
-def test_pose_on_mujoco_render(tmp_path, rpy, p):
+def test_pose_on_mujoco_render(tmp_path, rpy, p, fused_mm, fused_deg, rgb_mm):
     R = matrix_from_rpy(np.array(rpy))
     tex, rgb, depth, T = _render(tmp_path, R, np.array(p))
     K = Intrinsics.from_fov(W, H, math.radians(FOVY))
     fused = PlanarPoseEstimator(tex, (SW, SH), K).estimate(rgb, depth)
     assert fused.found, fused.reason
     assert fused.depth_used
-    # measured over the three poses (position / rotation error): fused 0.38, 0.47, 0.30 mm /
-    # 0.014, 0.048, 0.036°; RGB-only PnP 0.39, 0.43, 0.34 mm; tracker 0.33, 0.37, 0.31 mm.
-    # Tolerances ≈ 1.3× the worst case (2× on rotation). Without template_to_object's +0.5 px
-    # on x the fused error of the second pose is 0.68 mm, the tracker's 0.61 mm.
+    # Without template_to_object's +0.5 px on x the fused error of the second pose is 0.68 mm,
+    # the tracker's 0.61 mm: both bounds below catch it.
     # (These renders keep a +0.14 to +0.36 mm offset along the object's x in every pose, with
     # and without depth; the seeded synthetic frames of test_pose.py show none, so the bias
     # check lives there.)
-    assert np.linalg.norm(fused.T_cam_obj[:3, 3] - T[:3, 3]) < 0.6e-3
-    assert math.degrees(rotation_distance(fused.T_cam_obj[:3, :3], T[:3, :3])) < 0.1
+    assert np.linalg.norm(fused.T_cam_obj[:3, 3] - T[:3, 3]) < fused_mm * 1e-3
+    assert math.degrees(rotation_distance(fused.T_cam_obj[:3, :3], T[:3, :3])) < fused_deg
     rgb_only = PlanarPoseEstimator(tex, (SW, SH), K, pose_method="pnp", affine_tilts=()).estimate(rgb, None)
     assert rgb_only.found
-    assert np.linalg.norm(rgb_only.T_cam_obj[:3, 3] - T[:3, 3]) < 0.6e-3
-    assert math.degrees(rotation_distance(rgb_only.T_cam_obj[:3, :3], T[:3, :3])) < 0.4  # measured ≤ 0.285°
+    assert np.linalg.norm(rgb_only.T_cam_obj[:3, 3] - T[:3, 3]) < rgb_mm * 1e-3
+    assert math.degrees(rotation_distance(rgb_only.T_cam_obj[:3, :3], T[:3, :3])) < 0.4  # measured ≤ 0.321° over the seeds
     tracker = PlanarTracker(PlanarPoseEstimator(tex, (SW, SH), K, affine_tilts=()))
     for k in range(3):  # a static object: detection then tracking frames agree with the truth
         r = tracker.update(rgb, depth, k / 30)
