@@ -165,18 +165,11 @@ def _hand_eye(args) -> int:
 
 
 def mount_document(r) -> dict:
-    """The JSON written for a hand-eye result (read back by labarm.calibration.routine.load_mount)."""
-    import numpy as np
+    """The JSON written for a hand-eye result: :func:`labarm.calibration.routine.mount_document`
+    (the one definition of the mount file; read back by ``routine.load_mount``)."""
+    from labarm.calibration.routine import mount_document as doc
 
-    from labarm import lie
-
-    return {
-        "mode": r.mode, "mount": r.mount_kind, "T": np.asarray(r.T).tolist(), "xyz": r.T[:3, 3].tolist(),
-        "rpy_deg": np.degrees(lie.rpy_from_matrix(r.T[:3, :3])).tolist(), "quat_wxyz": lie.quat_from_matrix(r.T[:3, :3]).tolist(),
-        "T_target": np.asarray(r.T_target).tolist(), "rms_px": r.rms_px, "std_mm": r.std_mm, "std_deg": r.std_deg,
-        "views": list(r.views), "dropped": [list(x) for x in r.dropped], "diversity": r.diversity.verdict,
-        "methods": {k: np.asarray(v).tolist() for k, v in r.methods.items()},
-    }
+    return doc(r)
 
 
 def run(args) -> int:

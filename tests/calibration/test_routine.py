@@ -1,0 +1,97 @@
+"""The calibration routine on a real SimCell: a ChArUco board on the bench, 15 automatic views
+with the wrist camera, against the simulator's true mount (issue 15's goal: 0.5 mm, 0.05°)."""
+
+import numpy as np
+import pytest
+
+from labarm import lie
+from labarm.calibration.handeye import pose_difference
+from labarm.calibration.routine import BOARD_OBJECT, apply_mount, board_scenario, calibrate_cell, load_mount, view_poses
+from labarm.cell import SimCell
+from labarm.control import CameraMount
+from labarm.errors import InputError
+from labarm.outcome import Status
+
+# Measured (docs/calibration.md, seeds 0-5, full-resolution 640 x 480 wrist camera): at most
+# 0.20 mm / 0.030 deg. Asserted at the issue's goal, 0.5 mm / 0.05 deg (a margin of 2.5 x / 1.7 x).
+GOAL_MM, GOAL_DEG = 0.5, 0.05
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return board_scenario()
+
+
+def _cell(scenario):
+    # full resolution: at half resolution the 35 mm squares are ~10 px at 0.6 m and the 5x5
+    # markers stop decoding (measured: 4 of 45 candidate views seen)
+    return SimCell.from_scenario(scenario, render_scale=1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fifteen_automatic_views_meet_the_goal(scenario, seed, tmp_path):
+    cell = _cell(scenario)
+    truth = cell.sim.T_flange_cam("wrist")
+    r = calibrate_cell(cell, "wrist", n_views=15, rng=np.random.default_rng(seed), out=tmp_path / "wrist.json")
+    assert r.ok, r.reason
+    assert r.n_used == 15 and r.diversity.verdict == "good"
+    mm, deg = pose_difference(r.mount.T, truth)
+    assert mm < GOAL_MM and deg < GOAL_DEG, (mm, deg)
+    assert r.rms_px < 0.2  # MuJoCo renders: measured 0.07-0.09 px
+    assert set(r.methods) >= {"tsai", "park", "horaud", "andreff", "daniilidis"}
+    skipped = [v for v in r.views if v.status == "unreachable"]
+    assert all(v.reason for v in skipped)
+    # the mount file round-trips into a CameraMount the cell uses
+    m = load_mount(r.mount_file)
+    assert m.kind == "flange" and np.allclose(m.T, r.mount.T)
+    apply_mount(cell, "wrist", r.mount_file)
+    assert np.allclose(cell.camera("wrist").mount.T, r.mount.T)
+    # the board frame the fit found is where the simulator put the board
+    T_base_board = cell.truth.T_base_obj(BOARD_OBJECT)
+    from labarm.calibration.routine import CALIBRATION_BOARD
+
+    mm_b, deg_b = pose_difference(r.handeye.T_target, T_base_board @ CALIBRATION_BOARD.T_obj_board)
+    assert mm_b < 1.0 and deg_b < 0.1, (mm_b, deg_b)
+
+
+def test_a_wrong_nominal_mount_still_converges(scenario):
+    """Views are planned with a mount 8 mm / 3 deg off (a CAD value): the result is the truth."""
+    cell = _cell(scenario)
+    truth = cell.sim.T_flange_cam("wrist")
+    off = lie.make_transform(lie.matrix_from_rpy(np.radians([3.0, 0.0, 0.0])), np.array([0.008, 0.0, 0.0]))
+    r = calibrate_cell(cell, "wrist", n_views=12, rng=np.random.default_rng(3), nominal_mount=CameraMount("flange", truth @ off))
+    assert r.ok, r.reason
+    mm, deg = pose_difference(r.mount.T, truth)
+    assert mm < GOAL_MM and deg < GOAL_DEG, (mm, deg)
+
+
+def test_unreachable_views_fail_with_the_reason(scenario):
+    cell = _cell(scenario)
+    r = calibrate_cell(cell, "wrist", n_views=6, rng=np.random.default_rng(0), max_candidates=4, view_kwargs=dict(distance_m=(1.6, 1.8)))
+    assert r.status is Status.FAILED and "only 0 views saw the board" in r.reason and "unreachable: 4" in r.reason
+    assert r.mount is None and all(v.status == "unreachable" and "no goal configuration" in v.reason for v in r.views)
+
+
+def test_view_poses_look_at_the_board():
+    T = lie.make_transform(None, np.array([0.7, 0.0, -0.15]))
+    V = view_poses(T, 50, np.random.default_rng(0))
+    d = V[:, :3, 3] - T[:3, 3]
+    dist = np.linalg.norm(d, axis=1)
+    tilt = np.degrees(np.arccos(d[:, 2] / dist))
+    assert dist.min() > 0.3 - 0.031 * 1.5 and dist.max() < 0.6 + 0.05
+    assert tilt.min() > 10 and tilt.max() < 45
+    to_aim = -d / dist[:, None]
+    assert np.all(np.einsum("ki,ki->k", V[:, :3, 2], to_aim) > np.cos(np.radians(6)))  # optical axis at the (jittered) aim
+
+
+def test_caller_mistakes_raise(scenario, tmp_path):
+    cell = _cell(scenario)
+    with pytest.raises(InputError, match="wrist \\(flange\\) camera"):
+        calibrate_cell(cell, "scene", rng=np.random.default_rng(0))
+    with pytest.raises(InputError, match="rng"):
+        calibrate_cell(cell, "wrist", rng=0)
+    (tmp_path / "bad.json").write_text('{"mount": "flange", "T": [[1, 0], [0, 1]]}')
+    with pytest.raises(InputError, match="4 × 4"):
+        load_mount(tmp_path / "bad.json")
+    with pytest.raises(InputError, match="does not exist"):
+        load_mount(tmp_path / "missing.json")
