@@ -18,9 +18,9 @@ import pytest
 
 from labarm.errors import LabarmError, OutputError
 from labarm.experiments.cmd_demo import exit_code
-from labarm.experiments.log import read_log
 from labarm.experiments.outdir import LOCK_NAME, prepare_out_dir
-from labarm.experiments.report import compute_metrics, failed_goals, goal_rows
+from labarm.tasks.demo import demo_metrics, failed_goals, goal_rows
+from labarm.tasks.log import read_log
 
 ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
 CLI = [sys.executable, "-m", "labarm.experiments.cli"]
@@ -161,28 +161,38 @@ def test_help_documents_exit_codes_and_force():
 # ------------------------------------------------------------------------------------------
 
 
-def _events(status, reason, phase_ends=("detect", "plan", "approach"), signal_name=None):
-    ev = [{"kind": "phase", "phase": "approach", "event": "start", "t": 1.0}]
-    for ph in phase_ends:
-        e = {"kind": "phase", "phase": ph, "event": "end", "t": 2.0}
-        if ph == "approach":
-            e.update(goal_position_error_m=2e-8, goal_rotation_error_rad=1e-9)
-        ev.append(e)
-    ev.append({"kind": "result", "status": status, "reason": reason, "phase": "track", "wall_s": 12.0, "sim_s": 30.0, "phases": {}})
+_VERIFY = [["approach at goal", "at_goal"], ["approach smooth", "smooth"], ["tracked", "tracked"], ["held", "held"], ["command limits", "command_limits"], ["wall time", "wall_time"]]
+
+
+def _events(status, reason, steps_ended=("locate", "approach"), checks=("at_goal", "smooth"), signal_name=None):
+    """The records of a demo task run (labarm.tasks.runner events), made by hand."""
+    ev = [{"kind": "task_started", "t": 0.0, "task": "demo", "steps": [["locate", "locate"], ["approach", "approach"], ["track", "track"], ["grasp", "grasp"]], "finally_steps": [], "verify": _VERIFY}]
+    for i, lab in enumerate(steps_ended):
+        ev.append({"kind": "step_started", "t": float(i), "label": lab, "skill": lab, "section": "steps", "index": i})
+        ev.append({"kind": "step_ended", "t": i + 1.0, "label": lab, "skill": lab, "section": "steps", "index": i, "status": "succeeded", "reason": "", "duration_s": 1.0, "wall_s": 1.0})
+    figs = {"at_goal": {"step": "approach", "position_error_mm": 2e-5, "rotation_error_deg": 1e-7}, "smooth": {"step": "approach", "jerk_below_paper": True, "snap_below_paper": True},
+            "tracked": {"step": "track", "position_rmse_mm": 3.0, "accuracy_pct": 100.0}, "held": {"lift_m": 0.079, "held_s": 2.0, "slip_m": 0.0003},
+            "command_limits": {"ok": True, "max_position_fraction": 0.8, "max_velocity_fraction": 0.5, "max_acceleration_fraction": 0.5, "max_jerk_fraction": 0.95}, "wall_time": {"wall_s": 12.0}}
+    ok = {"at_goal", "smooth", "tracked", "held", "command_limits", "wall_time"}
+    for lab, kind in _VERIFY:
+        if kind in checks:
+            ev.append({"kind": "check_ended", "t": 30.0, "label": lab, "check": kind, "status": "succeeded" if kind in ok else "failed", "reason": "", "figures": figs[kind]})
+    cl = figs["command_limits"] if "command_limits" in checks else {}
+    ev.append({"kind": "task_ended", "t": 30.0, "task": "demo", "status": status, "reason": reason, "wall_s": 12.0, "sim_s": 30.0, "command_limits": cl, "unverified": []})
     if signal_name:
         ev.append({"kind": "signal", "signal": signal_name, "count": 1})
     return ev
 
 
 def test_an_interrupted_run_passes_only_the_goals_it_reached():
-    m = compute_metrics(_events("interrupted", "SIGTERM during track", signal_name="SIGTERM"))
+    m = demo_metrics(_events("interrupted", "SIGTERM during track", signal_name="SIGTERM"))
     g = m["goals"]
     assert m["run"]["reason"] == "SIGTERM during track" and m["run"]["interrupted"] and not m["run"]["completed"]
     # the runner names the interrupt itself: the report takes its reason as it is (no rewriting)
-    assert compute_metrics(_events("interrupted", "KeyboardInterrupt during track", signal_name="SIGTERM"))["run"]["reason"] == "KeyboardInterrupt during track"
-    assert g["command_limits_ok"]["verdict"] == "NOT REACHED"  # no command_limits record: the check did not run
+    assert demo_metrics(_events("interrupted", "KeyboardInterrupt during track", signal_name="SIGTERM"))["run"]["reason"] == "KeyboardInterrupt during track"
+    assert g["command_limits_ok"]["verdict"] == "NOT REACHED"  # no command limits in the task_ended record: the check did not run
     assert g["approach_position_mm"]["verdict"] == "PASS" and g["approach_position_mm"]["value"] == pytest.approx(2e-5)
-    assert g["wall_min"]["value"] == pytest.approx(0.2)  # 12 s would pass "<= 3 min" ...
+    assert m["run"]["wall_s"] / 60 == pytest.approx(0.2)  # 12 s would pass "<= 3 min" ...
     assert g["wall_min"]["verdict"] == "NOT REACHED" and g["wall_min"]["pass"] is False  # ... but the run did not end
     for k in ("tracking_rmse_mm", "tracking_accuracy_pct", "lift_cm", "held_s"):
         assert g[k]["verdict"] == "NOT REACHED" and g[k]["pass"] is False
@@ -193,14 +203,15 @@ def test_an_interrupted_run_passes_only_the_goals_it_reached():
 
 
 def test_exit_code_is_0_only_when_the_run_completed_and_every_goal_passed():
-    ends = ("detect", "plan", "approach", "track")
-    m = compute_metrics(_events("completed", "all phases completed", ends))
-    assert failed_goals(m) == [] and exit_code(m, []) == 0  # n/a goals (no data) are no failure
+    ends = ("locate", "approach", "track", "grasp")
+    every = tuple(k for _, k in _VERIFY)
+    m = demo_metrics(_events("succeeded", "4 steps succeeded, 6 checks passed", ends, every))
+    assert failed_goals(m) == [] and exit_code(m, []) == 0
     m["goals"]["wall_min"]["pass"] = False
     assert exit_code(m, []) == 1
-    m = compute_metrics(_events("failed", "grasp: book lifted only 1.0 cm", ends))
-    assert "wall_min" in failed_goals(m) and exit_code(m, []) == 1
-    m = compute_metrics(_events("completed", "all phases completed", ends)[:-1])  # killed: no result record
+    m = demo_metrics(_events("failed", "grasp: missed", ends, tuple(k for k in every if k not in ("held", "wall_time"))))
+    assert "wall_min" in failed_goals(m) and "lift_cm" in failed_goals(m) and exit_code(m, []) == 1
+    m = demo_metrics(_events("succeeded", "4 steps succeeded, 6 checks passed", ends, every)[:-1])  # killed: no task_ended record
     assert m["run"]["status"].startswith("incomplete") and exit_code(m, []) == 1
     assert exit_code(None, []) == 1
 
@@ -229,21 +240,21 @@ def test_signal_mid_run_stops_writes_the_report_and_exits(tmp_path, sig, code):
     lines = (out / "log.jsonl").read_text().splitlines()
     ev = [json.loads(x) for x in lines]  # every line is complete JSON, none lost by the reader
     assert ev == read_log(out / "log.jsonl")
-    assert ev[-2]["kind"] == "result" and ev[-2]["status"] == "interrupted"
+    assert ev[-2]["kind"] == "task_ended" and ev[-2]["status"] == "interrupted"
     assert ev[-1]["kind"] == "signal" and ev[-1]["signal"] == sig.name
     m = json.loads((out / "metrics.json").read_text())
     word = sig.name  # the runner's reason carries the signal (cmd_demo raises KeyboardInterrupt("SIGTERM"))
     assert m["run"]["status"] == "interrupted" and m["run"]["signal"] == sig.name
-    assert m["run"]["reason"] == f"tracking: interrupted ({word})"
+    assert m["run"]["reason"] == f"track: {word} during track"
     verdicts = {k: g["verdict"] for k, g in m["goals"].items()}
     assert verdicts == {"approach_position_mm": "PASS", "approach_rotation_deg": "PASS", "jerk_below_paper": "PASS", "snap_below_paper": "PASS",
                         "tracking_rmse_mm": "NOT REACHED", "tracking_accuracy_pct": "NOT REACHED", "lift_cm": "NOT REACHED", "held_s": "NOT REACHED", "wall_min": "NOT REACHED",
                         "command_limits_ok": "PASS"}  # every command sent until the signal was within the limits
     assert m["command_limits"]["ok"] is True and m["command_limits"]["max_jerk_fraction"] <= 1.0
-    assert m["goals"]["wall_min"]["value"] < 3 and m["goals"]["wall_min"]["pass"] is False  # short, yet no pass
-    assert m["approach"]["goal_position_error_m"] < 1e-4
+    assert m["run"]["wall_s"] / 60 < 3 and m["goals"]["wall_min"]["pass"] is False  # short, yet no pass
+    assert m["approach"]["position_error_mm"] < 0.1
     assert f"INTERRUPTED by {sig.name}" in (out / "report.html").read_text()
-    assert f"run: INTERRUPTED by {sig.name} (tracking: interrupted ({word}))" in stdout
+    assert f"run: INTERRUPTED by {sig.name} (track: {word} during track)" in stdout
     wall = [x for x in stdout.splitlines() if x.startswith("whole demo wall-clock time")]
     assert len(wall) == 1 and wall[0].rstrip().endswith("NOT REACHED")
     prepare_out_dir(out, force=True).release()  # the lock ended with the run
@@ -269,25 +280,27 @@ def test_two_runs_into_one_folder_the_second_refuses_and_the_first_is_intact(tmp
             a.kill()
             a.wait(10)
     ev = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
-    assert [e["kind"] for e in ev].count("meta") == 1 and ev[-1]["kind"] == "result" and ev[-1]["status"] == "completed"
+    assert [e["kind"] for e in ev].count("task_started") == 1 and ev[-1]["kind"] == "task_ended" and ev[-1]["status"] == "succeeded"
     m = json.loads((out / "metrics.json").read_text())
-    assert m["run"]["status"] == "completed" and m["run"]["events"] == len(ev)
+    assert m["run"]["status"] == "succeeded" and m["run"]["events"] == len(ev)
     assert {g["verdict"] for g in m["goals"].values()} == {"PASS"}
     assert a.returncode == 0, stderr[-3000:]
     assert not (out / "frames" / "99999.jpg").exists() and (out / "notes.txt").read_text() == "mine"
-    assert "run: completed (all phases completed)" in stdout
+    assert "run: succeeded (7 steps succeeded, 6 checks passed)" in stdout
     # the command-limit goal: the runner's check of every command, copied into metrics.json,
     # against the same finite differences recomputed here from the logged set-points
     cl, g = m["command_limits"], m["goals"]["command_limits_ok"]
-    ctl = [e for e in ev if e["kind"] == "control"]
-    meta = next(e for e in ev if e["kind"] == "meta")
+    from labarm.cell import SimCell
+
+    model = SimCell.from_scenario(quick=True).model  # the demo's robot and its limits
+    ctl = [e for e in ev if e["kind"] == "commanded"]  # one record per command sent
     t = np.array([e["t"] for e in ctl])
     q = np.array([e["q_cmd"] for e in ctl])
     v = np.diff(q, axis=0) / np.diff(t)[:, None]
     a = np.diff(v, axis=0) / (0.5 * (t[2:] - t[:-2]))[:, None]
-    assert cl["ok"] is True and cl["samples"] >= len(ctl) - 1 and cl["monotonic"]
-    assert cl["max_velocity_fraction"] == pytest.approx(np.max(np.abs(v) / meta["qd_max"]), rel=1e-6)
-    assert cl["max_acceleration_fraction"] == pytest.approx(np.max(np.abs(a) / meta["qdd_max"]), rel=1e-6)
+    assert cl["ok"] is True and cl["samples"] == len(ctl) and cl["monotonic"]
+    assert cl["max_velocity_fraction"] == pytest.approx(np.max(np.abs(v) / model.qd_max), rel=1e-6)
+    assert cl["max_acceleration_fraction"] == pytest.approx(np.max(np.abs(a) / model.qdd_max), rel=1e-6)
     assert 0.5 < cl["max_jerk_fraction"] <= 0.95 + 1e-6  # the servo uses up to qddd_fraction 0.95 of the limit
     assert g["value"] == 1.0 and g["verdict"] == "PASS"
     assert g["detail"] == f"max q {cl['max_position_fraction']:.2f}, v {cl['max_velocity_fraction']:.2f}, a {cl['max_acceleration_fraction']:.2f}, j {cl['max_jerk_fraction']:.2f} of the limits"
@@ -302,7 +315,7 @@ def test_an_invalid_configuration_writes_nothing(tmp_path):
     # checked before the output folder is prepared: no folder, no lock file, exit 2, one line
     out = tmp_path / "new" / "run"
     p = _demo("--speed", "-0.1", "--out", out)
-    assert p.returncode == 2 and _one_line_error(p) == "labarm: error: DemoConfig.speed_m_s: expected a finite number in (0, 2], got -0.1"
+    assert p.returncode == 2 and _one_line_error(p) == "labarm: error: --speed: expected a finite number in (0, 2] m/s, got -0.1"
     assert not (tmp_path / "new").exists()
     (tmp_path / "old").mkdir()
     p = _demo("--speed", "3", "--out", tmp_path / "old")
@@ -315,7 +328,8 @@ def test_a_failed_goal_exits_1(tmp_path):
     assert p.returncode == 1, p.stderr[-3000:]
     m = json.loads((tmp_path / "fast" / "metrics.json").read_text())
     g = m["goals"]
-    assert m["run"]["status"] == "completed" and g["tracking_rmse_mm"]["value"] > 5.0 and g["tracking_rmse_mm"]["verdict"] == "FAIL"
+    assert m["run"]["status"] == "failed" and all(r["status"] == "succeeded" for r in m["steps"]) and m["run"]["reason"].startswith("verification: tracked")
+    assert g["tracking_rmse_mm"]["value"] > 5.0 and g["tracking_rmse_mm"]["verdict"] == "FAIL"
     assert g["lift_cm"]["verdict"] == "n/a" and g["approach_position_mm"]["verdict"] == "PASS"
     assert failed_goals(m) == ["tracking_rmse_mm"]
     assert p.stderr.strip().splitlines()[-1] == "labarm demo: goals failed or not reached: tracking_rmse_mm (exit code 1)"

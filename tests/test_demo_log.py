@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from labarm.errors import InputError
-from labarm.experiments.log import LogWarning, RunLog, events_array, read_log, to_jsonable
+from labarm.tasks.log import LogWarning, RunLog, events_array, read_log, to_jsonable
 
 
 def test_roundtrip_and_types(tmp_path):
@@ -45,7 +45,7 @@ def test_killed_writer_leaves_a_readable_log(tmp_path):
     p = tmp_path / "log.jsonl"
     code = (
         "import sys, numpy as np\n"
-        "from labarm.experiments.log import RunLog\n"
+        "from labarm.tasks.log import RunLog\n"
         f"log = RunLog({str(p)!r})\n"
         "k = 0\n"
         "while True:\n"
@@ -89,7 +89,7 @@ def test_a_handler_raising_between_events_leaves_only_whole_lines(tmp_path):
     p = tmp_path / "log.jsonl"
     code = (
         "import signal, numpy as np\n"
-        "from labarm.experiments.log import RunLog\n"
+        "from labarm.tasks.log import RunLog\n"
         "def stop(s, f): raise KeyboardInterrupt\n"
         "signal.signal(signal.SIGTERM, stop)\n"
         f"log = RunLog({str(p)!r})\n"

@@ -166,8 +166,8 @@ def place_book(tmp_path_factory):
     """place_book run once in-process into a RunLog, then its report."""
     from labarm import lie
     from labarm.cell import SimCell
-    from labarm.experiments.log import RunLog, read_log
     from labarm.tasks import run_task
+    from labarm.tasks.log import RunLog, read_log
     from labarm.tasks.report import save_snapshot, write_task_report
 
     out = tmp_path_factory.mktemp("place_book")
@@ -328,8 +328,8 @@ def test_run_usage_errors_are_one_line_exit_2_and_write_nothing(tmp_path, args, 
 
 
 def test_sigterm_mid_run_writes_the_report_and_exits_143(tmp_path):
-    from labarm.experiments.log import read_log
     from labarm.experiments.outdir import prepare_out_dir
+    from labarm.tasks.log import read_log
 
     out = tmp_path / "run"
     proc = subprocess.Popen(CLI + ["run", "place_book", "--quick", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
@@ -442,9 +442,9 @@ def _fd_limits_ok(cmd, model):
 
 def test_demo_occlusion_from_the_start_of_tracking_progress_and_every_command_logged(tmp_path):
     from labarm.cell import SimCell
-    from labarm.experiments.log import RunLog, read_log
     from labarm.tasks import run_task
     from labarm.tasks.demo import demo_metrics, demo_task, occlusion_recorder
+    from labarm.tasks.log import RunLog, read_log
 
     task = demo_task(leg_m=0.03, grasp=False, track_s=6.0)
     cell = SimCell.from_scenario(task.scenario, quick=True)
@@ -476,10 +476,10 @@ def test_demo_occlusion_from_the_start_of_tracking_progress_and_every_command_lo
 
 def test_an_interrupt_stops_the_demo_grasp_at_its_next_progress_report(tmp_path):
     from labarm.cell import SimCell
-    from labarm.experiments.log import RunLog, read_log
     from labarm.outcome import Status
     from labarm.tasks import run_task
     from labarm.tasks.demo import demo_task, write_demo_report
+    from labarm.tasks.log import RunLog, read_log
 
     def progress(label, msg):
         if label == "grasp" and msg.startswith("t ="):
@@ -492,7 +492,8 @@ def test_an_interrupt_stops_the_demo_grasp_at_its_next_progress_report(tmp_path)
         res = run_task(task, cell, recorder=log, progress=progress)
     g = res.step("grasp")
     assert res.status is Status.INTERRUPTED and g.status is Status.INTERRUPTED and "SIGTERM" in g.reason, g.reason
-    assert "lift" not in {s.label for s in res.steps} and not res.checks  # a stop request means stop
+    assert "lift" not in {s.label for s in res.steps}  # a stop request means stop: only the checks that need no motion
+    assert {c.check for c in res.checks} == {"at_goal", "smooth", "command_limits"}
     ev = read_log(tmp_path / "log.jsonl")
     t_last = max(e["t"] for e in ev if e["kind"] == "commanded")
     assert 1.0 - 1e-9 <= t_last - g.t_start_s <= 1.0 + 0.02  # the first report, one simulated second in

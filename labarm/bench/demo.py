@@ -49,9 +49,11 @@ def perturbed_scenario(seed: int, target: str = "book"):
 
 
 def run(args: argparse.Namespace) -> int:
+    from labarm.cell import SimCell
     from labarm.errors import InputError
-    from labarm.experiments.report import GOALS, write_report
-    from labarm.experiments.runner import DemoConfig, run_demo
+    from labarm.tasks import run_task
+    from labarm.tasks.demo import GOALS, demo_task, write_demo_report
+    from labarm.tasks.log import RunLog
 
     if args.seeds < 1:
         raise InputError(f"--seeds: expected >= 1, got {args.seeds}")
@@ -59,16 +61,27 @@ def run(args: argparse.Namespace) -> int:
     per_seed = []
     for seed in range(args.seeds):
         out = Path(args.out) / f"seed-{seed}"
-        kw = dict(seed=seed, video=args.video)
-        if args.quick:
-            kw.update(render_scale=0.5, travel_m=0.04)
+        out.mkdir(parents=True, exist_ok=True)
 
         def say(phase, msg, seed=seed):
             print(f"[{time.perf_counter() - t0:6.1f} s] seed {seed} {phase:9s} {msg}", file=sys.stderr, flush=True)
 
-        res = run_demo(perturbed_scenario(seed), out, DemoConfig(**kw), progress=say)
-        m = write_report(out, video=args.video)
-        per_seed.append({"seed": seed, "status": res.status, "reason": res.reason, "goals": m["goals"], "wall_s": res.wall_s})
+        task = demo_task(leg_m=0.06 if args.quick else 0.08)  # --quick as `labarm demo --quick`
+        cell = SimCell.from_scenario(perturbed_scenario(seed), quick=args.quick)
+        cell.record_commands()
+        with RunLog(out / "log.jsonl") as log:
+            rec = log
+            if args.video:
+                from labarm.tasks.video import DemoVideo
+
+                rec = DemoVideo(cell, out).recorder(log)
+            res = run_task(task, cell, recorder=rec, progress=say, seed=seed)
+        m = write_demo_report(out)
+        if args.video:
+            from labarm.tasks.video import assemble_video
+
+            assemble_video(out)
+        per_seed.append({"seed": seed, "status": res.status.value, "reason": res.reason, "goals": m["goals"], "wall_s": res.wall_s})
     if args.json:
         json.dump(per_seed, sys.stdout, indent=1)
         print()

@@ -20,7 +20,8 @@ book on a 4 cm circle, period 12 s, in the plane of its cover), with random fram
   reason) and the watchdog's state counts and transitions are reported.
 
 The arm starts at rest at the stand-off pose (15 cm in front of the cover, found by the
-scene camera and :func:`labarm.experiments.runner.approach_goal`); the approach phase is
+scene camera and the approach skill's goal choice: ``planning.resolve_goals`` with local seeds and
+:func:`labarm.skills.motion.best_goal`); the approach phase is
 the demo's business, not the soak's. Ground truth (the tracking error) is read from the
 simulator for the evaluation only. Writes ``soak.json``, ``soak.png`` and ``log.jsonl``
 into ``--out``; progress with ETA on stderr; a summary on stdout. Exit 0 when every check
@@ -379,25 +380,26 @@ def _slope_per_min(t_s: np.ndarray, y: np.ndarray) -> float:
 
 
 def _scenario(cfg: SoakConfig):
-    from labarm.experiments.runner import _scaled_scenario  # private; imported as is (see the report)
+    from labarm.cell.sim import scaled_scenario
     from labarm.scenario import DEFAULT_SCENARIO_PATH, Circular, load_scenario
 
     scn = load_scenario(cfg.scenario or DEFAULT_SCENARIO_PATH.with_name("tracking.yaml"))
     obj = scn.object(cfg.target)
     if obj.motion is None:  # the target must move for the whole run
         scn = scn.with_object(cfg.target, motion=Circular(radius_m=0.04, period_s=12.0, axis=(1.0, 0.0, 0.0)))
-    return _scaled_scenario(scn, cfg.render_scale)
+    return scaled_scenario(scn, cfg.render_scale)
 
 
 def run_soak(cfg: SoakConfig, out_dir: str | Path, progress: Callable[[dict], None] | None = None) -> dict:
     """Run the soak; write ``log.jsonl`` into ``out_dir``; return the summary (JSON-ready)."""
     from labarm import lie, vision
+    from labarm.cell.sim import SimCamera, SimRobot, VisionPoseSource
     from labarm.collision import CollisionChecker, scene_from_scenario
     from labarm.control import CameraMount, LoopConfig, PBVSServo, ServoConfig, TargetFilter, Watchdog, run_servo
-    from labarm.experiments.adapters import SimCamera, SimRobot, VisionPoseSource
-    from labarm.experiments.log import RunLog
-    from labarm.experiments.runner import approach_goal
+    from labarm.planning import resolve_goals
     from labarm.sim import LabSim
+    from labarm.skills.motion import best_goal
+    from labarm.tasks.log import RunLog
 
     wall0 = time.perf_counter()
     out = Path(out_dir)
@@ -417,9 +419,12 @@ def run_soak(cfg: SoakConfig, out_dir: str | Path, progress: Callable[[dict], No
         raise RuntimeError(f"setup: the scene camera does not see the {cfg.target} ({r.reason})")
     T_base_obj0 = T_base_world @ np.array(sim.T_world_cam("scene"), float) @ r.T_cam_obj
     rng = np.random.default_rng(cfg.seed)
-    q_goal, info = approach_goal(model, CollisionChecker(model, scene_from_scenario(scn)), T_base_obj0 @ T_obj_tcp, np.array(sim.q, float), rng)
-    if q_goal is None:
-        raise RuntimeError(f"setup: no IK solution for the stand-off pose ({info})")
+    # the approach skill's goal: IK seeded near the start only (the arm's branch), the solution farthest from the limits
+    q_start = np.array(sim.q, float)
+    goals = resolve_goals(model, CollisionChecker(model, scene_from_scenario(scn)), T_base_obj0 @ T_obj_tcp, rng, n_ik=24, q_seed=q_start, local_seeds=23)
+    if len(goals.q) == 0:
+        raise RuntimeError(f"setup: no IK solution for the stand-off pose ({goals.reason})")
+    q_goal = best_goal(model, goals.q, q_start)
     sim.reset(q=q_goal)  # back to t = 0 (the scenario's motion restarts with the arm there)
 
     occl = occlusion_schedule(np.random.default_rng([cfg.seed, 2]), cfg.warmup_s, duration_s, cfg.occlusions_per_min, cfg.occlusion_s, gap_s=cfg.recover_within_s + 1.0)
@@ -605,8 +610,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(a: argparse.Namespace) -> int:
     from labarm.errors import LabarmError
-    from labarm.experiments.log import to_jsonable
     from labarm.experiments.outdir import prepare_out_dir
+    from labarm.tasks.log import to_jsonable
 
     try:
         cfg = SoakConfig(minutes=a.minutes, seed=a.seed, drop_rate=a.drop_rate, occlusions_per_min=a.occlusions_per_min, render_scale=0.5 if a.quick else 1.0, log_hz=a.log_hz)

@@ -1,4 +1,5 @@
-"""``labarm demo``: the whole pipeline in simulation, then a report.
+"""``labarm demo``: the shipped ``demo`` task (:func:`labarm.tasks.demo.demo_task`) on a
+simulated cell, then its report (:func:`labarm.tasks.demo.write_demo_report`) and video.
 
     labarm demo [--scenario FILE] [--out DIR] [--force] [--seed N] [--quick] [--no-video] [--json]
 
@@ -20,7 +21,9 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["add_arguments", "run", "demo_config", "print_summary", "exit_code", "EXIT_CODES"]
+QUICK_LEG_M = 0.06  # --quick: legs of the line [m] (with half-resolution cameras; 4 cm legs: RMSE 5.02 mm, over the goal)
+
+__all__ = ["add_arguments", "run", "demo_task", "print_summary", "exit_code", "EXIT_CODES"]
 
 EXIT_CODES = """\
 output folder:
@@ -33,7 +36,7 @@ output folder:
 exit codes:
   0    the run completed and every goal passed (goals that do not apply, e.g. the grasp
        with --no-grasp, are n/a)
-  1    the run ended and a goal failed or was not reached, or a phase failed
+  1    the run ended and a goal failed or was not reached, or a step failed
   2    a usage error: bad arguments, a malformed --scenario, an --out that is a file, lies
        under a file, cannot be written, is in use by another run or holds an earlier run
        (without --force); one line "labarm: error: ..." on stderr
@@ -41,7 +44,7 @@ exit codes:
   143  interrupted by SIGTERM
   An interrupted run stops at the next safe point (at most about one simulated second)
   and still writes metrics.json, the report and a complete log.jsonl; its summary says
-  INTERRUPTED and the goals of the phases it did not finish are NOT REACHED. Signals
+  INTERRUPTED and the goals of the steps it did not finish are NOT REACHED. Signals
   that arrive while the report is written are noted on stderr; the report is finished."""
 
 
@@ -67,7 +70,7 @@ def _progress(t_start: float):
 
 
 def print_summary(m: dict, out: Path, file=sys.stdout) -> None:
-    from labarm.experiments.report import goal_rows
+    from labarm.tasks.demo import goal_rows, run_line
 
     rows = goal_rows(m)
     head = ("goal", "ours", "target", "paper", "")
@@ -79,49 +82,49 @@ def print_summary(m: dict, out: Path, file=sys.stdout) -> None:
     for r in rows:
         print("  ".join(str(c).ljust(x) for c, x in zip(r, w)), file=file)
     print(line, file=file)
-    from labarm.experiments.report import run_line
-
     print(f"run: {run_line(m)}; report: {out / 'report.html'}", file=file)
 
 
 def exit_code(m: dict | None, signals: list[int] = ()) -> int:
     """The command's exit code (see ``EXIT_CODES``) from the metrics and the signals received."""
-    from labarm.experiments.report import failed_goals
+    from labarm.tasks.demo import failed_goals
 
     run = (m or {}).get("run", {})
     if signals or run.get("status") == "interrupted":
         return 143 if signal.SIGTERM in signals else 130
-    if m is None or not run.get("completed", run.get("status") == "completed") or failed_goals(m):
+    if m is None or not run.get("ok") or failed_goals(m):
         return 1
     return 0
 
 
-def demo_config(args: argparse.Namespace):
-    """The run's :class:`~labarm.experiments.runner.DemoConfig` from the arguments
-    (:class:`~labarm.errors.InputError` naming the field when a value is not allowed)."""
-    from labarm.experiments.runner import DemoConfig
+def demo_task(args: argparse.Namespace):
+    """The run's task (:func:`labarm.tasks.demo.demo_task`) from the arguments
+    (:class:`~labarm.errors.InputError` naming the option when a value is not allowed)."""
+    from labarm.errors import InputError
+    from labarm.tasks.demo import demo_task as make
 
-    kw = dict(seed=args.seed, speed_m_s=args.speed, video=not args.no_video, grasp=not args.no_grasp)
-    if args.quick:
-        kw.update(render_scale=0.5, travel_m=0.04)
-    return DemoConfig(**kw)
+    if args.seed < 0:
+        raise InputError(f"--seed: expected an integer >= 0, got {args.seed}")
+    try:
+        return make(speed_m_s=args.speed, leg_m=QUICK_LEG_M if args.quick else 0.08, grasp=not args.no_grasp)
+    except InputError as exc:
+        raise InputError(str(exc).replace("speed_m_s:", "--speed:", 1)) from None
 
 
 def run(args: argparse.Namespace) -> int:
-    from labarm.experiments.outdir import prepare_out_dir
+    from labarm.experiments.outdir import DEMO_OUTPUTS, prepare_out_dir
 
-    # the configuration first: a value it does not allow (e.g. --speed -1) is a usage error
-    # (exit 2) that writes nothing, not even the folder or its lock file
-    cfg = demo_config(args)
+    # the task first: a value it does not allow (e.g. --speed -1) is a usage error (exit 2)
+    # that writes nothing, not even the folder or its lock file
+    task = demo_task(args)
     # then the folder: a file, an unwritable path or a folder in use ends here, at once
-    with prepare_out_dir(args.out, force=args.force) as od:
-        return _run(args, od.path, cfg)
+    with prepare_out_dir(args.out, force=args.force, outputs=DEMO_OUTPUTS + ("scene_start.png", "scene_end.png")) as od:
+        return _run(args, od.path, task)
 
 
-def _run(args: argparse.Namespace, out: Path, cfg) -> int:
-    from labarm.experiments.log import RunLog
-    from labarm.experiments.report import failed_goals, write_report
-    from labarm.experiments.runner import run_demo
+def _run(args: argparse.Namespace, out: Path, task) -> int:
+    from labarm.tasks.demo import failed_goals, write_demo_report
+    from labarm.tasks.log import RunLog
 
     t0 = time.perf_counter()
     say = _progress(t0)
@@ -150,9 +153,10 @@ def _run(args: argparse.Namespace, out: Path, cfg) -> int:
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
     m = None
+    failure: list = [None]
     try:
         try:
-            run_demo(args.scenario, out, cfg, progress=progress)
+            failure[0] = _run_task(args, out, task, progress)
             reporting[0] = True
         except KeyboardInterrupt:  # landed outside the runner's own handler
             reporting[0] = True
@@ -168,7 +172,11 @@ def _run(args: argparse.Namespace, out: Path, cfg) -> int:
                         log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
                 # the report is written for whatever ran — also after SIGINT/SIGTERM
                 say("report", f"writing the report into {out}/")
-                m = write_report(out, video=not args.no_video)
+                m = write_demo_report(out)
+                if not args.no_video:
+                    from labarm.tasks.video import assemble_video
+
+                    assemble_video(out)
         finally:
             for s_, h in previous.items():
                 signal.signal(s_, h)
@@ -178,9 +186,45 @@ def _run(args: argparse.Namespace, out: Path, cfg) -> int:
             print()
         else:
             print_summary(m, out)
+    if failure[0] is not None:
+        raise failure[0]  # a malformed --scenario: exit 2 with one line, the log and metrics.json kept
     code = exit_code(m, received)
     if code == 1 and m is not None:
         bad = failed_goals(m)
         what = f"goals failed or not reached: {', '.join(bad)}" if bad else f"the run {m['run']['status']} ({m['run'].get('reason') or ''})"
         print(f"labarm demo: {what} (exit code 1)", file=sys.stderr)
     return code
+
+
+def _run_task(args, out: Path, task, progress):
+    """Run the demo task into ``out`` (log.jsonl as it goes); returns the usage error of a
+    malformed ``--scenario`` after logging it (or None)."""
+    from labarm import events as ev
+    from labarm.cell import SimCell
+    from labarm.errors import ScenarioError
+    from labarm.scenario import default_scenario, load_scenario
+    from labarm.tasks import run_task
+    from labarm.tasks.log import RunLog
+    from labarm.tasks.report import save_snapshot
+    from labarm.tasks.runner import TaskEnded, TaskStarted
+
+    with RunLog(out / "log.jsonl") as log:
+        try:
+            scn = load_scenario(args.scenario) if args.scenario is not None else default_scenario()
+        except ScenarioError as exc:
+            log(ev.to_record(TaskStarted(0.0, task.name, task.description, str(args.scenario), args.seed)))
+            log(ev.to_record(TaskEnded(0.0, task.name, "error", f"scenario: {exc}")))
+            return exc
+        from labarm.tasks.demo import motion_message
+
+        progress("cell", motion_message(task, args.speed))
+        progress("cell", f"building the simulated cell ({scn.name}{', half-resolution cameras' if args.quick else ''})")
+        cell = SimCell.from_scenario(scn, quick=args.quick, progress=progress)
+        cell.record_commands()
+        rec = log
+        if not args.no_video:
+            from labarm.tasks.video import DemoVideo
+
+            rec = DemoVideo(cell, out).recorder(log)
+        run_task(task, cell, recorder=rec, progress=progress, seed=args.seed, snapshot=lambda name, frame: save_snapshot(out, name, frame))
+    return None

@@ -100,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, out: Path, task, scn) -> int:
-    from labarm.experiments.log import RunLog
     from labarm.tasks import run_task
+    from labarm.tasks.log import RunLog
     from labarm.tasks.report import save_snapshot, step_rows, write_task_report
 
     t0 = time.perf_counter()

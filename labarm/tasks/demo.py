@@ -21,13 +21,13 @@ import numpy as np
 
 from labarm import metrics
 from labarm.errors import InputError
-from labarm.experiments.log import events_array, read_log, to_jsonable
+from labarm.tasks.log import events_array, read_log, to_jsonable
 from labarm.tasks.report import _html as _task_html
 from labarm.tasks.report import _plot as _task_plot
 from labarm.tasks.report import compute_task_metrics, write_atomic
 from labarm.tasks.spec import Task, shipped_tasks, task_from_dict
 
-__all__ = ["demo_task", "occlusion_recorder", "demo_metrics", "write_demo_report", "failed_goals", "goal_rows", "run_line", "tables_markdown", "GOALS", "DEMO_OUTPUTS"]
+__all__ = ["demo_task", "motion_message", "occlusion_recorder", "demo_metrics", "write_demo_report", "failed_goals", "goal_rows", "run_line", "tables_markdown", "GOALS", "DEMO_OUTPUTS"]
 
 # files of a finished ``labarm demo`` (for labarm.experiments.outdir.prepare_out_dir)
 DEMO_OUTPUTS = ("log.jsonl", "metrics.json", "tables.md", "report.html", "joints.png", "scene_start.png", "scene_end.png")
@@ -49,16 +49,17 @@ GOALS = (
 _GRASP_STEPS = ("grasp", "lift", "hold")
 
 
-def _positive(name: str, v, *, allow_none: bool = False) -> float | None:
+def _positive(name: str, v, *, allow_none: bool = False, hi: float = math.inf, unit: str = "") -> float | None:
     if v is None and allow_none:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(float(v)) or v <= 0:
-        raise InputError(f"{name}: expected a finite number > 0, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(float(v)) or v <= 0 or v > hi:
+        rng = f"in (0, {hi:g}]{unit}" if math.isfinite(hi) else f"> 0{unit}"
+        raise InputError(f"{name}: expected a finite number {rng}, got {v!r}")
     return float(v)
 
 
 def demo_task(*, speed_m_s: float = 0.05, leg_m: float = 0.08, legs: int = 4, grasp: bool = True, track_s: float | None = None,
-              motion_axis: Sequence[float] = (0.0, 1.0, 0.0), ramp_s: float = 0.5, start_s: float = 1.0) -> Task:
+              motion_axis: Sequence[float] = (0.0, 1.0, 0.0), ramp_s: float = 0.5, start_s: float = 1.0, grasp_redetect_s: float | None = None) -> Task:
     """The shipped ``demo`` task with the old demo's options.
 
     Args:
@@ -74,7 +75,7 @@ def demo_task(*, speed_m_s: float = 0.05, leg_m: float = 0.08, legs: int = 4, gr
     Raises:
         InputError: a value that is not allowed, naming it.
     """
-    speed, leg = _positive("speed_m_s", speed_m_s), _positive("leg_m", leg_m)
+    speed, leg = _positive("speed_m_s", speed_m_s, hi=2.0, unit=" m/s"), _positive("leg_m", leg_m)
     track = _positive("track_s", track_s, allow_none=True)
     if isinstance(legs, bool) or not isinstance(legs, (int, np.integer)) or legs < 1:
         raise InputError(f"legs: expected an integer >= 1, got {legs!r}")
@@ -99,11 +100,24 @@ def demo_task(*, speed_m_s: float = 0.05, leg_m: float = 0.08, legs: int = 4, gr
             s["motion"] = dict(s["motion"], velocity_mps=[float(x) for x in speed * axis], duration_s=leg_s, ramp_s=ramp, start_s=float(start_s))
         if not grasp and s["skill"] in _GRASP_STEPS:
             continue
+        if s["skill"] == "grasp" and grasp_redetect_s is not None:
+            s["redetect_s"] = float(grasp_redetect_s)
         steps.append(s)
     data["steps"] = steps
     if not grasp:
         data["verify"] = [c for c in data["verify"] if c["check"] != "held"]
     return task_from_dict(data, base_dir=path.parent, source=path)
+
+
+def motion_message(task: Task, asked_m_s: float) -> str:
+    """What the book's line does, e.g. "the book moves at up to 8.0 cm/s (asked for 30.0 cm/s:
+    legs of 4 cm are too short for it between 0.5 s speed ramps)"."""
+    obj, mo = next(s.motion for s in task.steps if s.motion is not None)
+    v = float(np.linalg.norm(mo.velocity_mps))
+    if abs(v - asked_m_s) <= 1e-9:
+        return f"the {obj} moves at {v * 100:.1f} cm/s"
+    leg = v * (mo.duration_s - mo.ramp_s)
+    return f"the {obj} moves at up to {v * 100:.1f} cm/s (asked for {asked_m_s * 100:.1f} cm/s: legs of {leg * 100:g} cm are too short for it between {mo.ramp_s:g} s speed ramps)"
 
 
 def occlusion_recorder(cell, spans: Sequence[tuple[float, float]], *, step: str = "track", camera: str = "wrist",

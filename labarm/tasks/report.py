@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from labarm.experiments.log import events_array, read_log, to_jsonable
+from labarm.tasks.log import events_array, read_log, to_jsonable
 
 __all__ = ["compute_task_metrics", "write_task_report", "save_snapshot", "write_atomic", "TASK_OUTPUTS", "step_rows"]
 

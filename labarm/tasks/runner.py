@@ -7,7 +7,7 @@ for expected failures: everything that happened is in the returned :class:`TaskR
 in the typed events it records (``task_started``, ``step_started`` / ``step_ended`` around
 the skills' own ``skill_started`` / ``skill_ended``, ``check_ended``, ``task_ended``), each
 serialised by :func:`labarm.events.to_record` into the recorder (e.g. a crash-safe
-:class:`labarm.experiments.log.RunLog`), so a report can be made from the log alone.
+:class:`labarm.tasks.log.RunLog`), so a report can be made from the log alone.
 
 Results flow between steps through a :class:`TaskContext` (no globals): ``approach`` and
 ``grasp`` act on the pose of the newest successful ``locate`` / ``track`` of their object;
@@ -321,7 +321,20 @@ def run_task(task: Task, cell, *, recorder: Callable[[dict], None] | None = None
                     break
         checks: list[CheckResult] = []
         unverified: list[str] = []
-        if not interrupted:
+        if interrupted:  # stop means stop: only the checks that need no motion, of the steps that ended
+            try:
+                from labarm.tasks.verify import run_check
+
+                ended = {r.label for r in done + fin if r.ok}
+                for c in task.verify:
+                    if c.check in _NO_MOTION_CHECKS and (c.check == "command_limits" or c.args.get("step") in ended):
+                        res = run_check(cell, c, rec, n0)
+                        if res is not None:
+                            checks.append(res)
+                            cell.emit(CheckEnded(cell.time_s, c.label, c.check, res.status, res.reason, ev.to_jsonable(res.figures)))
+            except KeyboardInterrupt:
+                pass
+        else:
             try:
                 if hasattr(cell, "truth") and settle_s > 0:
                     cell.hold(settle_s)
@@ -346,6 +359,10 @@ def run_task(task: Task, cell, *, recorder: Callable[[dict], None] | None = None
         return res
     finally:
         cell.recorder, cell.progress = saved
+
+
+# checks evaluated also after an interrupt (they read what was recorded; nothing moves)
+_NO_MOTION_CHECKS = ("at_goal", "smooth", "command_limits")
 
 
 def _snapshot(cell, snapshot, name: str, interrupted: list[str]) -> None:
