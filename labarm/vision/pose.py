@@ -138,6 +138,13 @@ class EstimatorOptions:
     own features only (k = 2, a quarter of the descriptors); keep that result when it is found
     with ≥ ``rectify_min_inliers`` inliers and foreshortening ≤ ``rectify_min_tilt`` (the views
     where the simulated tilts add nothing), else match the full set as without it.
+    coarse_scale: coarse-to-fine detection (0 = off, the default for now; 0.5 halves the detection
+    time, see docs/vision.md): SIFT on the frame downscaled by this factor
+    (a quarter of the pixels at 0.5), matched and fitted as above (≥ ``coarse_min_inliers``
+    inliers), then the homography refined at full resolution by pyramidal KLT of up to
+    ``refine_points`` template corners from the template warped into the frame (each may move
+    ≤ ``refine_max_shift_px``) and a robust refit, ``refine_iters`` times; the pose stage runs on those correspondences.
+    When any of it fails, the full-resolution pipeline runs (so recall does not depend on it).
     """
 
     ratio: float = 0.8
@@ -169,6 +176,11 @@ class EstimatorOptions:
     flann_checks: int = 16
     knn_k: int = 8
     frontal_first: bool = True
+    coarse_scale: float = 0.0
+    coarse_min_inliers: int = 10
+    refine_points: int = 300
+    refine_max_shift_px: float = 6.0
+    refine_iters: int = 1
 
     def __post_init__(self) -> None:
         if self.homography_method not in HOMOGRAPHY_METHODS:
@@ -188,6 +200,10 @@ class EstimatorOptions:
         object.__setattr__(self, "template_scales", tuple(float(t) for t in self.template_scales))
         if not all(0.05 <= t < 1.0 for t in self.template_scales):
             raise InputError(f"template_scales: expected scales in [0.05, 1), got {self.template_scales}")
+        if not (self.coarse_scale == 0 or 0.2 <= self.coarse_scale < 1.0):
+            raise InputError(f"coarse_scale: expected 0 (off) or a scale in [0.2, 1), got {self.coarse_scale}")
+        if self.coarse_min_inliers < 4 or self.refine_points < 8 or self.refine_iters < 1:
+            raise InputError("coarse_min_inliers ≥ 4, refine_points ≥ 8 and refine_iters ≥ 1 are needed")
 
 
 def check_depth(depth_m, shape: tuple[int, int]) -> tuple[np.ndarray | None, str]:
@@ -381,6 +397,7 @@ class PlanarPoseEstimator:
         feats = Features.concat(parts)
         self.features = feats
         self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=o.knn_k if (o.affine_tilts or o.template_scales) else 2)
+        self._refine_cache = None  # template pyramid and KLT corners (coarse-to-fine), built on first use
         self._base_matcher = None  # template's own features, k = 2 (frontal first pass, rectified re-matching)
         if o.affine_tilts or o.template_scales:
             self._frontal_matcher()
@@ -448,16 +465,42 @@ class PlanarPoseEstimator:
         depth, why = check_depth(depth_m, gray.shape)
         if why:
             return self._fail(why, timings, t0)
+        if self.options.coarse_scale:
+            res = self._coarse_attempt(gray, depth, timings, t0)
+            if res is not None:
+                return res
         t = time.perf_counter()
         frame = self.detector.detect(gray)
         timings["features"] = time.perf_counter() - t
         return self.estimate_from_features(frame, gray, depth, timings=timings, t0=t0)
 
+    def _coarse_attempt(self, gray, depth, timings, t0):
+        """Coarse-to-fine: SIFT on the downscaled frame, match + homography as usual, KLT refinement
+        at full resolution, pose. The estimate when found, else None (``timings["coarse"]`` keeps
+        the time spent, the full-resolution pipeline then runs)."""
+        o = self.options
+        t = time.perf_counter()
+        small = cv2.resize(gray, None, fx=o.coarse_scale, fy=o.coarse_scale, interpolation=cv2.INTER_AREA)
+        f = self.detector.detect(small)
+        sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
+        xy = np.stack([(f.xy[:, 0] + 0.5) / sx - 0.5, (f.xy[:, 1] + 0.5) / sy - 0.5], -1).astype(np.float32)
+        frame = Features(xy, f.desc, (f.size / sx).astype(np.float32), f.response)
+        sub: dict = {"features": time.perf_counter() - t}
+        res = self.estimate_from_features(frame, gray, depth, timings=sub, t0=t0, refine=True)
+        if res.found:
+            timings.update(sub)
+            return replace(res, timings_s=timings)
+        timings["coarse"] = time.perf_counter() - t
+        return None
+
     def estimate_from_features(self, frame: Features, gray: np.ndarray, depth: np.ndarray | None,
-                               *, timings: dict | None = None, t0: float | None = None, mask_xy=None) -> PoseEstimate:
+                               *, timings: dict | None = None, t0: float | None = None, mask_xy=None,
+                               refine: bool = False) -> PoseEstimate:
         """Stages 2–4 on precomputed frame features (shared by several templates); ``gray`` (H, W)
         uint8 and ``depth`` (H, W) float32 or None as returned by :func:`to_gray` and
-        :func:`check_depth`. A frame of the wrong size gives ``found=False`` (:meth:`frame_reason`)."""
+        :func:`check_depth`. A frame of the wrong size gives ``found=False`` (:meth:`frame_reason`).
+        ``refine``: the features are coarse (a downscaled frame): the homography needs
+        ≥ ``coarse_min_inliers`` inliers and is refined by KLT at full resolution (no rectified re-match)."""
         t0 = time.perf_counter() if t0 is None else t0
         timings = {} if timings is None else timings
         o = self.options
@@ -469,7 +512,7 @@ class PlanarPoseEstimator:
             if len(frame) < o.min_matches:
                 return self._fail(f"too few keypoints in the frame ({len(frame)} < {o.min_matches}): blank, uniform or tiny image?", timings, t0)
             if o.frontal_first and o.rectify == "auto" and self.matcher.k > 2:
-                res = self._frontal_attempt(frame, gray, depth, timings, t0)
+                res = self._frontal_attempt(frame, gray, depth, timings, t0, refine)
                 if res is not None:
                     return res
                 t = time.perf_counter()
@@ -480,11 +523,12 @@ class PlanarPoseEstimator:
             order = np.argsort(rr)  # best first (PROSAC)
             src = self.features.xy[ti[order]].astype(np.float64)
             dst = frame.xy[qi[order]].astype(np.float64)
-            return self.estimate_from_matches(src, dst, gray, depth, timings=timings, t0=t0)
+            gate = (lambda H, n: n >= o.coarse_min_inliers) if refine else None
+            return self.estimate_from_matches(src, dst, gray, depth, timings=timings, t0=t0, gate=gate, refine=refine)
         except (cv2.error, np.linalg.LinAlgError, InputError) as exc:
             return self._fail(f"estimation failed: {type(exc).__name__}: {exc}", timings, t0)
 
-    def _frontal_attempt(self, frame, gray, depth, timings, t0):
+    def _frontal_attempt(self, frame, gray, depth, timings, t0, refine: bool = False):
         """Cheap first pass: match against the template's own features only; the result when it
         is found, well supported and not foreshortened (nothing the simulated views or the
         rectified re-match would add), else None (timings keep the time spent)."""
@@ -502,7 +546,8 @@ class PlanarPoseEstimator:
         def gate(H, n):
             return n >= o.rectify_min_inliers and _foreshortening(H, self.template_size_px) <= o.rectify_min_tilt
 
-        res = self.estimate_from_matches(src, dst, gray, depth, timings=sub, t0=t0, rectify="never", gate=gate)
+        res = self.estimate_from_matches(src, dst, gray, depth, timings=sub, t0=t0, rectify="never", gate=gate,
+                                         refine=refine)
         if res.found:
             timings.update(sub)
             return replace(res, timings_s=timings)
@@ -516,10 +561,13 @@ class PlanarPoseEstimator:
         return self._base_matcher
 
     def estimate_from_matches(self, src_tmpl_px, dst_img_px, gray, depth, *, timings=None, t0=None,
-                              rectify: str | None = None, mode: str = "detect", gate=None) -> PoseEstimate:
+                              rectify: str | None = None, mode: str = "detect", gate=None,
+                              refine: bool = False) -> PoseEstimate:
         """Stages 2–4 from putative template ↔ frame correspondences (N, 2) each. ``gate``:
         optional ``(H, n_inliers) -> bool`` checked after the homography; False → not found
-        (reason "homography gate"), without the pose stage. A frame of the wrong size gives
+        (reason "homography gate"), without the pose stage. ``refine``: replace the inliers by KLT
+        correspondences of the template's corners at full resolution (:meth:`_klt_refine`; not
+        found when that fails) instead of the rectified re-match. A frame of the wrong size gives
         ``found=False`` (:meth:`frame_reason`)."""
         t0 = time.perf_counter() if t0 is None else t0
         timings = {} if timings is None else timings
@@ -566,6 +614,19 @@ class PlanarPoseEstimator:
         if gate is not None and not gate(H, len(src)):
             return self._fail("homography gate", timings, t0, n_matches=n_matches, inliers=len(src), H=H)
         rect = o.rectify if rectify is None else rectify
+        if refine:
+            t = time.perf_counter()
+            got = self._klt_refine(H, gray)
+            timings["refine"] = time.perf_counter() - t
+            if got is None:
+                return self._fail("coarse-to-fine: KLT refinement found too few consistent corners", timings, t0,
+                                  n_matches=n_matches, inliers=len(src), H=H)
+            H, src, dst, n_matches = got
+            corners = apply_homography(H, self.corners_template_px)
+            why = quad_reason(corners, w / h, image_size=(gray.shape[1], gray.shape[0]))
+            if why:
+                return self._fail(why, timings, t0, n_matches=n_matches)
+            rect = "never"
         if rect != "never":
             t = time.perf_counter()
             if rect == "always" or len(src) < o.rectify_min_inliers or _foreshortening(H, self.template_size_px) > o.rectify_min_tilt:
@@ -584,6 +645,93 @@ class PlanarPoseEstimator:
         if res.found and self.T_base_cam is not None:
             res = replace(res, T_base_obj=self.T_base_cam @ res.T_cam_obj)
         return res
+
+    def _refine_points(self):
+        """(template pyramid [level 0, 1, …], template corners (N, 2) in level-0 px), built once."""
+        if self._refine_cache is None:
+            o = self.options
+            g = self.template_gray
+            pyr = [g]
+            while min(pyr[-1].shape) >= 64 and len(pyr) < 6:
+                pyr.append(cv2.pyrDown(pyr[-1]))
+            h, w = g.shape
+            m = max(4, int(round(0.03 * min(w, h))))
+            mask = np.zeros_like(g)
+            mask[m:h - m, m:w - m] = 255
+            c = cv2.goodFeaturesToTrack(g, maxCorners=o.refine_points, qualityLevel=0.01,
+                                        minDistance=max(4.0, min(w, h) / 40.0), mask=mask, blockSize=5)
+            pts = np.zeros((0, 2)) if c is None else c.reshape(-1, 2).astype(np.float64)
+            self._refine_cache = (pyr, pts)
+        return self._refine_cache
+
+    def _klt_refine(self, H, gray):
+        """``refine_iters`` rounds of :meth:`_klt_once`, each from the previous round's H (the
+        template re-warped, so strongly foreshortened views converge too); None when the first fails."""
+        got = None
+        for _ in range(self.options.refine_iters):
+            nxt = self._klt_once(H if got is None else got[0], gray)
+            if nxt is None:
+                break
+            got = nxt
+        return got
+
+    def _klt_once(self, H, gray):
+        """Refine a coarse H at full resolution: the template (the pyramid level nearest the frame's
+        scale) warped into the frame's bounding box of the quad, gain/offset matched to the frame,
+        pyramidal KLT of its corners to the frame from their predicted positions, robust refit.
+        → (H, template px (N, 2), frame px (N, 2), tracked count) or None."""
+        o = self.options
+        pyr, pts = self._refine_points()
+        if len(pts) < o.min_inliers:
+            return None
+        w, h = self.template_size_px
+        corners = apply_homography(H, self.corners_template_px)
+        if not np.isfinite(corners).all():
+            return None
+        scale = math.sqrt(max(_quad_area(corners), 1.0) / (w * h))  # frame px per template px
+        level = int(min(len(pyr) - 1, max(0, math.floor(math.log2(1.0 / max(scale, 1e-6))))))
+        H_level = H @ np.diag([2.0 ** level, 2.0 ** level, 1.0])  # level px → frame px
+        gh, gw = gray.shape
+        pad = 12
+        x0, y0 = (max(0, int(math.floor(v)) - pad) for v in corners.min(0))
+        x1 = min(gw, int(math.ceil(corners[:, 0].max())) + pad + 1)
+        y1 = min(gh, int(math.ceil(corners[:, 1].max())) + pad + 1)
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        A = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ H_level
+        size = (x1 - x0, y1 - y0)
+        warped = cv2.warpPerspective(pyr[level], A, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        inside = cv2.warpPerspective(np.full_like(pyr[level], 255), A, size, flags=cv2.INTER_NEAREST,
+                                     borderMode=cv2.BORDER_CONSTANT)
+        crop = gray[y0:y1, x0:x1]
+        mw, sw = cv2.meanStdDev(warped, mask=inside)
+        mc, sc = cv2.meanStdDev(crop, mask=inside)
+        gain = float(sc[0, 0]) / max(float(sw[0, 0]), 1e-3)
+        warped = cv2.convertScaleAbs(warped, alpha=gain, beta=float(mc[0, 0]) - gain * float(mw[0, 0]))
+        p0 = apply_homography(H, pts) - [x0, y0]
+        r = 10
+        ok = np.isfinite(p0).all(1) & (p0[:, 0] >= r) & (p0[:, 1] >= r) & (p0[:, 0] < size[0] - r) & (p0[:, 1] < size[1] - r)
+        if ok.sum() < o.min_inliers:
+            return None
+        src = pts[ok]
+        p0 = np.ascontiguousarray(p0[ok], np.float32).reshape(-1, 1, 2)
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(warped, crop, p0, p0.copy(), winSize=(15, 15), maxLevel=2,
+                                             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01),
+                                             flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        p1 = p1.reshape(-1, 2).astype(np.float64)
+        good = (st.ravel() == 1) & np.isfinite(p1).all(1) & (np.linalg.norm(p1 - p0.reshape(-1, 2), axis=1) <= o.refine_max_shift_px)
+        n_tracked = int(good.sum())
+        if n_tracked < max(o.coarse_min_inliers, o.min_inliers):
+            return None
+        src, dst = src[good], p1[good] + [x0, y0]
+        H2, mask = find_homography(src, dst, o.homography_method, min(2.0, o.ransac_thresh_px), max_iters=o.ransac_max_iters)
+        if H2 is None or mask.sum() < max(o.coarse_min_inliers, 0.5 * n_tracked):
+            return None
+        H2, inl = _refit(src[mask], dst[mask], H2, 1.0)
+        src, dst = src[mask][inl], dst[mask][inl]
+        if len(src) < max(o.coarse_min_inliers, 0.4 * n_tracked):
+            return None
+        return H2, src, dst, n_tracked
 
     def _rectified_rematch(self, H, gray):
         """Warp the frame into template pixels with H⁻¹, SIFT + match against the template's own

@@ -1,0 +1,144 @@
+"""Coarse-to-fine detection (``coarse_scale``): SIFT on the half-resolution frame, KLT refinement
+at full resolution, the full-resolution pipeline as the fallback. Accuracy against the full path
+on seeded synthetic frames, the fallback, determinism. Speed is the benchmark's business
+(``labarm bench vision``), not asserted here."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from labarm.errors import InputError
+from labarm.lie import rotation_distance
+from labarm.vision import PlanarPoseEstimator, corner_error_px
+from labarm.vision.synthetic import SceneGenerator, SceneOptions, look_at_pose, object_homography, photo, procedural_texture
+
+SIZE = (0.18, 0.12)
+
+
+@pytest.fixture(scope="module")
+def template():
+    return cv2.resize(photo("chelsea"), (360, 240), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def label():
+    return procedural_texture(np.random.default_rng(3), 300, 300)
+
+
+def _gen(template, label, seed, **opts):
+    o = SceneOptions(**{"p_absent": 0.0, "p_occluder": 0.0, "n_distractors": (0, 1), **opts})
+    return SceneGenerator({"cat": (template, SIZE), "label": (label, (0.12, 0.12))}, np.random.default_rng(seed),
+                          backgrounds=[photo("coffee"), photo("hubble_deep_field")], options=o)
+
+
+def _errors(T, T_true):
+    return float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])), math.degrees(rotation_distance(T[:3, :3], T_true[:3, :3]))
+
+
+def _coarse_kept(r) -> bool:
+    """The estimate came from the coarse pass (refined), not from the full-resolution fallback."""
+    return "refine" in r.timings_s and "coarse" not in r.timings_s
+
+
+@pytest.fixture(scope="module")
+def pair(template):
+    gen = _gen(template, procedural_texture(np.random.default_rng(3), 300, 300), 11)
+    return (PlanarPoseEstimator(template, SIZE, gen.K, name="cat", coarse_scale=0.5),
+            PlanarPoseEstimator(template, SIZE, gen.K, name="cat", coarse_scale=0.0), gen.K)
+
+
+def test_coarse_path_pose_matches_full_path(template, label, pair):
+    """On 10 seeded frames within 0.8 m: the coarse path is taken on most of them, and its poses
+    are within the full path's accuracy bounds (mean ≤ 0.45 mm / 0.12°, as the full path's test)
+    and within 1 mm / 0.3° of the full path's pose."""
+    coarse, full, _ = pair
+    gen = _gen(template, label, 7)
+    pe, re, kept = [], [], 0
+    pe_full = []
+    for _ in range(10):
+        f = gen.frame("cat", present=True)
+        while f.T_cam_obj[2, 3] > 0.8 or f.visible_fraction < 0.6:
+            f = gen.frame("cat", present=True)
+        a, b = coarse.estimate(f.rgb, f.depth_m), full.estimate(f.rgb, f.depth_m)
+        assert a.found and b.found, (a.reason, b.reason)
+        assert "refine" not in b.timings_s  # the full path never takes the coarse route
+        kept += _coarse_kept(a)
+        p, r = _errors(a.T_cam_obj, f.T_cam_obj)
+        pe.append(p)
+        re.append(r)
+        pe_full.append(_errors(b.T_cam_obj, f.T_cam_obj)[0])
+        d_p, d_r = _errors(a.T_cam_obj, b.T_cam_obj)
+        assert d_p < 0.001 and d_r < 0.3, (d_p, d_r)
+    assert kept >= 8, kept
+    assert np.mean(pe) < 0.00045 and np.mean(re) < 0.12, (np.mean(pe), np.mean(re))
+    assert np.mean(pe) <= np.mean(pe_full) + 0.0001, (np.mean(pe), np.mean(pe_full))
+
+
+def test_coarse_refinement_corner_accuracy(template, pair):
+    """A known 45° view without noise: the refined homography maps the template's corners within
+    0.5 px of the truth (KLT at full resolution, not the half-resolution SIFT keypoints)."""
+    coarse, _, K = pair
+    T = look_at_pose([0.0, 0.0, 0.55], math.radians(45), math.radians(20), math.radians(10))
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    bg = photo("hubble_deep_field")
+    bg = cv2.resize(bg, (640, 480))
+    img = cv2.warpPerspective(template, H, (640, 480))
+    mask = cv2.warpPerspective(np.ones(template.shape[:2], np.uint8), H, (640, 480)) > 0
+    img = np.where(mask[..., None], img, bg).astype(np.uint8)
+    r = coarse.estimate(img, None)
+    assert r.found and _coarse_kept(r), r.reason
+    assert corner_error_px(r.H, H, 360, 240) < 0.5
+
+
+def test_coarse_failure_falls_back_to_full_resolution(template, label, pair):
+    """A coarse pass that cannot pass its gate (coarse_min_inliers beyond any match count) falls
+    back: the estimate is the full path's, bit for bit, with the coarse time recorded. And a
+    naturally failing coarse pass (a small, far view in the seeded frames) still gives a correct pose."""
+    _, full, K = pair
+    never = PlanarPoseEstimator(template, SIZE, K, name="cat", coarse_scale=0.5, coarse_min_inliers=100_000)
+    gen = _gen(template, label, 5)
+    f = gen.frame("cat", present=True)
+    a, b = never.estimate(f.rgb, f.depth_m), full.estimate(f.rgb, f.depth_m)
+    assert a.found and "coarse" in a.timings_s and "refine" not in a.timings_s
+    assert np.array_equal(a.T_cam_obj, b.T_cam_obj) and np.array_equal(a.H, b.H)
+    # a small view: 8 cm wide at 0.5–0.7 m is 30–45 px at half resolution, too few coarse matches
+    small = PlanarPoseEstimator(template, (0.08, 0.0533), K, name="cat", coarse_scale=0.5)
+    gen2 = SceneGenerator({"cat": (template, (0.08, 0.0533))}, np.random.default_rng(2),
+                          backgrounds=[photo("coffee")], options=SceneOptions(p_absent=0.0, p_occluder=0.0, n_distractors=(0, 0)))
+    fell_back = 0
+    for z, tilt in ((0.5, 15), (0.6, 45), (0.7, 15), (0.7, 45)):
+        f = gen2.frame("cat", T_cam_obj=look_at_pose([0.0, 0.0, z], math.radians(tilt), 0.0, 0.0), present=True)
+        r = small.estimate(f.rgb, f.depth_m)
+        if "coarse" in r.timings_s:
+            fell_back += 1
+            assert r.found, r.reason
+            p, ang = _errors(r.T_cam_obj, f.T_cam_obj)
+            assert p < 0.005 and ang < 3.0, (z, p, ang)
+    assert fell_back >= 3
+
+
+def test_coarse_path_is_deterministic(template, label, pair):
+    """Two estimators built separately give bit-identical estimates on the same frames."""
+    coarse, _, K = pair
+    other = PlanarPoseEstimator(template, SIZE, K, name="cat", coarse_scale=0.5)
+    gen = _gen(template, label, 9)
+    for _ in range(4):
+        f = gen.frame("cat", present=True)
+        a, b = coarse.estimate(f.rgb, f.depth_m), other.estimate(f.rgb, f.depth_m)
+        assert a.found == b.found and a.reason == b.reason
+        if a.found:
+            assert np.array_equal(a.T_cam_obj, b.T_cam_obj) and np.array_equal(a.H, b.H)
+            assert np.array_equal(a.inlier_image_px, b.inlier_image_px)
+        c = coarse.estimate(f.rgb, f.depth_m)  # and the same estimator twice
+        assert (not a.found) or np.array_equal(a.T_cam_obj, c.T_cam_obj)
+
+
+@pytest.mark.parametrize("bad", [dict(coarse_scale=1.0), dict(coarse_scale=0.1), dict(coarse_scale=-0.5),
+                                 dict(refine_points=4), dict(coarse_min_inliers=3), dict(refine_iters=0)])
+def test_coarse_options_are_checked(template, pair, bad):
+    with pytest.raises(InputError):
+        PlanarPoseEstimator(template, SIZE, pair[2], **bad)
