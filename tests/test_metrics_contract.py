@@ -341,3 +341,67 @@ def test_tracking_accuracy_contract():
                         (dict(position_error_m=[0.1], detected=[2]), r"^detected: expected booleans")):
         with pytest.raises(InputError, match=message):
             metrics.tracking_accuracy(**kw)
+
+
+def test_supplied_derivatives_reach_every_figure():
+    """qd/qdd given to motion_report and joint_motion_metrics are used as given (here 2× the
+    true acceleration: every acceleration-derived figure doubles, and the jerk is its derivative),
+    and a jerk given to joint_smoothness is used (2× the jerk: S_func halves)."""
+    q, qd, qdd, j, _ = _cubic(T6)
+    rep = metrics.motion_report(T6, q, qd=qd, qdd=2 * qdd)
+    np.testing.assert_allclose(rep["max"]["acceleration"], 2 * np.abs(qdd).max(0), rtol=1e-12)
+    np.testing.assert_allclose(rep["max"]["jerk"], 2 * np.abs(j[0]), rtol=1e-9)
+    dj = 0.5 * 36 * 0.2**2 * 2.5 * 2.5**5 / (0.2 * 2.5**3) ** 2
+    np.testing.assert_allclose(rep["smoothness"], [0.5 / math.sqrt(dj)] * 2, rtol=1e-9)  # from the supplied qdd's jerk
+    m = metrics.joint_motion_metrics(T6, q, qd=qd, qdd=2 * qdd)
+    np.testing.assert_allclose(m["max_acceleration"], 2 * np.abs(qdd).max(0), rtol=1e-12)
+    np.testing.assert_allclose(metrics.joint_smoothness(T6, q, jerk=2 * j), [0.5 / math.sqrt(dj)] * 2, rtol=1e-9)
+
+
+def test_command_limits_edge_streams():
+    lim = ([-5.0], [5.0], [1.0], [1e3], [1e6])
+    # the first step is the fastest: the first sample takes part in the differences
+    out = metrics.command_limits([0.0, 1.0, 2.0, 3.0], [[0.0], [2.0], [2.5], [2.6]], *lim)
+    assert out["max_velocity_fraction"] == pytest.approx(2.0) and out["velocity_limits_respected"] is False
+    # four samples are enough for a jerk
+    out = metrics.command_limits([0.0, 1.0, 2.0, 3.0], [[0.0], [0.1], [0.3], [0.6]], *lim)
+    assert out["max_jerk_fraction"] == pytest.approx(0.0, abs=1e-12) and out["jerk_limits_respected"] is True
+    assert out["max_acceleration_fraction"] == pytest.approx(0.1 / 1e3)
+    # every timestamp repeated: reported, no derivative at all, not ok
+    out = metrics.command_limits([1.0, 1.0, 1.0, 1.0], [[0.0], [0.1], [0.2], [0.3]], *lim)
+    assert isinstance(out, dict) and out["monotonic"] is False and out["non_increasing_steps"] == 3 and out["ok"] is False
+    assert "max_velocity_fraction" not in out
+
+
+def test_more_argument_messages_and_boundaries():
+    with pytest.raises(InputError, match=r"^a: expected a numeric array"):
+        metrics.wrap_angle("abc")
+    with pytest.raises(InputError, match=r"^T_desired: expected shape \(4, 4\) or \(3, 4, 4\) to match T_actual, got \(2, 4, 4\)$"):
+        metrics.pose_error_report(np.broadcast_to(np.eye(4), (3, 4, 4)), np.broadcast_to(np.eye(4), (2, 4, 4)))
+    with pytest.raises(InputError, match=r"^p_actual: expected a numeric array"):
+        metrics.position_rmse("abc", np.zeros((1, 3)))
+    with pytest.raises(InputError, match=r"^p_desired: expected a numeric array"):
+        metrics.position_rmse(np.zeros((1, 3)), "abc")
+    with pytest.raises(InputError, match=r"^rmse: expected a numeric array"):
+        metrics.orientation_rmse("a", 0.0, 0.0)
+    with pytest.raises(InputError, match=r"^position_error_m: expected a numeric array"):
+        metrics.tracking_accuracy("abc")
+    with pytest.raises(InputError, match=r"^angle_error_rad: expected a numeric array"):
+        metrics.tracking_accuracy([0.1], angle_error_rad="a", angle_tol_rad=0.1)
+    with pytest.raises(InputError, match=r"^position_error_m: detected frames need finite errors ≥ 0 \(NaN only where nothing was detected\)$"):
+        metrics.tracking_accuracy([0.1, -1.0])
+    with pytest.raises(InputError, match=r"^detected: expected shape \(1,\), got \(2,\)$"):
+        metrics.tracking_accuracy([0.1], detected=[1, 0])
+    assert metrics.tracking_accuracy([0.0, 0.02]) == 0.5  # an exact estimate is accurate
+    # a detected frame without an angle error is not accurate
+    assert metrics.tracking_accuracy([0.001, 0.001], angle_error_rad=[np.nan, 0.01], angle_tol_rad=0.1) == 0.5
+    assert metrics.detection_counts([0, 0, 1], [0, 0, 0]) == {"tp": 0, "fp": 0, "fn": 1, "tn": 2, "frames": 3}
+    assert metrics.precision_recall(1, 1, 0) == (0.5, 1.0)
+    assert metrics.precision_recall(1, 0, 0) == (1.0, 1.0)
+    assert metrics.precision_recall(1, 0, 1) == (1.0, 0.5)
+    # Table 5 in degrees on every rotation axis (a pitch error of 0.01 rad = 0.573°)
+    T_d = np.eye(4)
+    T_a = lie.make_transform(lie.matrix_from_rpy([0.02, 0.01, 0.03]))
+    t5 = metrics.pose_error_report(T_a, T_d)["table5_mm_deg"]
+    np.testing.assert_allclose(t5["max_error"][3:], np.degrees([0.02, 0.01, 0.03]), rtol=1e-9)
+    np.testing.assert_allclose(t5["rmse"][3:], np.degrees([0.02, 0.01, 0.03]), rtol=1e-9)
