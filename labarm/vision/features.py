@@ -8,15 +8,19 @@ Coordinates are OpenCV pixels (x right, y down, (0, 0) = centre of the top-left 
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from labarm.errors import InputError
 
-__all__ = ["Features", "to_gray", "SiftDetector", "affine_views", "detect_affine", "FeatureMatcher", "MAX_IMAGE_SIDE_PX"]
+__all__ = ["Features", "to_gray", "SiftDetector", "affine_views", "detect_affine", "FeatureMatcher", "MAX_IMAGE_SIDE_PX",
+           "cache_dir", "features_key", "load_features", "save_features"]
 
 MAX_IMAGE_SIDE_PX = 8192  # larger images are refused (reason), not processed for minutes
 
@@ -210,3 +214,72 @@ class FeatureMatcher:
         ok = (r < self.ratio) & (best >= 0)
         q = np.nonzero(ok)[0]
         return q, best[ok], r[ok]
+
+
+# -- on-disk cache of template features (what an estimator's construction costs) ---------------
+_CACHE_FORMAT = 1
+
+
+def cache_dir() -> Path | None:
+    """Folder of the template-feature cache: ``$LABARM_CACHE_DIR`` when set ("", "0", "off" or
+    "none" = no cache), else ``$XDG_CACHE_HOME/labarm/templates`` (default ``~/.cache``)."""
+    env = os.environ.get("LABARM_CACHE_DIR")
+    if env is not None:
+        return None if env.strip().lower() in ("", "0", "off", "none") else Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "labarm" / "templates"
+
+
+def features_key(gray: np.ndarray, params: dict) -> str:
+    """Content key of a template's features: the grey pixels, their shape, the extraction
+    parameters, OpenCV's version and the cache format (any change gives another key)."""
+    h = hashlib.sha256()
+    h.update(repr((_CACHE_FORMAT, cv2.__version__, tuple(gray.shape), sorted(params.items()))).encode())
+    h.update(np.ascontiguousarray(gray).tobytes())
+    return h.hexdigest()
+
+
+def _valid(f: Features) -> bool:
+    n = len(f)
+    return (f.xy.shape == (n, 2) and f.desc.shape == (n, 128) and f.size.shape == (n,)
+            and (f.response is None or f.response.shape == (n,))
+            and all(a.dtype == np.float32 and np.isfinite(a).all() for a in (f.xy, f.desc, f.size)))
+
+
+def load_features(key: str) -> dict[str, Features] | None:
+    """The feature sets stored under ``key``, or None (no cache, no entry, or an unreadable,
+    truncated or malformed file: the caller then extracts and stores them again)."""
+    d = cache_dir()
+    if d is None:
+        return None
+    try:
+        with np.load(d / f"{key}.npz", allow_pickle=False) as z:
+            names = [str(n) for n in z["names"]]
+            out = {n: Features(z[f"{n}.xy"], z[f"{n}.desc"], z[f"{n}.size"], z[f"{n}.response"]) for n in names}
+    except Exception:  # noqa: BLE001 — any damage means "not cached"
+        return None
+    return out if out and all(_valid(f) for f in out.values()) else None
+
+
+def save_features(key: str, sets: dict[str, Features]) -> bool:
+    """Store feature sets under ``key`` (written to a temporary file, then renamed: a reader
+    never sees half a file); False when the cache is off or not writable."""
+    d = cache_dir()
+    if d is None:
+        return False
+    arrays = {"names": np.array(list(sets))}
+    for n, f in sets.items():
+        resp = f.response if f.response is not None else np.zeros(len(f), np.float32)
+        arrays.update({f"{n}.xy": f.xy, f"{n}.desc": f.desc, f"{n}.size": f.size, f"{n}.response": resp})
+    tmp = d / f".{key}.{os.getpid()}.tmp.npz"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, **arrays)
+        os.replace(tmp, d / f"{key}.npz")
+    except OSError:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        return False
+    return True

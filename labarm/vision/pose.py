@@ -42,7 +42,16 @@ from labarm._validate import as_float_array, check_finite, check_int, check_rigi
 from labarm.errors import InputError
 from labarm.lie import project_to_so3
 from labarm.vision.camera import Intrinsics, as_camera_matrix, back_project
-from labarm.vision.features import FeatureMatcher, Features, SiftDetector, detect_affine, to_gray
+from labarm.vision.features import (
+    FeatureMatcher,
+    Features,
+    SiftDetector,
+    detect_affine,
+    features_key,
+    load_features,
+    save_features,
+    to_gray,
+)
 from labarm.vision.homography import (
     HOMOGRAPHY_METHODS,
     apply_homography,
@@ -145,6 +154,9 @@ class EstimatorOptions:
     ``refine_points`` template corners from the template warped into the frame (each may move
     ≤ ``refine_max_shift_px``) and a robust refit, ``refine_iters`` times; the pose stage runs on those correspondences.
     When any of it fails, the full-resolution pipeline runs (so recall does not depend on it).
+    template_cache: keep the template's features (own, affine views, scales) in an on-disk cache
+    keyed by the template's pixels and the extraction options (:func:`labarm.vision.features.cache_dir`;
+    ``LABARM_CACHE_DIR`` overrides, ``off`` disables); a damaged entry is rebuilt.
     """
 
     ratio: float = 0.8
@@ -181,6 +193,7 @@ class EstimatorOptions:
     refine_points: int = 300
     refine_max_shift_px: float = 6.0
     refine_iters: int = 1
+    template_cache: bool = True
 
     def __post_init__(self) -> None:
         if self.homography_method not in HOMOGRAPHY_METHODS:
@@ -375,11 +388,37 @@ class PlanarPoseEstimator:
         self.template_gray = gray
         self.template_size_px = (gray.shape[1], gray.shape[0])
         self.detector = SiftDetector(n_features=o.n_features, contrast_threshold=o.contrast_threshold)
-        base = self.detector.detect(gray)
+        key = None
+        if o.template_cache:
+            key = features_key(gray, {f: getattr(o, f) for f in ("n_features", "contrast_threshold", "affine_tilts",
+                                                                  "affine_phi_step_deg", "max_per_view", "template_scales")})
+        cached = load_features(key) if key else None
+        if cached is not None and set(cached) == {"base", "all"}:
+            base, feats = cached["base"], cached["all"]
+        else:
+            base, feats = self._extract(gray)
+            if key and len(base) >= o.min_template_features:
+                save_features(key, {"base": base, "all": feats})
         if len(base) < o.min_template_features:
             raise InputError(f"template_rgb: only {len(base)} SIFT features on the template (need ≥ "
                              f"{o.min_template_features}); use a more textured or larger template")
         self.base_features = base
+        self.features = feats
+        self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=o.knn_k if (o.affine_tilts or o.template_scales) else 2)
+        self._refine_cache = None  # template pyramid and KLT corners (coarse-to-fine), built on first use
+        self._base_matcher = None  # template's own features, k = 2 (frontal first pass, rectified re-matching)
+        if o.affine_tilts or o.template_scales:
+            self._frontal_matcher()
+        w, h = self.template_size_px
+        self.corners_template_px = template_corners_px(w, h)
+        self.corners_obj = self.template_to_object(self.corners_template_px)
+
+    def _extract(self, gray) -> tuple[Features, Features]:
+        """SIFT on the template, its affine-simulated views and scaled copies → (own, all)."""
+        o = self.options
+        base = self.detector.detect(gray)
+        if len(base) < o.min_template_features:
+            return base, base
         parts = [base]
         if o.affine_tilts:
             parts.append(detect_affine(self.detector, gray, o.affine_tilts, o.affine_phi_step_deg, o.max_per_view))
@@ -394,16 +433,7 @@ class PlanarPoseEstimator:
                 if len(f):
                     xy = np.stack([(f.xy[:, 0] + 0.5) / sx - 0.5, (f.xy[:, 1] + 0.5) / sy - 0.5], -1).astype(np.float32)
                     parts.append(Features(xy, f.desc, (f.size / sx).astype(np.float32), f.response))
-        feats = Features.concat(parts)
-        self.features = feats
-        self.matcher = FeatureMatcher(feats, ratio=o.ratio, checks=o.flann_checks, k=o.knn_k if (o.affine_tilts or o.template_scales) else 2)
-        self._refine_cache = None  # template pyramid and KLT corners (coarse-to-fine), built on first use
-        self._base_matcher = None  # template's own features, k = 2 (frontal first pass, rectified re-matching)
-        if o.affine_tilts or o.template_scales:
-            self._frontal_matcher()
-        w, h = self.template_size_px
-        self.corners_template_px = template_corners_px(w, h)
-        self.corners_obj = self.template_to_object(self.corners_template_px)
+        return base, Features.concat(parts)
 
     # -- geometry helpers -----------------------------------------------------------------
     def template_to_object(self, uv) -> np.ndarray:

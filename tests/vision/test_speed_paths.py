@@ -142,3 +142,55 @@ def test_coarse_path_is_deterministic(template, label, pair):
 def test_coarse_options_are_checked(template, pair, bad):
     with pytest.raises(InputError):
         PlanarPoseEstimator(template, SIZE, pair[2], **bad)
+
+
+# -- the on-disk template cache ----------------------------------------------------------------
+def test_template_cache_second_build_skips_extraction_and_is_identical(template, label, monkeypatch, tmp_path):
+    """The second estimator of a template loads its features from the cache (the affine-view
+    extraction is not run: it would raise here) and gives bit-identical estimates."""
+    from labarm.vision import pose as pose_mod
+
+    monkeypatch.setenv("LABARM_CACHE_DIR", str(tmp_path))
+    gen = _gen(template, label, 13)
+    first = PlanarPoseEstimator(template, SIZE, gen.K, coarse_scale=0.5)
+    assert len(list(tmp_path.glob("*.npz"))) == 1
+
+    def boom(*a, **k):
+        raise AssertionError("affine views extracted although cached")
+
+    monkeypatch.setattr(pose_mod, "detect_affine", boom)
+    second = PlanarPoseEstimator(template, SIZE, gen.K, coarse_scale=0.5)
+    assert np.array_equal(first.features.desc, second.features.desc)
+    assert np.array_equal(first.features.xy, second.features.xy)
+    f = gen.frame("cat", present=True)
+    a, b = first.estimate(f.rgb, f.depth_m), second.estimate(f.rgb, f.depth_m)
+    assert a.found and np.array_equal(a.T_cam_obj, b.T_cam_obj)
+    # other extraction options → another key → extracted again (boom)
+    with pytest.raises(AssertionError, match="extracted although cached"):
+        PlanarPoseEstimator(template, SIZE, gen.K, affine_tilts=(2.0,))
+
+
+def test_template_cache_survives_a_corrupt_file(template, monkeypatch, tmp_path):
+    """A truncated or garbage cache entry is ignored and rewritten; the features equal a fresh
+    extraction's."""
+    monkeypatch.setenv("LABARM_CACHE_DIR", str(tmp_path))
+    K = _gen(template, template, 1).K
+    fresh = PlanarPoseEstimator(template, SIZE, K, template_cache=False)
+    assert not list(tmp_path.glob("*.npz"))
+    PlanarPoseEstimator(template, SIZE, K)
+    (entry,) = tmp_path.glob("*.npz")
+    for damage in (entry.read_bytes()[:1000], b"not a zip file"):
+        entry.write_bytes(damage)
+        again = PlanarPoseEstimator(template, SIZE, K)
+        assert np.array_equal(again.features.desc, fresh.features.desc)
+        assert entry.stat().st_size > 100_000  # rewritten whole
+
+
+def test_template_cache_off(template, monkeypatch, tmp_path):
+    monkeypatch.setenv("LABARM_CACHE_DIR", "off")
+    from labarm.vision.features import cache_dir
+
+    assert cache_dir() is None
+    PlanarPoseEstimator(template, SIZE, _gen(template, template, 1).K)
+    monkeypatch.setenv("LABARM_CACHE_DIR", str(tmp_path / "c"))
+    assert cache_dir() == tmp_path / "c"
