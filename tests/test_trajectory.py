@@ -330,3 +330,29 @@ def test_rest_to_rest_bad_paths(iiwa_hand_e):
         rest_to_rest(iiwa_hand_e, np.zeros(7))
     with pytest.raises(InputError, match=r"^path: expected shape \(K, 7\) with K ≥ 1, got \(0, 7\)$"):
         rest_to_rest(iiwa_hand_e, np.zeros((0, 7)))
+
+
+def test_blend_corner_velocity_is_along_the_bisector_and_its_timing_is_pinned(robot):
+    """On the seeded 3-waypoint path around the sphere (the one of test_blend_is_faster…), the
+    blend passes the corner along the bisector of the two segments (measured cos = 1 − 1e-12)
+    at 0.6863 rad/s and takes 2.19 s (ruckig, stopping: 2.64 s); with a 0.01 rad tolerance the
+    corner cannot be cut and it stops there (2.64 s). Tolerances: cos > 1 − 1e-9, speed ±0.5 %,
+    durations ± one 10 ms period (a regression in the pass-through heuristic shows here)."""
+    ch = CollisionChecker(robot, Scene((Sphere((0.55, 0.0, 0.45), 0.2),)))
+    from labarm.planning import plan_rrt_star
+
+    q0, q1 = np.array([0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0]), np.array([-0.9, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0])
+    P = plan_rrt_star(robot, ch, q0, q1, time_budget_s=60.0, rng=np.random.default_rng(0), max_iterations=300,
+                      shortcut_time_s=60.0, optimize_time_s=0.0).path
+    assert len(P) == 3
+    stop = time_parameterize(robot, P, method="ruckig")
+    assert stop.duration_s == pytest.approx(2.64, abs=0.011)
+    blend = time_parameterize(robot, P, method="blend", checker=ch, tolerance_rad=0.05)
+    assert blend.duration_s == pytest.approx(2.19, abs=0.011)
+    _, qd, _ = blend.sample(blend.waypoint_times_s[1])
+    u = (P[1] - P[0]) / np.linalg.norm(P[1] - P[0]) + (P[2] - P[1]) / np.linalg.norm(P[2] - P[1])
+    assert qd @ u / (np.linalg.norm(qd) * np.linalg.norm(u)) > 1 - 1e-9
+    assert np.linalg.norm(qd) == pytest.approx(0.6863, rel=5e-3)
+    tight = time_parameterize(robot, P, method="blend", checker=ch, tolerance_rad=0.01)
+    assert tight.duration_s == pytest.approx(stop.duration_s, abs=1e-9)
+    np.testing.assert_allclose(tight.sample(tight.waypoint_times_s[1])[1], 0.0, atol=1e-9)
