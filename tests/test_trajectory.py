@@ -356,3 +356,36 @@ def test_blend_corner_velocity_is_along_the_bisector_and_its_timing_is_pinned(ro
     tight = time_parameterize(robot, P, method="blend", checker=ch, tolerance_rad=0.01)
     assert tight.duration_s == pytest.approx(stop.duration_s, abs=1e-9)
     np.testing.assert_allclose(tight.sample(tight.waypoint_times_s[1])[1], 0.0, atol=1e-9)
+
+
+def test_sample_scalar_clamping_and_scaled_limits(robot):
+    P = _path(robot, 4)
+    tr = time_parameterize(robot, P, method="ruckig")
+    q, qd, qdd = tr.sample(0.7)
+    Q, QD, QDD = tr.sample([0.7])
+    assert q.shape == (robot.dof,) and Q.shape == (1, robot.dof)
+    np.testing.assert_array_equal(q, Q[0])
+    np.testing.assert_array_equal(qd, QD[0])
+    np.testing.assert_array_equal(qdd, QDD[0])
+    for t, end in ((-1.0, 0.0), (tr.duration_s + 5.0, tr.duration_s)):
+        np.testing.assert_array_equal(tr.sample(t)[0], tr.sample(end)[0])
+    np.testing.assert_allclose(tr.sample(tr.duration_s + 5.0)[0], P[-1], atol=1e-9)
+    with pytest.raises(InputError, match=r"^t_s: must be finite$"):
+        tr.sample([0.1, np.nan])
+    half = time_parameterize(robot, P, method="ruckig", scale=0.5)
+    c = check_trajectory(half, robot, P)
+    assert c.acceleration_ratio <= 0.5 + 1e-6 and c.jerk_ratio <= 0.5 + 1e-6 and max(c.velocity_ratio, c.acceleration_ratio, c.jerk_ratio) > 0.49
+    with pytest.raises(InputError, match="^scale: "):
+        time_parameterize(robot, P, scale=0.0)
+    with pytest.raises(InputError, match="^path: "):
+        time_parameterize(robot, np.zeros((3, 6)))
+    with pytest.raises(InputError, match="^path: "):
+        time_parameterize(robot, np.zeros(7))
+    one = time_parameterize(robot, P[:1])
+    np.testing.assert_array_equal(one.waypoint_times_s, [0.0])
+    dup = time_parameterize(robot, P[[0, 1, 1, 2]], method="ruckig")
+    ref = time_parameterize(robot, P[:3], method="ruckig")
+    assert dup.duration_s == pytest.approx(ref.duration_s) and len(dup.waypoint_times_s) == 3
+    r0 = rest_to_rest(robot, P[:1], 0.01)
+    q, qd, qdd = r0.sample(1.0)
+    assert q.shape == qd.shape == qdd.shape == (robot.dof,) and qd.dtype == np.float64
