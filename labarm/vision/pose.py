@@ -728,6 +728,8 @@ class PlanarPoseEstimator:
         y1 = min(gh, int(math.ceil(corners[:, 1].max())) + pad + 1)
         if x1 - x0 < 16 or y1 - y0 < 16:
             return None
+        if _foreshortening(H, self.template_size_px) > o.rectify_min_tilt:
+            return self._klt_rectified(H, gray, pyr, pts, level)
         A = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ H_level
         size = (x1 - x0, y1 - y0)
         warped = cv2.warpPerspective(pyr[level], A, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
@@ -754,6 +756,46 @@ class PlanarPoseEstimator:
         if n_tracked < max(o.coarse_min_inliers, o.min_inliers):
             return None
         src, dst = src[good], p1[good] + [x0, y0]
+        H2, mask = find_homography(src, dst, o.homography_method, min(2.0, o.ransac_thresh_px), max_iters=o.ransac_max_iters)
+        if H2 is None or mask.sum() < max(o.coarse_min_inliers, 0.5 * n_tracked):
+            return None
+        H2, inl = _refit(src[mask], dst[mask], H2, 1.0)
+        src, dst = src[mask][inl], dst[mask][inl]
+        if len(src) < max(o.coarse_min_inliers, 0.4 * n_tracked):
+            return None
+        return H2, src, dst, n_tracked
+
+    def _klt_rectified(self, H, gray, pyr, pts, level):
+        """:meth:`_klt_once` for strongly foreshortened views (> ``rectify_min_tilt``): the frame is
+        warped into the template's pixels (pyramid ``level``) by H⁻¹ and the template's corners are
+        tracked there, then mapped back through H — the KLT window then sees the template's own
+        geometry, and the compressed axis is not aliased. Same gates; → as :meth:`_klt_once`."""
+        o = self.options
+        L = pyr[level]
+        gh, gw = gray.shape
+        pred = apply_homography(H, pts)
+        r = 10
+        ok = np.isfinite(pred).all(1) & (pred[:, 0] >= r) & (pred[:, 1] >= r) & (pred[:, 0] < gw - r) & (pred[:, 1] < gh - r)
+        if ok.sum() < o.min_inliers:
+            return None
+        pts = pts[ok]
+        Hs = H @ np.diag([2.0 ** level, 2.0 ** level, 1.0])
+        rect = cv2.warpPerspective(gray, np.linalg.inv(Hs), (L.shape[1], L.shape[0]), flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE)
+        mw, sw = cv2.meanStdDev(L)
+        mc, sc = cv2.meanStdDev(rect)
+        gain = float(sc[0, 0]) / max(float(sw[0, 0]), 1e-3)
+        Ln = cv2.convertScaleAbs(L, alpha=gain, beta=float(mc[0, 0]) - gain * float(mw[0, 0]))
+        p0 = np.ascontiguousarray(pts / 2.0 ** level, np.float32).reshape(-1, 1, 2)
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(Ln, rect, p0, p0.copy(), winSize=(15, 15), maxLevel=2,
+                                             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01),
+                                             flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        p1 = p1.reshape(-1, 2).astype(np.float64)
+        good = (st.ravel() == 1) & np.isfinite(p1).all(1) & (np.linalg.norm(p1 - p0.reshape(-1, 2), axis=1) <= o.refine_max_shift_px)
+        n_tracked = int(good.sum())
+        if n_tracked < max(o.coarse_min_inliers, o.min_inliers):
+            return None
+        src, dst = pts[good], apply_homography(Hs, p1[good])
         H2, mask = find_homography(src, dst, o.homography_method, min(2.0, o.ransac_thresh_px), max_iters=o.ransac_max_iters)
         if H2 is None or mask.sum() < max(o.coarse_min_inliers, 0.5 * n_tracked):
             return None
