@@ -78,12 +78,17 @@ def test_coarse_path_pose_matches_full_path(template, label, pair):
     assert np.mean(pe) <= np.mean(pe_full) + 0.0001, (np.mean(pe), np.mean(pe_full))
 
 
-def test_coarse_refinement_corner_accuracy(template, pair):
-    """A known 45° view without noise: the refined homography maps the template's corners within
-    0.5 px of the truth (KLT at full resolution, not the half-resolution SIFT keypoints)."""
+@pytest.mark.parametrize("tilt_deg", [45, 62])
+def test_coarse_refinement_corner_accuracy(template, pair, tilt_deg):
+    """Known views without noise: the refined homography maps the template's corners within
+    0.5 px of the truth (KLT at full resolution, not the half-resolution SIFT keypoints); 62° is
+    foreshortened beyond ``rectify_min_tilt`` and refined in the rectified template frame."""
+    from labarm.vision.pose import _foreshortening
+
     coarse, _, K = pair
-    T = look_at_pose([0.0, 0.0, 0.55], math.radians(45), math.radians(20), math.radians(10))
+    T = look_at_pose([0.0, 0.0, 0.55], math.radians(tilt_deg), math.radians(20), math.radians(10))
     H = object_homography(K.K, T, (360, 240), SIZE)
+    assert (_foreshortening(H, (360, 240)) > coarse.options.rectify_min_tilt) == (tilt_deg > 50)
     bg = photo("hubble_deep_field")
     bg = cv2.resize(bg, (640, 480))
     img = cv2.warpPerspective(template, H, (640, 480))
