@@ -230,11 +230,25 @@ def cache_dir() -> Path | None:
     return Path(base) / "labarm" / "templates"
 
 
-def features_key(gray: np.ndarray, params: dict) -> str:
+_CODE_DIGESTS: dict[str, str] = {}
+
+
+def _code_digest(path: str) -> str:
+    if path not in _CODE_DIGESTS:
+        try:
+            _CODE_DIGESTS[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        except OSError:
+            _CODE_DIGESTS[path] = "unreadable"
+    return _CODE_DIGESTS[path]
+
+
+def features_key(gray: np.ndarray, params: dict, code_files: tuple = ()) -> str:
     """Content key of a template's features: the grey pixels, their shape, the extraction
-    parameters, OpenCV's version and the cache format (any change gives another key)."""
+    parameters, OpenCV's version, the cache format and the source of this module and of
+    ``code_files`` (an edited extractor — or a mutation test — never reads stale features)."""
     h = hashlib.sha256()
-    h.update(repr((_CACHE_FORMAT, cv2.__version__, tuple(gray.shape), sorted(params.items()))).encode())
+    code = tuple(_code_digest(f) for f in (__file__, *code_files))
+    h.update(repr((_CACHE_FORMAT, cv2.__version__, code, tuple(gray.shape), sorted(params.items()))).encode())
     h.update(np.ascontiguousarray(gray).tobytes())
     return h.hexdigest()
 

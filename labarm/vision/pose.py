@@ -391,7 +391,8 @@ class PlanarPoseEstimator:
         key = None
         if o.template_cache:
             key = features_key(gray, {f: getattr(o, f) for f in ("n_features", "contrast_threshold", "affine_tilts",
-                                                                  "affine_phi_step_deg", "max_per_view", "template_scales")})
+                                                                  "affine_phi_step_deg", "max_per_view", "template_scales")},
+                               code_files=(__file__,))
         cached = load_features(key) if key else None
         if cached is not None and set(cached) == {"base", "all"}:
             base, feats = cached["base"], cached["all"]
