@@ -389,3 +389,24 @@ def test_sample_scalar_clamping_and_scaled_limits(robot):
     r0 = rest_to_rest(robot, P[:1], 0.01)
     q, qd, qdd = r0.sample(1.0)
     assert q.shape == qd.shape == qdd.shape == (robot.dof,) and qd.dtype == np.float64
+
+
+def test_check_trajectory_thresholds(robot):
+    """The thresholds themselves: a ratio of exactly 1 passes, 1.5 (jerk) fails; 5e-9 at an end
+    is not rest (tolerance 1e-9, not numpy's default 1e-8); no path → deviation 0; collision-free
+    → no first-collision time."""
+    n = robot.dof
+    q = np.linspace(np.zeros(n), np.full(n, 0.3), 5)
+    qd = np.zeros((5, n))
+    qd[2] = robot.qd_max
+    qddd = np.zeros((5, n))
+    qddd[2, 4] = 1.5 * robot.qddd_max[4]
+    c = check_trajectory(_hand_made(robot, q, qd=qd, qddd=qddd), robot)
+    assert c.velocity_ratio == 1.0 and c.reason == "jerk 1.500× the limit"
+    assert c.max_path_deviation_rad == 0.0
+    for arr in ("qd", "qdd"):
+        x = np.zeros((5, n))
+        x[-1, 0] = 5e-9
+        assert not check_trajectory(_hand_made(robot, q, **{arr: x}), robot).starts_and_ends_at_rest, arr
+    c = check_trajectory(_hand_made(robot, q), robot, checker=CollisionChecker(robot, Scene(())))
+    assert c.collision_free is True and c.first_collision_s is None and c.ok
