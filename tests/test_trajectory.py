@@ -174,6 +174,10 @@ def test_finite_difference_jerk_of_the_positions_is_within_the_limit(robot, meth
         vr = np.max(np.abs(np.diff(tr.q, 1, axis=0)) / dt / robot.qd_max)
         assert jr <= 1 + 1e-6 and ar <= 1 + 1e-6 and vr <= 1 + 1e-6, (jr, ar, vr)
         assert jr > (0.95 if method == "quintic" else 0.999), jr
+        # the stored jerk (what check_trajectory judges) is the jerk of these positions: measured
+        # within 0.016 of the finite-difference ratio (quintic: 0.9895 vs 0.9741); tolerance 0.03
+        assert abs(check_trajectory(tr, robot).jerk_ratio - jr) < 0.03
+        assert tr.method == method and not tr.q.flags.writeable and not tr.qddd.flags.writeable
 
 
 def test_rest_to_rest_finite_difference_jerk(iiwa_hand_e):
