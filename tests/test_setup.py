@@ -248,28 +248,12 @@ def test_make_bench_runs_labarm_bench_all_that_prints_the_ratio_table(tmp_path):
 
 # -- ruff ---------------------------------------------------------------------------------------
 
-# files another engineer is editing while labarm/tasks/ is built (issue 12): ruff is run on them
-# separately (expected to fail until they are tidied), so their work in progress does not hide a
-# violation anywhere else
-IN_PROGRESS = [
-    "labarm/experiments/runner.py", "labarm/experiments/cmd_demo.py", "labarm/experiments/report.py",
-    "labarm/experiments/log.py", "labarm/experiments/cli.py", "labarm/experiments/cmd_run.py", "labarm/tasks",
-    "labarm/cell/sim.py", "tests/test_demo.py", "tests/test_cli.py", "tests/test_tasks.py", "tests/test_demo_log.py",
-]
-
-
 def _ruff(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "--output-format", "concise", *args],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
 
 
 def test_ruff_is_clean():
-    """`ruff check` (the rules of pyproject.toml's [tool.ruff]) finds nothing outside IN_PROGRESS."""
-    proc = _ruff("--extend-exclude", ",".join(IN_PROGRESS), ".")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-
-
-@pytest.mark.xfail(strict=False, reason="work in progress of labarm/tasks/ (issue 12): these files are tidied by their author")
-def test_ruff_is_clean_on_the_files_in_progress():
-    proc = _ruff(*IN_PROGRESS)
+    """`ruff check` (the rules of pyproject.toml's [tool.ruff]) finds nothing in the repository."""
+    proc = _ruff(".")
     assert proc.returncode == 0, proc.stdout + proc.stderr
