@@ -118,8 +118,17 @@ def test_sigkill_then_resume_loses_only_trials_in_flight(tmp_path):
     before = read_rows(p)
     assert 3 <= len(before) < 12
     assert len({r["seed"] for r in before}) == len(before)  # no duplicates
-    for w in workers:  # the pool's workers died with the group (and would exit on their own)
-        assert not Path(f"/proc/{w}").exists() or "Z" in Path(f"/proc/{w}/stat").read_text().split()[2]
+    def gone(w: int) -> bool:
+        try:
+            return "Z" in Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return True
+
+    for w in workers:  # the pool's workers died with the group (SIGKILL is delivered, not instant: wait ≤ 5 s)
+        limit = time.monotonic() + 5.0
+        while not gone(w) and time.monotonic() < limit:
+            time.sleep(0.05)
+        assert gone(w), f"worker {w} still running after the campaign's process group was killed"
     subprocess.run(cmd, cwd=ROOT, check=True, timeout=60)
     after = read_rows(p)
     seeds = [r["seed"] for r in after]
