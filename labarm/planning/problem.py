@@ -156,6 +156,8 @@ def _ik_goals(robot, T_goal, rng, n_ik, q_seed, ik_options, n_local=0, sigma=0.6
     if n_local > 0:
         seeds += list(robot.clip(q_seed + rng.normal(0.0, sigma, (n_local, n))))
     seeds += list(robot.random_q(rng, max(0, n_ik - 1 - n_local)))
+    # the per-target budget on this thread's CPU time, so a loaded machine finds the same goals
+    ik_options = {"budget_clock": "cpu", **ik_options}
     res = ik.solve_batch(robot, np.broadcast_to(T_goal, (len(seeds), 4, 4)).copy(), q0=np.array(seeds), method="dls", **ik_options)
     sols = res.q[np.asarray(res.success)]
     out: list[np.ndarray] = []
