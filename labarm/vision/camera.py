@@ -220,6 +220,16 @@ class Intrinsics:
     def fovy_rad(self) -> float:
         return 2.0 * math.atan(0.5 * self.height / self.fy)
 
+    def frame_reason(self, shape_hw) -> str:
+        """Why a frame of ``shape_hw`` = (H, W) cannot be used with these intrinsics, or "" if it
+        can: a pose from a frame of another size is confidently wrong (0.57 m off for a 320×240
+        frame with 640×480 intrinsics)."""
+        h, w = int(shape_hw[0]), int(shape_hw[1])
+        if (h, w) == (self.height, self.width):
+            return ""
+        return (f"rgb: frame is {w}×{h} px but the intrinsics are for {self.width}×{self.height} px; "
+                "pass intrinsics of the frame's size (Intrinsics.scaled) or frames of the intrinsics' size")
+
     def scaled(self, s: float) -> Intrinsics:
         """Intrinsics of the image resized by ``s`` (pixel-centre convention preserved)."""
         s = _positive("s", s)

@@ -224,12 +224,7 @@ class FiducialDetector:
         return FiducialEstimate(False, reason=reason, name=self.name, timings_s={"total": time.perf_counter() - t0}, **kw)
 
     def frame_reason(self, shape_hw) -> str:
-        k = self.intrinsics
-        h, w = int(shape_hw[0]), int(shape_hw[1])
-        if k is not None and (h, w) != (k.height, k.width):
-            return (f"rgb: frame is {w}×{h} px but the intrinsics are for {k.width}×{k.height} px; "
-                    "pass intrinsics of the frame's size (Intrinsics.scaled)")
-        return ""
+        return "" if self.intrinsics is None else self.intrinsics.frame_reason(shape_hw)
 
     def estimate(self, rgb, depth_m=None) -> FiducialEstimate:
         """Pose in one frame: ``rgb`` (H, W, 3) uint8 (or grey), ``depth_m`` (H, W) float32 metres

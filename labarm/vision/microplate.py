@@ -215,9 +215,9 @@ class MicroplateDetector:
             gray = to_gray(rgb, "rgb")
         except InputError as exc:
             return self._fail(str(exc), t0)
-        k = self.intrinsics
-        if k is not None and gray.shape != (k.height, k.width):
-            return self._fail(f"rgb: frame is {gray.shape[1]}×{gray.shape[0]} px but the intrinsics are for {k.width}×{k.height} px", t0)
+        why = "" if self.intrinsics is None else self.intrinsics.frame_reason(gray.shape)
+        if why:
+            return self._fail(why, t0)
         depth, why = check_depth(depth_m, gray.shape)
         if why:
             return self._fail(why, t0)

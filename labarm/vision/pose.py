@@ -463,10 +463,7 @@ class PlanarPoseEstimator:
         h, w = int(shape_hw[0]), int(shape_hw[1])
         k = self.intrinsics
         if k is not None:
-            if (h, w) != (k.height, k.width):
-                return (f"rgb: frame is {w}×{h} px but the intrinsics are for {k.width}×{k.height} px; "
-                        "pass intrinsics of the frame's size (Intrinsics.scaled) or frames of the intrinsics' size")
-            return ""
+            return k.frame_reason((h, w))
         cx, cy = float(self.K[0, 2]), float(self.K[1, 2])
         mx, my = 0.05 * w, 0.05 * h
         if not (mx - 0.5 <= cx <= w - 0.5 - mx and my - 0.5 <= cy <= h - 0.5 - my):
