@@ -17,9 +17,10 @@ import argparse
 import json
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
+
+from labarm.experiments.signals import SignalStop
 
 QUICK_LEG_M = 0.06  # --quick: legs of the line [m] (with half-resolution cameras; 4 cm legs: RMSE 5.02 mm, over the goal)
 
@@ -124,52 +125,28 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, out: Path, task) -> int:
     from labarm.tasks.demo import failed_goals, write_demo_report
-    from labarm.tasks.log import RunLog
 
     t0 = time.perf_counter()
     say = _progress(t0)
-    # SIGINT (Ctrl-C) and SIGTERM (a process manager, a cluster) stop the run the same way:
-    # a KeyboardInterrupt carrying the signal's name, which the runner turns into status
-    # "interrupted" with that name as reason ("tracking: interrupted (SIGTERM)"). It can be
-    # swallowed when it lands inside a finalizer (Python prints "Exception ignored in ..."),
-    # so the request is also kept and raised again at the next progress report (at least
-    # once per simulated second). Once the run has returned, signals are only noted: the
-    # report (a few seconds) is finished first.
-    received: list[int] = []
-    reporting = [False]
-
-    def on_signal(signum, frame):
-        if reporting[0]:
-            print(f"labarm: {signal.Signals(signum).name} while writing the report: finishing it first", file=sys.stderr, flush=True)
-            return
-        received.append(signum)
-        raise KeyboardInterrupt(signal.Signals(signum).name)
+    stop = SignalStop()  # SIGINT and SIGTERM stop the run the same way (labarm.experiments.signals)
 
     def progress(phase: str, msg: str) -> None:
         say(phase, msg)
-        if received:
-            raise KeyboardInterrupt(signal.Signals(received[0]).name)
+        stop.check()
 
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
     m = None
     failure: list = [None]
-    try:
+    with stop:
         try:
             failure[0] = _run_task(args, out, task, progress)
-            reporting[0] = True
+            stop.reporting = True
         except KeyboardInterrupt:  # landed outside the runner's own handler
-            reporting[0] = True
-            if not received:
-                received.append(signal.SIGINT)
-    finally:
-        reporting[0] = True
-        try:
+            stop.interrupted()
+        finally:
+            stop.reporting = True
             log_path = out / "log.jsonl"
             if log_path.is_file():
-                if received:
-                    with RunLog(log_path, append=True) as log:
-                        log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
+                stop.record(log_path)
                 # the report is written for whatever ran — also after SIGINT/SIGTERM
                 say("report", f"writing the report into {out}/")
                 m = write_demo_report(out)
@@ -177,9 +154,6 @@ def _run(args: argparse.Namespace, out: Path, task) -> int:
                     from labarm.tasks.video import assemble_video
 
                     assemble_video(out)
-        finally:
-            for s_, h in previous.items():
-                signal.signal(s_, h)
     if m is not None:
         if args.json:
             json.dump(m, sys.stdout, indent=1)
@@ -188,7 +162,7 @@ def _run(args: argparse.Namespace, out: Path, task) -> int:
             print_summary(m, out)
     if failure[0] is not None:
         raise failure[0]  # a malformed --scenario: exit 2 with one line, the log and metrics.json kept
-    code = exit_code(m, received)
+    code = exit_code(m, stop.received)
     if code == 1 and m is not None:
         bad = failed_goals(m)
         what = f"goals failed or not reached: {', '.join(bad)}" if bad else f"the run {m['run']['status']} ({m['run'].get('reason') or ''})"

@@ -16,9 +16,10 @@ import argparse
 import json
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
+
+from labarm.experiments.signals import SignalStop
 
 __all__ = ["add_arguments", "run", "exit_code", "EXIT_CODES"]
 
@@ -106,29 +107,14 @@ def _run(args: argparse.Namespace, out: Path, task, scn) -> int:
 
     t0 = time.perf_counter()
     say = _progress(t0)
-    # SIGINT and SIGTERM stop the run the same way (as `labarm demo`): a KeyboardInterrupt
-    # carrying the signal's name, which the skills and the runner turn into INTERRUPTED; the
-    # request is also kept and raised again at the next progress report, in case it landed
-    # in a finalizer. Once the task has returned, signals are only noted: the report first.
-    received: list[int] = []
-    reporting = [False]
-
-    def on_signal(signum, frame):
-        if reporting[0]:
-            print(f"labarm: {signal.Signals(signum).name} while writing the report: finishing it first", file=sys.stderr, flush=True)
-            return
-        received.append(signum)
-        raise KeyboardInterrupt(signal.Signals(signum).name)
+    stop = SignalStop()  # SIGINT and SIGTERM stop the run the same way (labarm.experiments.signals)
 
     def progress(label: str, msg: str) -> None:
         say(label, msg)
-        if received and not reporting[0]:
-            raise KeyboardInterrupt(signal.Signals(received[0]).name)
+        stop.check()
 
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main_thread else {}
     m = None
-    try:
+    with stop:
         try:
             with RunLog(out / "log.jsonl") as log:
                 from labarm.cell import SimCell
@@ -143,31 +129,23 @@ def _run(args: argparse.Namespace, out: Path, task, scn) -> int:
                     cell = SimCell.from_scenario(scn, quick=args.quick, progress=progress)
                 cell.record_commands()
                 run_task(task, cell, recorder=log, progress=progress, seed=args.seed, snapshot=lambda name, frame: save_snapshot(out, name, frame))
-                reporting[0] = True
+                stop.reporting = True
         except KeyboardInterrupt:  # landed outside the runner (e.g. while the cell was built)
-            reporting[0] = True
-            if not received:
-                received.append(signal.SIGINT)
-    finally:
-        reporting[0] = True
-        try:
+            stop.interrupted()
+        finally:
+            stop.reporting = True
             log_path = out / "log.jsonl"
             if log_path.is_file():
-                if received:
-                    with RunLog(log_path, append=True) as log:
-                        log({"kind": "signal", "signal": signal.Signals(received[0]).name, "count": len(received), "wall_s": time.perf_counter() - t0})
+                stop.record(log_path)
                 say("report", f"writing the report into {out}/")
                 m = write_task_report(out)
-        finally:
-            for s_, h in previous.items():
-                signal.signal(s_, h)
     if m is not None:
         if args.json:
             json.dump(m, sys.stdout, indent=1)
             print()
         else:
             _summary(m, out, step_rows)
-    code = exit_code(m, received)
+    code = exit_code(m, stop.received)
     if code == 1 and m is not None:
         print(f"labarm run: {m['task']['task']}: {m['run']['status']} ({m['run'].get('reason') or ''}) (exit code 1)", file=sys.stderr)
     return code
