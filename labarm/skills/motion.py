@@ -114,6 +114,10 @@ def _move(cell, goal, T_goal, budget_s, speed_scale, exclude, rng, settle_s, n_i
     if not checker.is_valid(q0):
         return MoveResult(Status.FAILED, "the start configuration is in collision in the world model (pass exclude= for the object being handled)", q_goal=q_goal, T_base_tcp_goal=T_goal)
     plan = plan_rrt_star(model, checker, q0, q_goal, time_budget_s=budget_s, rng=rng)
+    if not plan.status.solved:  # a loaded machine gets fewer iterations in the same wall-clock budget:
+        # try the preferred goal once more with a longer one before settling for another arm configuration
+        cell.say(f"RRT* did not reach the preferred goal in {budget_s:g} s ({plan.status.value}); once more with {3 * budget_s:g} s")
+        plan = plan_rrt_star(model, checker, q0, q_goal, time_budget_s=3 * budget_s, rng=rng)
     if not plan.status.solved and len(goals.q) > 1:  # the preferred goal unreached: any of them will do
         cell.say(f"RRT* did not reach the preferred goal ({plan.status.value}); planning to all {len(goals.q)} goal configurations")
         plan = plan_rrt_star(model, checker, q0, goals.q, time_budget_s=budget_s, rng=rng)
