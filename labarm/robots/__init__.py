@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
-from labarm.robots.grippers import GRIPPERS, GripperSpec, gripper, gripper_capsules
-from labarm.robots.hand_e import HAND_E_STROKE_M, HAND_E_TCP_Z_M, hand_e_capsules, hand_e_transform
+from labarm.robots.grippers import GRIPPERS, GripperSpec, gripper, gripper_capsules, hand_e_capsules
+from labarm.robots.hand_e import HAND_E_STROKE_M, HAND_E_TCP_Z_M, hand_e_transform
 from labarm.robots.iiwa14 import iiwa14
 
 # pybullet's kuka_iiwa/model.urdf, verbatim: the independent description tests compare iiwa14() with

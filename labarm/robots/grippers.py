@@ -27,7 +27,7 @@ from labarm.errors import InputError
 from labarm.robot import Capsule
 from labarm.robots.hand_e import HAND_E_BODY_Z_M, HAND_E_MASS_KG, HAND_E_STROKE_M, HAND_E_TCP_Z_M
 
-__all__ = ["GripperSpec", "GRIPPERS", "HAND_E", "ROBOTIQ_2F140", "gripper", "gripper_capsules"]
+__all__ = ["GripperSpec", "GRIPPERS", "HAND_E", "ROBOTIQ_2F140", "gripper", "gripper_capsules", "hand_e_capsules"]
 
 
 @dataclass(frozen=True)
@@ -88,3 +88,11 @@ def gripper_capsules(g: GripperSpec, flange_frame: int) -> tuple[Capsule, ...]:
         for k, x in enumerate((px / 2 - r, r - px / 2)):
             caps.append(Capsule(flange_frame, (x, sgn * y, g.body_z_m), (x, sgn * y, tip), r, f"tool_finger_{side}_{k}"))
     return tuple(caps)
+
+
+def hand_e_capsules(flange_frame: int) -> tuple[Capsule, ...]:
+    """Collision capsules of the Hand-E body and (open) fingers in the flange frame: two per
+    finger, side by side over its 20 × 8 mm pad, from the finger base to the pad's end 10 mm
+    beyond the TCP (:func:`gripper_capsules` of :data:`HAND_E`) — a 45 mm bottle passes between
+    the open fingers (50 mm)."""
+    return gripper_capsules(HAND_E, flange_frame)

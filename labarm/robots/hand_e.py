@@ -3,7 +3,8 @@
 Dimensions from Robotiq's published Hand-E data (instruction manual, mechanical
 specifications): body 111 mm high above the ISO 9409-1-50-4-M6 coupling incl. the coupling,
 standard fingers, TCP 146 mm from the coupling face on the gripper axis (between the
-fingertips), stroke 0–50 mm (25 mm per finger), 1.0 kg.
+fingertips), stroke 0–50 mm (25 mm per finger), 1.0 kg. Its collision capsules are
+:func:`labarm.robots.grippers.hand_e_capsules` (the gripper specs build on these figures).
 The TCP frame keeps the flange orientation: z along the approach direction (out of the
 flange), fingers closing along y.
 """
@@ -12,9 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labarm.robot import Capsule
-
-__all__ = ["HAND_E_TCP_Z_M", "HAND_E_STROKE_M", "HAND_E_BODY_Z_M", "HAND_E_MASS_KG", "hand_e_transform", "hand_e_capsules"]
+__all__ = ["HAND_E_TCP_Z_M", "HAND_E_STROKE_M", "HAND_E_BODY_Z_M", "HAND_E_MASS_KG", "hand_e_transform"]
 
 HAND_E_TCP_Z_M = 0.146  # flange → TCP between the fingertips, along the flange z axis
 HAND_E_BODY_Z_M = 0.111  # flange → finger base (top of the body incl. coupling)
@@ -27,13 +26,3 @@ def hand_e_transform() -> np.ndarray:
     T = np.eye(4)
     T[2, 3] = HAND_E_TCP_Z_M
     return T
-
-
-def hand_e_capsules(flange_frame: int) -> tuple[Capsule, ...]:
-    """Collision capsules of the Hand-E body and (open) fingers in the flange frame: two per
-    finger, side by side over its 20 × 8 mm pad, from the finger base to the pad's end 10 mm
-    beyond the TCP (:func:`labarm.robots.grippers.gripper_capsules` of the Hand-E's figures) —
-    a 45 mm bottle passes between the open fingers (50 mm)."""
-    from labarm.robots.grippers import HAND_E, gripper_capsules
-
-    return gripper_capsules(HAND_E, flange_frame)

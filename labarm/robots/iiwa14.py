@@ -24,8 +24,8 @@ import numpy as np
 
 from labarm.errors import InputError
 from labarm.robot import Capsule, JointSpec, RobotModel, chain_model
-from labarm.robots.grippers import GRIPPERS, gripper_capsules
-from labarm.robots.hand_e import HAND_E_STROKE_M, hand_e_capsules, hand_e_transform
+from labarm.robots.grippers import GRIPPERS, gripper_capsules, hand_e_capsules
+from labarm.robots.hand_e import HAND_E_STROKE_M, hand_e_transform
 
 __all__ = ["iiwa14", "IIWA14_VELOCITY_LIMITS_DEG_S", "IIWA14_LIMITS_DEG"]
 
