@@ -126,7 +126,7 @@ def test_servo_in_trajectory_mode_reaches_the_target_with_a_consistent_point_str
     assert lim["max_velocity_fraction"] > 0.01  # it moved
     # a point's velocity is the stream's: the backward difference of its positions over the period
     # (measured: 0.0 over 169 points, peak 0.18 rad/s; asserted: 1e-6 of the peak — a velocity one
-    # period late would be off by qdd·dt, ~1e-3 of it)
+    # period late would be off by qdd·dt)
     fd = np.diff(q, axis=0) / DT_S
     err = np.abs(qd[1:] - fd)
     assert err.max() < 1e-6 * max(1.0, np.abs(fd).max()), err.max()
