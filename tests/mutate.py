@@ -38,9 +38,10 @@ MODULES: dict[str, tuple[list[str], list[str], bool]] = {
     "metrics": (["labarm/metrics.py"], ["tests/test_metrics.py", "tests/test_metrics_contract.py"], False),
     "trajectory": (["labarm/trajectory.py"], ["tests/test_trajectory.py"], False),
     "kinematics": (["labarm/kinematics.py"], ["tests/test_kinematics.py"], True),
-    # differential() lives in _kernels too; the solve loop's own tests (tests/ik/test_solve*.py,
-    # about 25 s each with the JIT off) are left out to keep a run bounded
-    "ik_kernels": (["labarm/ik/_kernels.py"], ["tests/ik/test_kernels.py", "tests/ik/test_differential.py"], True),
+    # differential() lives in _kernels too; the solve loop is judged by test_solve_loop.py (a few
+    # dozen iterations against a numpy/pinocchio reference), not by the slow tests/ik/test_solve*.py
+    "ik_kernels": (["labarm/ik/_kernels.py"],
+                   ["tests/ik/test_kernels.py", "tests/ik/test_differential.py", "tests/ik/test_solve_loop.py"], True),
     "collision": (["labarm/collision.py"], ["tests/test_collision.py"], True),
     "vision_homography": (["labarm/vision/homography.py"], ["tests/vision/test_homography.py"], False),
     "vision_pose": (["labarm/vision/pose.py"], ["tests/vision/test_pose.py"], False),
