@@ -300,7 +300,8 @@ def run_servo(
             try:
                 if wd.state == TRACKING and filt.initialized:
                     T_pred, tw = filt.predict(t + dt, cfg.horizon_s)
-                    step = servo.step(q_cmd, T_pred, tw, dt, weight)
+                    acc = filt.acceleration(t + dt, cfg.horizon_s) if servo.config.accel_feedforward else None
+                    step = servo.step(q_cmd, T_pred, tw, dt, weight, accel_obj=acc)
                 else:
                     step = servo.brake(q_cmd, dt)
             except Exception as exc:

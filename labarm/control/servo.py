@@ -38,6 +38,7 @@ __all__ = [
     "PBVSServo",
     "pbvs_twist",
     "point_twist",
+    "point_acceleration",
     "limit_joint_velocity",
     "smooth_joint_velocity",
     "saturate_twist",
@@ -92,6 +93,7 @@ class ServoConfig:
     reach_fraction: float | None = 0.95
     qddd_fraction: float = 0.95
     lift_accel_cap: bool = False
+    accel_feedforward: bool = False
 
     @classmethod
     def for_tracking(cls, **changes) -> ServoConfig:
@@ -233,6 +235,15 @@ def point_twist(twist_obj, p_obj, p_point) -> np.ndarray:
     t = np.asarray(twist_obj, float)
     w = t[3:]
     return np.concatenate([t[:3] + np.cross(w, np.asarray(p_point, float) - np.asarray(p_obj, float)), w])
+
+
+def point_acceleration(accel_obj, twist_obj, p_obj, p_point) -> np.ndarray:
+    """Linear acceleration (3,) of a point rigidly attached to a body whose origin accelerates at
+    ``accel_obj`` (3,) and turns at ω (``twist_obj[3:]``, angular acceleration taken as zero):
+    a_point = a_obj + ω × (ω × (p_point − p_obj))."""
+    w = np.asarray(twist_obj, float)[3:]
+    r = np.asarray(p_point, float) - np.asarray(p_obj, float)
+    return np.asarray(accel_obj, float) + np.cross(w, np.cross(w, r))
 
 
 def pbvs_twist(T_base_tcp, T_base_tcp_des, twist_ff, kp_lin_1_s: float, kp_ang_1_s: float):
@@ -458,7 +469,7 @@ class PBVSServo:
         else:
             v_lo[i] = 0.0
 
-    def step(self, q, T_base_obj, twist_obj, dt_s: float, weight: float = 1.0) -> ServoStep:
+    def step(self, q, T_base_obj, twist_obj, dt_s: float, weight: float = 1.0, accel_obj=None) -> ServoStep:
         """One PBVS cycle at joint set-point ``q`` (n,).
 
         Args:
@@ -474,6 +485,9 @@ class PBVSServo:
         T_base_obj, twist_obj = self._reference(T_base_obj, twist_obj, dt_s)
         T_des = self.desired_tcp(T_base_obj)
         ff = point_twist(twist_obj, np.asarray(T_base_obj)[:3, 3], T_des[:3, 3]) if c.feedforward else np.zeros(6)
+        if c.feedforward and c.accel_feedforward and accel_obj is not None and c.smoothing_s > 0:
+            # lead of the first-order velocity filter: it passes v + τ·v̇ as v (no lag on a smooth target)
+            ff[:3] += c.smoothing_s * point_acceleration(accel_obj, twist_obj, np.asarray(T_base_obj)[:3, 3], T_des[:3, 3])
         self.reach_clamped = False
         if self.reach is not None:
             T_des, self.reach_clamped = self.reach.clamp(T_des)

@@ -231,6 +231,25 @@ class TargetFilter:
             V = V0 + s * (V - V0)
         return lie.make_transform(R, p), V
 
+    def acceleration(self, t_s: float, horizon_s: float = 0.5) -> np.ndarray:
+        """Linear acceleration (3,) [m/s²] of the object origin predicted at ``t_s``: the filter's
+        acceleration while within ``accel_horizon_s`` (and ``horizon_s``) of the last measurement,
+        zero beyond (as :meth:`predict` extrapolates); blended like :meth:`predict`."""
+        if self._p is None:
+            raise InputError("TargetFilter.acceleration: no measurement yet; call update() first")
+
+        def acc(a, t0):
+            dt = float(t_s) - t0
+            return a.copy() if dt <= min(horizon_s, self.config.accel_horizon_s) else np.zeros(3)
+
+        a = acc(self._a, self._t)
+        b = self.config.blend_s
+        if self._prev is not None and b > 0 and t_s < self._t_applied + b:
+            x = min(max((t_s - self._t_applied) / b, 0.0), 1.0)
+            a0 = acc(self._prev[4], self._prev[5])
+            a = a0 + x * x * (3.0 - 2.0 * x) * (a - a0)
+        return a
+
     @staticmethod
     def _predict_state(p, R, v, w, a, t0, t_s, horizon_s, accel_horizon_s):
         dt = min(float(t_s) - t0, horizon_s)

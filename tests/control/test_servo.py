@@ -235,3 +235,47 @@ def test_lift_accel_cap_reaches_the_acceleration_limits(iiwa_hand_e):
         out[lift] = (float(np.max(np.abs(a) / r.qdd_max)), int(np.argmax(err < 0.005)))
     assert out[False][0] < 0.3 and out[True][0] > 0.5, out
     assert out[True][1] <= out[False][1], out
+
+
+def test_point_acceleration_matches_finite_differences(rng):
+    """a_point = a + ω × (ω × r) for a body with constant ω: second differences of the point's path."""
+    from labarm.control.servo import point_acceleration
+
+    w, a, r0 = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) * 0.2
+    def point(t):  # origin at a·t²/2, the point turned about it by exp(ω t)
+        return 0.5 * a * t * t + lie.so3_exp(w * t) @ r0
+    h = 1e-4
+    fd = (point(h) - 2 * point(0.0) + point(-h)) / (h * h)
+    np.testing.assert_allclose(point_acceleration(a, np.concatenate([np.zeros(3), w]), np.zeros(3), r0), fd, atol=1e-5)
+
+
+def test_accel_feedforward_removes_the_velocity_filter_lag(iiwa_hand_e):
+    """A target swinging ±3 cm along y (period 2 s: 9.4 cm/s, 0.30 m/s² peak) with its true pose,
+    velocity and acceleration: behind the 100 ms velocity filter of ``for_tracking`` the tool
+    is up to 6.7 mm off (measured, after the first second); with ``accel_feedforward`` (the
+    filter gets v + τ·a) 1.7 mm (asserted < 2.5 mm and < 0.4× the error without). Both
+    streams stay within the velocity, acceleration and jerk limits (finite differences)."""
+    r = iiwa_hand_e
+    q0 = np.array([0.0, 0.25, 0.0, -1.85, 0.0, -0.5292036732051034, 0.0])
+    T_obj_tcp = lie.make_transform(lie.rot_x(math.pi), np.array([0.0, 0.0, 0.15]))
+    T0 = kinematics.fk(r, q0) @ lie.inverse(T_obj_tcp)
+    A, om = 0.03, math.pi
+    def target(t):
+        T = T0.copy()
+        T[1, 3] += A * math.sin(om * t)
+        return T, np.array([0.0, A * om * math.cos(om * t), 0, 0, 0, 0]), np.array([0.0, -A * om * om * math.sin(om * t), 0.0])
+    out = {}
+    for aff in (False, True):
+        servo = PBVSServo(r, T_obj_tcp, ServoConfig.for_tracking(accel_feedforward=aff))
+        q, qs, err = q0.copy(), [q0.copy()], []
+        for k in range(300):
+            t = (k + 1) * 0.01
+            T, tw, acc = target(t)
+            q = servo.step(q, T, tw, 0.01, accel_obj=acc).q_next
+            qs.append(q)
+            err.append(float(np.linalg.norm(kinematics.fk(r, q)[:3, 3] - (target(t)[0] @ T_obj_tcp)[:3, 3])))
+        v, a, j = _fd(np.array(qs), 0.01)
+        assert np.all(np.abs(v) <= 0.9 * r.qd_max * (1 + 1e-9)) and np.all(np.abs(a) <= 0.9 * r.qdd_max * (1 + 1e-6))
+        assert np.all(np.abs(j) <= 0.95 * r.qddd_max * (1 + 1e-6))
+        out[aff] = max(err[100:])
+    assert out[True] < 2.5e-3 and out[True] < 0.4 * out[False], out

@@ -135,3 +135,27 @@ def test_tracking_preset_of_the_servo():
     c = ServoConfig.for_tracking()
     assert c.lift_accel_cap and c.reference_hz == 0.0 and c.smoothing_s == 0.1
     assert ServoConfig.for_tracking(kp_lin_1_s=2.0).kp_lin_1_s == 2.0 and not ServoConfig().lift_accel_cap
+
+
+def test_acceleration_of_a_constant_acceleration_target(rng):
+    """``acceleration``: the quadratic's acceleration while within ``accel_horizon_s`` of the last
+    measurement (exact for a constant-acceleration target), zero beyond it, blended like
+    ``predict`` after a correction; an error before the first measurement."""
+    a = np.array([0.4, -0.2, 0.1])
+    T0 = random_pose(rng)
+    truth = lambda t: lie.make_transform(T0[:3, :3], T0[:3, 3] + 0.5 * a * t * t)  # noqa: E731
+    f = TargetFilter(TargetFilterConfig(poly_window=4, blend_s=0.0, max_accel_m_s2=5.0, max_speed_m_s=2.0))
+    with pytest.raises(InputError, match="acceleration"):
+        f.acceleration(0.0)
+    for k in range(8):
+        f.update(truth(k / 15), k / 15)
+    np.testing.assert_allclose(f.acceleration(7 / 15 + 0.1), a, atol=1e-9)
+    np.testing.assert_array_equal(f.acceleration(7 / 15 + f.config.accel_horizon_s + 0.01), np.zeros(3))
+    g = TargetFilter(TargetFilterConfig(poly_window=3, max_accel_m_s2=5.0, max_speed_m_s=2.0))
+    for k in range(3):
+        g.update(truth(k / 15), k / 15)
+    a0 = g.acceleration(2 / 15 + g.config.blend_s)  # the previous blend is over
+    g.update(lie.make_transform(T0[:3, :3], truth(3 / 15)[:3, 3] + [0.001, 0, 0]), 3 / 15)  # a correction: blended in
+    a_mid, a_end = g.acceleration(3 / 15 + 0.5 * g.config.blend_s), g.acceleration(3 / 15 + g.config.blend_s)
+    np.testing.assert_allclose(a_mid, 0.5 * (a0 + a_end), atol=1e-9)
+    assert np.linalg.norm(a_end - a0) > 0.1
