@@ -176,7 +176,8 @@ def test_distance_is_invariant_under_rigid_motion(xi, pts, kind):
 def test_validity_combines_limits_margin_and_early_exit(iiwa_hand_e):
     rng = np.random.default_rng(11)
     scene = lab_scene()
-    Q = iiwa_hand_e.random_q(rng, 2000)
+    # 300 configurations (JIT off under make mutate): 101 in collision, 96 within 3 cm, 103 clear
+    Q = iiwa_hand_e.random_q(rng, 300)
     Q[:50, 3] = iiwa_hand_e.q_upper[3] + 0.01  # outside the limits
     for margin in (0.0, 0.03):
         ch = CollisionChecker(iiwa_hand_e, scene, margin_m=margin)
@@ -187,7 +188,7 @@ def test_validity_combines_limits_margin_and_early_exit(iiwa_hand_e):
         assert not ch.is_valid(Q[:50]).any()
     assert ch.is_valid(Q[100]) == bool(expected[100])  # scalar form
     assert isinstance(ch.clearance(Q[0]), float)
-    assert ch.clearance(Q.reshape(40, 50, 7)).shape == (40, 50)
+    assert ch.clearance(Q.reshape(6, 50, 7)).shape == (6, 50)
 
 
 def test_self_collision_detects_folded_arm(iiwa_hand_e):

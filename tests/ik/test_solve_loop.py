@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import time
 
+import numba
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -142,7 +143,9 @@ class Reference:
             for _ in range(3 if p[K.P_CLAMP] > 0 else 1):
                 dq = self.step(method, Jw, e, en, p)
                 if use_ns:
-                    dq = dq + (np.eye(q.size) - np.linalg.pinv(Jw) @ Jw) @ self.secondary(q, q_rest, p)
+                    # rcond: without the elbow (joint 3) the other six columns have rank 5 (σ = 1e-16)
+                    P = np.linalg.pinv(Jw, rcond=1e-10) @ Jw
+                    dq = dq + (np.eye(q.size) - P) @ self.secondary(q, q_rest, p)
                 if p[K.P_CLAMP] <= 0:
                     break
                 out = ((q <= self.lo) & (dq < 0)) | ((q >= self.hi) & (dq > 0))
@@ -236,30 +239,55 @@ def test_polish_radius_drops_the_damping_constant(iiwa, ref):
 
 
 def test_limit_clamping_takes_blocked_joints_out_of_the_jacobian(iiwa, ref):
-    """Joints 1 and 3 start at their upper and lower limits and the target lies beyond both:
-    with clamping, the kernel and the reference take them out of J (checked: it happens) and
-    their traces agree; without clamping the joints are only clipped, and the two agree too."""
+    """Joints 1 and 3 start at their upper and lower limits and the target lies beyond both
+    (joint 5 starts at its lower limit and the target lies inside): with clamping, the kernel
+    and the reference take 1 and 3 out of J (checked: it happens) and their traces agree, also
+    with the null-space terms (projected with the reduced J); without clamping the joints are
+    only clipped, and the two agree too."""
     c = model_constants(iiwa)
-    q0 = np.array([0.2, c.hi[1], -0.3, c.lo[3], 0.4, 0.5, -0.2])
+    q0 = np.array([0.2, c.hi[1], -0.3, c.lo[3], 0.4, c.lo[5], -0.2])
     q_t = q0.copy()
     q_t[1] += 0.15
     q_t[3] -= 0.15
+    q_t[5] += 0.15
     Tt = kinematics.fk(iiwa, q_t)
-    for clamp in (1.0, 0.0):
-        p = _prm(stall_window=0, clamp=clamp)
+    q_rest = np.array([0.5, -0.4, 0.3, -1.0, 0.2, 0.6, -0.5])
+    for clamp, ns, lim in ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.2, 0.1)):
+        p = _prm(stall_window=0, clamp=clamp, use_rest=1.0, ns_gain=ns, lim_gain=lim)
         ref.clamp_events = 0
-        want = ref.solve(q0, Tt, K.DLS, p, 10)
+        want = ref.solve(q0, Tt, K.DLS, p, 10, q_rest=q_rest)
         assert (ref.clamp_events > 0) == (clamp > 0)
-        _compare(_kernel(iiwa, q0, Tt, K.DLS, p, 10), want, 1e-10)
-        assert want["trace_q"][-1][1] == c.hi[1] and want["trace_q"][-1][3] == c.lo[3]
+        _compare(_kernel(iiwa, q0, Tt, K.DLS, p, 10, q_rest=q_rest), want, 1e-10)
+        if ns == 0.0:  # (the null-space terms pull joints 1 and 3 back inside)
+            assert want["trace_q"][-1][1] == c.hi[1] and want["trace_q"][-1][3] == c.lo[3]
+        assert want["trace_q"][1][5] > c.lo[5] + 0.02  # joint 5 leaves its limit at once (measured ≥ 0.051)
 
 
-@pytest.mark.parametrize(("rest", "ns", "lim"), [(1.0, 0.3, 0.0), (0.0, 0.0, 0.2), (1.0, 0.2, 0.1)])
-def test_null_space_terms_follow_the_reference(iiwa, ref, rest, ns, lim):
-    """Rest-posture pull and joint-range push through I − J⁺J (numpy's pinv), with clamping."""
+def test_a_configuration_with_every_joint_blocked_does_not_move(iiwa, ref):
+    """Every joint at a limit and the target beyond all of them: every column is taken out
+    of J and q stays where it is, so |e| repeats exactly. min_progress = 0 never declares that
+    a local minimum (|e| must *exceed* (1 − 0)·|e| of `window` iterations ago), 0.05 does."""
+    c = model_constants(iiwa)
+    q0 = np.where(np.arange(7) % 2 == 0, c.hi, c.lo)
+    Tt = kinematics.fk(iiwa, q0 + np.where(np.arange(7) % 2 == 0, 0.1, -0.1))
+    for prog, status in ((0.0, K.MAX_ITERATIONS), (0.05, K.LOCAL_MINIMUM)):
+        p = _prm(stall_window=2, min_progress=prog)
+        want = ref.solve(q0, Tt, K.DLS, p, 6)
+        got = _kernel(iiwa, q0, Tt, K.DLS, p, 6)
+        assert want["status"] == status
+        _compare(got, want, 0.0)
+        assert np.all(got["trace_q"] == q0) and np.all(got["trace_e"] == got["trace_e"][0])
+
+
+@pytest.mark.parametrize(("rest", "ns", "lim", "clamp"),
+                         [(1.0, 0.3, 0.0, 1.0), (0.0, 0.0, 0.2, 1.0), (1.0, 0.2, 0.1, 1.0), (0.0, 0.3, 0.1, 1.0),
+                          (1.0, 0.2, 0.1, 0.0)])
+def test_null_space_terms_follow_the_reference(iiwa, ref, rest, ns, lim, clamp):
+    """Rest-posture pull (only with use_rest) and joint-range push through I − J⁺J (numpy's
+    pinv), with and without clamping."""
     q0, Tt = _seed_and_target(iiwa, 11, 0.2)
     q_rest = np.array([0.5, -0.4, 0.3, -1.0, 0.2, 0.6, -0.5])
-    p = _prm(stall_window=0, use_rest=rest, ns_gain=ns, lim_gain=lim)
+    p = _prm(stall_window=0, use_rest=rest, ns_gain=ns, lim_gain=lim, clamp=clamp)
     want = ref.solve(q0, Tt, K.DLS, p, 10, q_rest=q_rest)
     _compare(_kernel(iiwa, q0, Tt, K.DLS, p, 10, q_rest=q_rest), want, 1e-10)
     plain = ref.solve(q0, Tt, K.DLS, _prm(stall_window=0), 10)
@@ -287,6 +315,11 @@ def test_stalls_restart_from_the_pool_in_order(iiwa, ref):
     _compare(got, want, 1e-9)
     starts = [i for i in range(len(got["trace_q"])) if any(np.array_equal(got["trace_q"][i], r) for r in pool)]
     assert [int(np.flatnonzero((pool == got["trace_q"][i]).all(axis=1))[0]) for i in starts] == [1, 2]
+    # a window of one iteration
+    p1 = _prm(stall_window=1, min_progress=0.05)
+    want1 = ref.solve(q0, Tt, K.DLS, p1, 200, max_restarts=2, pool=pool, pool_start=1)
+    assert want1["status"] == K.LOCAL_MINIMUM and want1["it"] < want["it"]
+    _compare(_kernel(iiwa, q0, Tt, K.DLS, p1, 200, max_restarts=2, pool=pool, pool_start=1), want1, 1e-9)
     # no pool: a local minimum at once, no restart
     got0 = _kernel(iiwa, q0, Tt, K.DLS, p, 200, max_restarts=5)
     want0 = ref.solve(q0, Tt, K.DLS, p, 200, max_restarts=5)
@@ -303,6 +336,11 @@ def test_iteration_limit_counts_over_all_restarts(iiwa, ref):
     assert want["status"] == K.MAX_ITERATIONS and want["it"] == 25 and want["restarts"] >= 2
     _compare(_kernel(iiwa, q0, Tt, K.TRANSPOSE, p, 25, max_restarts=50, pool=pool, pool_start=3), want, 1e-9)
     assert want["trace_e"].min() < want["trace_e"][-1]  # the best is not the last
+    # the position tolerance always met, the rotation one never: still the best |e|, not the last
+    p2 = _prm(stall_window=2, min_progress=0.3, tol_pos=10.0, tol_rot=1e-15)
+    want2 = ref.solve(q0, Tt, K.TRANSPOSE, p2, 25, max_restarts=50, pool=pool, pool_start=3)
+    _compare(_kernel(iiwa, q0, Tt, K.TRANSPOSE, p2, 25, max_restarts=50, pool=pool, pool_start=3), want2, 1e-9)
+    assert not np.array_equal(want2["q"], want2["trace_q"][-1])
 
 
 @pytest.mark.parametrize("clock", [0.0, 1.0])
@@ -316,6 +354,30 @@ def test_time_budget_is_checked_every_eighth_iteration(iiwa, ref, clock):
         got = _kernel(iiwa, q0, Tt, K.TRANSPOSE, p, max_iter)
         assert (got["status"], got["it"]) == (status, it)
         _compare(got, ref.solve(q0, Tt, K.TRANSPOSE, p, max_iter), 1e-10)
+
+
+@pytest.mark.skipif(not numba.config.DISABLE_JIT, reason="the compiled kernel reads the real clocks")
+@pytest.mark.parametrize("clock", [0.0, 1.0])
+def test_time_budget_reads_the_chosen_clock(iiwa, monkeypatch, clock):
+    """With the JIT off (make mutate) the clocks can be replaced: the chosen one stands still,
+    the other advances 1 s per reading. A zero budget then never runs out (the deadline is
+    passed only when the clock is *beyond* it), whichever clock was chosen; reading the other
+    clock for the deadline or the check would stop the loop at iteration 7."""
+    ticks = iter(range(1, 10**6))
+
+    class Clocks:
+        @staticmethod
+        def thread_time():
+            return 0.0 if clock else float(next(ticks))
+
+        @staticmethod
+        def perf_counter():
+            return float(next(ticks)) if clock else 0.0
+
+    monkeypatch.setattr(K, "time", Clocks)
+    q0, Tt = _seed_and_target(iiwa, 3, 0.6)
+    got = _kernel(iiwa, q0, Tt, K.TRANSPOSE, _prm(stall_window=0, time_budget=0.0, clock=clock), 9)
+    assert (got["status"], got["it"]) == (K.MAX_ITERATIONS, 9)
 
 
 def test_now_reads_the_clock_it_is_asked_for():
@@ -390,6 +452,40 @@ def test_rigid_ok_is_the_definition_at_every_entry():
     answers = [bool(K.rigid_ok(np.ascontiguousarray(T), atol)) for T in cases]
     assert answers == [_rigid_reference(T, atol) for T in cases]
     assert 20 < sum(answers) < len(cases) - 20
+
+
+def test_rigid_ok_tells_rotations_from_reflections():
+    """60 random rotations pass and the same matrices with one axis mirrored (det −1, still
+    orthonormal) fail: the determinant's sign is read correctly for general rotations."""
+    rots = Rotation.random(60, random_state=9).as_matrix()
+    for k, R in enumerate(rots):
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = [0.1 * k, -0.2, 0.3]
+        assert K.rigid_ok(T, 1e-9)
+        T[:3, k % 3] *= -1.0
+        assert not K.rigid_ok(T, 1e-9)
+
+
+def test_rigid_ok_accepts_deviations_of_exactly_atol():
+    """The tolerance is inclusive (|deviation| ≤ atol passes): each last-row entry off by
+    exactly atol = 2⁻²⁰, an off-diagonal of RᵀR equal to atol (R = I + x E_ab, x = atol), and
+    a diagonal one (R_aa = s, atol = s² − 1 computed exactly), each at its boundary."""
+    atol = 2.0**-20
+    for b in range(4):
+        T = np.eye(4)
+        T[3, b] += atol  # 1 + 2⁻²⁰ − 1 is 2⁻²⁰ exactly
+        assert K.rigid_ok(T, atol) and not K.rigid_ok(T, atol * (1 - 1e-6))
+    for a in range(3):
+        for b in range(3):
+            T = np.eye(4)
+            if a == b:
+                T[a, a] = 1.0 + 2.0**-21
+                tol = T[a, a] * T[a, a] - 1.0  # 2⁻²⁰ + 2⁻⁴², no rounding
+            else:
+                T[a, b] = atol  # (RᵀR)_ab = x, (RᵀR)_bb − 1 = x² ≪ atol
+                tol = atol
+            assert K.rigid_ok(T, tol) and not K.rigid_ok(T, tol * (1 - 1e-6))
 
 
 def test_q_ok_is_the_definition_at_every_bound(iiwa):
