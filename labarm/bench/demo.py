@@ -80,7 +80,7 @@ def tracking_run(speed_m_s: float, *, quick: bool, leg_s: float = 0.8, duration_
     (default: the tracking preset, :meth:`ServoConfig.for_tracking` and ``TRACKING_FILTER``)."""
     import numpy as np
 
-    from labarm import lie, vision
+    from labarm import kinematics, lie, metrics, vision
     from labarm.cell.sim import SimCamera, SimRobot, VisionPoseSource, scaled_scenario
     from labarm.collision import CollisionChecker, scene_from_scenario
     from labarm.control import TRACKING_FILTER, CameraMount, LoopConfig, PBVSServo, ServoConfig, TargetFilter, Watchdog, run_servo
@@ -152,10 +152,16 @@ def tracking_run(speed_m_s: float, *, quick: bool, leg_s: float = 0.8, duration_
         good += T_meas is not None and T_true is not None and float(np.linalg.norm(np.asarray(T_meas)[:3, 3] - T_true[:3, 3])) <= 0.01
     j = np.diff(q, 3, axis=0) / float(np.median(np.diff(t))) ** 3
     jw = j[win[3:]]
+    lim = metrics.command_limits(t, q, model.q_lower, model.q_upper, model.qd_max, model.qdd_max, model.qddd_max)
+    # distance from a singularity: the smallest singular value of the 6 × 7 Jacobian along the commanded stream
+    sig = min(float(np.linalg.svd(kinematics.jacobian_space(model, qk), compute_uv=False)[-1]) for qk in q[::10])
     return {"speed_m_s": v, "leg_m": leg, "status": lr.status.value, "reason": lr.reason, "wall_s": time.perf_counter() - w0,
             "rmse_mm": float(np.sqrt(np.mean(err[win] ** 2))) * 1e3, "max_mm": float(err[win].max()) * 1e3,
             "accuracy_pct": 100.0 * good / n if n else float("nan"), "frames": n, "accepted": lr.n_accepted,
             "jerk_max_rad_s3": float(np.abs(jw).max()), "jerk_rms_rad_s3": float(np.sqrt(np.mean(jw ** 2))), "commands": int(len(q)),
+            "jerk_rms_per_joint": np.sqrt(np.mean(jw ** 2, axis=0)).round(3).tolist(), "jerk_max_per_joint": np.abs(jw).max(axis=0).round(3).tolist(),
+            "limits_ok": bool(lim["ok"]), "max_velocity_fraction": lim["max_velocity_fraction"], "max_acceleration_fraction": lim["max_acceleration_fraction"],
+            "max_jerk_fraction": lim["max_jerk_fraction"], "min_jacobian_sigma": sig,
             "wrist_px": [scn.camera("wrist").width, scn.camera("wrist").height], **({"series": series} if keep_series else {})}
 
 
@@ -227,12 +233,15 @@ def run_tracking(args: argparse.Namespace) -> int:
     px = rows[0]["wrist_px"]
     print(f"servo: ServoConfig.for_tracking({args.servo or ''}), target filter: TRACKING_FILTER ({args.filter or 'poly_window=4'})")
     print(f"Tracking the book of the tracking scenario, wrist camera {px[0]}×{px[1]}, 75 ms vision latency, 0.5 s speed ramps (goals: ≤ 5 mm at 15 cm/s, ≤ 10 mm at 30 cm/s)")
-    print(f"{'speed cm/s':>10} {'leg cm':>7} {'RMSE mm':>8} {'max mm':>8} {'acc %':>6} {'jerk max':>9} {'jerk RMS':>9}  status")
+    print(f"{'speed cm/s':>10} {'leg cm':>7} {'RMSE mm':>8} {'max mm':>8} {'acc %':>6} {'jerk max':>9} {'jerk RMS':>9} {'limits':>7} {'v/a/j of limits':>16} {'min σ(J)':>8}  status")
     for r in rows:
+        fr = "/".join(f"{r[k]:.2f}" for k in ("max_velocity_fraction", "max_acceleration_fraction", "max_jerk_fraction"))
         print(f"{r['speed_m_s'] * 100:>10.0f} {r['leg_m'] * 100:>7.1f} {f(r['rmse_mm']):>8} {f(r['max_mm']):>8} {f(r['accuracy_pct'], '{:.1f}'):>6} "
-              f"{f(r.get('jerk_max_rad_s3')):>9} {f(r.get('jerk_rms_rad_s3')):>9}  {r['status']}")
+              f"{f(r.get('jerk_max_rad_s3')):>9} {f(r.get('jerk_rms_rad_s3')):>9} {'ok' if r['limits_ok'] else 'EXCEEDED':>7} {fr:>16} {f(r['min_jacobian_sigma'], '{:.3f}'):>8}  {r['status']}")
     print("RMSE/max: tool vs the book's stand-off pose (simulator truth) while it moves; acc: frames within 1 cm; "
-          "jerk: rad/s³ of the commanded joint positions over the same window (limits 15–25 rad/s³)")
+          "jerk: rad/s³ of the commanded joint positions over the same window (limits 15–25 rad/s³); limits: metrics.command_limits "
+          "of the whole commanded stream (position, velocity, acceleration, jerk); min σ(J): smallest singular value of the Jacobian "
+          "along it (0 at a singularity)")
     return 0
 
 
