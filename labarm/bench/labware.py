@@ -1,4 +1,4 @@
-"""``labarm bench labware``: per object kind (fiducial board, microplate, labelled bottle), the
+"""``labarm bench labware``: per object kind (fiducial board, microplate, labelled bottle and vial), the
 detector of ``labarm.vision`` on MuJoCo renders of the lab scene (LabSim, EGL/OSMesa) with exact
 ground truth, beside the planar benchmark (``labarm bench vision``).
 
@@ -28,13 +28,19 @@ import numpy as np
 
 from labarm.tasks.log import to_jsonable
 
-KINDS = ("fiducial", "microplate", "bottle")
+KINDS = ("fiducial", "microplate", "bottle", "vial")
+DISTRACTORS = ("fiducial", "microplate", "bottle")  # the other labware placed around the target
 CORRECT_POS_M = 0.01
 CORRECT_ROT_DEG = 5.0
 GOALS = {"precision": 0.995, "recall": 0.99, "pos_mm": 2.0, "rot_deg": 1.0}
 BOARD_SIDE_M = 0.12
 PLATE = (0.12776, 0.08548, 0.0144)
 BOTTLE_R, BOTTLE_H = 0.0225, 0.12
+BOTTLE_LABEL = (0.075, 0.07)
+VIAL_R, VIAL_H = 0.0125, 0.08  # labarm/scenarios/labware.toml's vial
+VIAL_LABEL = (0.032, 0.03)
+CYLINDERS = {"bottle": ("reagent_bottle", BOTTLE_R, BOTTLE_H, BOTTLE_LABEL, [0.55, 0.33, 0.16, 1.0]),
+             "vial": ("vial", VIAL_R, VIAL_H, VIAL_LABEL, [0.80, 0.86, 0.90, 1.0])}
 BENCH_TOP_Z = 0.80
 MIN_VISIBLE = 0.9  # recall counts views with ≥ 90 % of the face in the image and unoccluded
 
@@ -47,6 +53,7 @@ def add_arguments(p) -> None:
     p.add_argument("--dist", type=float, nargs=2, default=(0.3, 0.8), help="camera distance range in m (default 0.3 0.8)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
+    p.add_argument("--rows", metavar="FILE", help="write one JSON line per frame and method (scene, view, truth, result) to FILE")
 
 
 # -- scenes ---------------------------------------------------------------------------------------
@@ -63,7 +70,7 @@ def _object_entries(rng, kind: str, present: bool):
     # target area: bench x 0.85–1.05, y −0.45–0.05 (clear of the shelf and of the arm at home)
     tx, ty = rng.uniform(0.88, 1.02), rng.uniform(-0.40, 0.0)
     yaw = rng.uniform(-math.pi, math.pi)
-    if kind == "bottle":  # the label faces away from the arm (cameras on the arm's side would look through it)
+    if kind in CYLINDERS:  # the label faces away from the arm (cameras on the arm's side would look through it)
         yaw = rng.uniform(-math.pi / 3, math.pi / 3) + math.pi / 2
     entries = []
     facing = None
@@ -77,18 +84,17 @@ def _object_entries(rng, kind: str, present: bool):
         e = dict(name=name, kind="microplate", shape="box", size=list(PLATE), xyz=target.tolist(),
                  rpy_deg=[0.0, 0.0, math.degrees(yaw)], texture="builtin:microplate", rgba=[0.92, 0.92, 0.94, 1.0])
     else:
-        name = "reagent_bottle"
+        name, radius, height, label, rgba = CYLINDERS[kind]
         n = np.array([math.sin(yaw), -math.cos(yaw), 0.0])  # label normal for rpy (90, 0, yaw)
-        axis = np.array([tx, ty, BENCH_TOP_Z + BOTTLE_H / 2])
-        target = axis + BOTTLE_R * n
+        axis = np.array([tx, ty, BENCH_TOP_Z + height / 2])
+        target = axis + radius * n
         facing = n
-        e = dict(name=name, kind="bottle", shape="cylinder", size=[BOTTLE_R, BOTTLE_H], label_size=[0.075, 0.07],
-                 xyz=target.tolist(), rpy_deg=[90.0, 0.0, math.degrees(yaw)], texture="builtin:reagent_label",
-                 rgba=[0.55, 0.33, 0.16, 1.0])
+        e = dict(name=name, kind=kind, shape="cylinder", size=[radius, height], label_size=list(label),
+                 xyz=target.tolist(), rpy_deg=[90.0, 0.0, math.degrees(yaw)], texture="builtin:reagent_label", rgba=rgba)
     if present:
         entries.append(e)
     # the other labware, 18–30 cm away in a random direction (distractors and negatives' content)
-    others = [k for k in KINDS if k != kind]
+    others = [k for k in DISTRACTORS if k != kind]
     for k in others:
         a = rng.uniform(0, 2 * math.pi)
         r = rng.uniform(0.18, 0.3)
@@ -102,7 +108,7 @@ def _object_entries(rng, kind: str, present: bool):
                                 xyz=[p[0], p[1], BENCH_TOP_Z + PLATE[2]], rpy_deg=[0.0, 0.0, yw], texture="builtin:microplate"))
         else:
             entries.append(dict(name="reagent_bottle", kind="bottle", shape="cylinder", size=[BOTTLE_R, BOTTLE_H],
-                                label_size=[0.075, 0.07], xyz=[p[0], p[1], BENCH_TOP_Z + BOTTLE_H / 2],
+                                label_size=list(BOTTLE_LABEL), xyz=[p[0], p[1], BENCH_TOP_Z + BOTTLE_H / 2],
                                 rpy_deg=[90.0, 0.0, yw], texture="builtin:reagent_label"))
     return entries, name, target, facing
 
@@ -111,7 +117,7 @@ def _cameras(rng, kind, target, facing, n, dist):
     cams = []
     for i in range(n):
         d = rng.uniform(*dist)
-        if kind == "bottle":
+        if kind in CYLINDERS:
             # around the label's normal: ±45° azimuth, 5–45° elevation (the label must face the camera)
             az0 = math.atan2(facing[1], facing[0])
             az, el = az0 + rng.uniform(-0.8, 0.8), math.radians(rng.uniform(5, 45))
@@ -131,10 +137,11 @@ def _visible_fraction(kind, T, depth, K) -> float:
     """Share of a grid on the object's face (the central ±30° of a label) inside the image whose
     rendered depth is the face's (within 1 cm): 1 = fully in view and unoccluded."""
     g = np.linspace(-0.45, 0.45, 9)
-    if kind == "bottle":
+    if kind in CYLINDERS:
+        _, radius, _, label, _ = CYLINDERS[kind]
         ph = np.radians(np.linspace(-30, 30, 9))
-        a, b = np.meshgrid(ph, g * 0.07)
-        X = np.stack([BOTTLE_R * np.sin(a), b, BOTTLE_R * (np.cos(a) - 1.0)], -1).reshape(-1, 3)
+        a, b = np.meshgrid(ph, g * label[1])
+        X = np.stack([radius * np.sin(a), b, radius * (np.cos(a) - 1.0)], -1).reshape(-1, 3)
     else:
         w, h = (BOARD_SIDE_M, BOARD_SIDE_M) if kind == "fiducial" else PLATE[:2]
         a, b = np.meshgrid(g * w, g * h)
@@ -209,7 +216,8 @@ def make_detectors(kind: str, K):
     if kind == "microplate":
         return {"labarm": MicroplateDetector(K, template_rgb=builtin_texture("microplate"), name="microplate"),
                 "well grid template": MicroplateDetector(K, name="microplate")}
-    return {"labarm": CylinderDetector(builtin_texture("reagent_label"), (0.075, 0.07), K, radius_m=BOTTLE_R, name="reagent_bottle")}
+    name, radius, _, label, _ = CYLINDERS[kind]
+    return {"labarm": CylinderDetector(builtin_texture("reagent_label"), label, K, radius_m=radius, name=name)}
 
 
 def _summarize(rows):
@@ -231,7 +239,7 @@ def _summarize(rows):
     return out
 
 
-def run_kind(kind: str, args, rng, progress) -> dict:
+def run_kind(kind: str, args, rng, progress, rows_out=None) -> dict:
     from labarm.lie import rotation_distance
 
     rows: dict[str, list] = {}
@@ -246,12 +254,20 @@ def run_kind(kind: str, args, rng, progress) -> dict:
             T_true = v["T_cam_obj"]  # every method reports the object's frame (a single tag via its T_obj_marker)
             row = dict(present=T_true is not None, in_view=v["visible"] >= MIN_VISIBLE, found=bool(r.found), latency_s=lat, correct=False,
                        pos_err=float("nan"), rot_err=float("nan"), reason=r.reason,
-                       z=float(T_true[2, 3]) if T_true is not None else float("nan"))
+                       z=float(T_true[2, 3]) if T_true is not None else float("nan"),
+                       scene=v["scene"], view=v["view"], visible=v["visible"], confidence=float(r.confidence))
+            for key in ("score", "label_matches", "radius_m", "inliers", "fit_rms_m"):  # the detector's own figures
+                if hasattr(r, key):
+                    row[key] = getattr(r, key)
             if r.found and T_true is not None:
                 pe = float(np.linalg.norm(r.T_cam_obj[:3, 3] - T_true[:3, 3]))
                 re = math.degrees(float(rotation_distance(r.T_cam_obj[:3, :3], T_true[:3, :3])))
                 row.update(pos_err=pe, rot_err=re, correct=pe < CORRECT_POS_M and re < CORRECT_ROT_DEG)
             rows.setdefault(meth, []).append(row)
+    if rows_out is not None:
+        for m, rs in rows.items():
+            for r in rs:
+                rows_out.write(json.dumps(to_jsonable(dict(kind=kind, method=m, **r))) + "\n")
     out = {m: _summarize(rs) for m, rs in rows.items()}
     for m, rs in rows.items():
         misses = [r["reason"] or "wrong pose" for r in rs if r["present"] and r["in_view"] and not r["correct"]]
@@ -274,8 +290,13 @@ def run(args) -> int:
         return 2
     rng = np.random.default_rng(args.seed)
     result = {"args": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "goals": GOALS}
-    for k in kinds:
-        result[k] = run_kind(k, args, rng, progress)
+    rows_out = open(args.rows, "w") if getattr(args, "rows", None) else None
+    try:
+        for k in kinds:
+            result[k] = run_kind(k, args, rng, progress, rows_out)
+    finally:
+        if rows_out is not None:
+            rows_out.close()
     if args.json:
         print(json.dumps(to_jsonable(result), indent=2, allow_nan=False))
         return 0

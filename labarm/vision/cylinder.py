@@ -35,7 +35,7 @@ from labarm.vision.features import to_gray
 from labarm.vision.microplate import ransac_plane
 from labarm.vision.pose import check_frame, make_options
 
-__all__ = ["CylinderOptions", "CylinderEstimate", "CylinderDetector", "fit_cylinder"]
+__all__ = ["CylinderOptions", "CylinderEstimate", "CylinderDetector", "fit_cylinder", "fit_cylinders"]
 
 
 @dataclass(frozen=True)
@@ -73,8 +73,12 @@ class CylinderOptions:
     min_score: float = 0.6
     depth_range_m: tuple = (0.1, 4.0)
     seed: int = 0
-    declared_radius: bool = False
+    declared_radius: bool = True
     ncc_starts: int = 3
+    shell: float = 0.5
+    max_shell: float = 0.25
+    max_candidates: int = 3
+    min_label_cover: float = 0.3
 
     def __post_init__(self) -> None:
         if self.radius_range_m is not None and not (len(self.radius_range_m) == 2 and 0 < self.radius_range_m[0] < self.radius_range_m[1]):
@@ -110,6 +114,8 @@ class CylinderEstimate:
     label_matches: int = 0
     score: float = float("nan")
     angle_rad: float = float("nan")
+    shell_points: int = 0
+    label_cover: float = 0.0
     timings_s: dict = field(default_factory=dict)
 
 
@@ -167,60 +173,119 @@ def _cyl_residual(P, a, c, r):
     return np.linalg.norm(q, axis=1) - r
 
 
-def fit_cylinder(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior=None, max_tilt_deg=20.0, min_inliers=60):
-    """Robust cylinder through points P (N, 3) with normals N (N, 3): RANSAC on nearby pairs,
-    then least squares. → (axis (3,), point on axis (3,), radius, inlier mask, rms) or None."""
+def _basis(a):
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(a, e1)
+
+
+def _model_masks(P, N, a, c, r, tol_m, shell):
+    """Inliers (within ``tol_m`` of the surface, normal pointing away from the axis) and shell
+    points (``2·tol_m`` to ``shell·r`` outside the surface, at the heights of the inliers' middle
+    80 %) of the cylinder (a, c, r): a solid cylinder leaves the space around its visible surface
+    empty, a plane or a larger body that a cylinder patch fits does not."""
+    q = P - c
+    h = q @ a
+    q = q - np.outer(h, a)
+    rad = np.linalg.norm(q, axis=1)
+    res = rad - r
+    inl = (np.abs(res) < tol_m) & (np.sum(q * N, axis=1) > 0.7 * rad)
+    if shell <= 0 or not inl.any():
+        return inl, np.zeros(len(P), bool)
+    hi_, lo_ = h[inl].max(), h[inl].min()
+    m = 0.1 * (hi_ - lo_)
+    band = (res > 2 * tol_m) & (res < shell * r) & (h > lo_ + m) & (h < hi_ - m)
+    return inl, band
+
+
+def fit_cylinder(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior=None, max_tilt_deg=20.0, min_inliers=60,
+                 shell=0.0, n_score=2000, n_final=4, tree=None):
+    """Robust cylinder through points P (N, 3) with normals N (N, 3): RANSAC on pairs of points
+    within 2 radii of each other, then least squares. A hypothesis scores its inliers, less its
+    shell points when ``shell`` > 0 (see :func:`_model_masks`), counted on ``n_score`` random points
+    (all when fewer); the ``n_final`` best are scored again on all points. ``tree``: a ``scipy.spatial.cKDTree`` of those points when the caller has one. → (axis (3,), point on axis (3,), radius, inlier mask, rms) or None."""
     from scipy.optimize import least_squares
+    from scipy.spatial import cKDTree
 
     n = len(P)
     if n < max(10, min_inliers):
         return None
     rlo, rhi = radius_range_m
     cos_tilt = math.cos(math.radians(max_tilt_deg))
-    best, best_cnt = None, 0
+    # hypotheses are scored on a random subset of the points (all hypotheses at once, numpy);
+    # the pair partner of a sample is a random subset point within 2 radii of it
+    S = rng.choice(n, n_score, replace=False) if n > n_score else np.arange(n)
+    tree = cKDTree(P[S]) if tree is None else tree
     I = rng.integers(0, n, n_iter)
-    J = rng.integers(0, n, (n_iter, 24))
-    for i, js in zip(I, J):
-        dd = np.linalg.norm(P[js] - P[i], axis=1)
-        ok = np.nonzero((dd > 0.3 * rlo) & (dd < 2.0 * rhi))[0]
-        if not len(ok):
-            continue
-        j = js[ok[0]]
-        a = np.cross(N[i], N[j])
-        na = np.linalg.norm(a)
-        if na < 0.15:
-            continue
-        a /= na
-        if axis_prior is not None and abs(a @ axis_prior) < cos_tilt:
-            continue
-        # centre: p_i − t_i n_i = p_j − t_j n_j in the plane across the axis (least squares)
-        ni = N[i] - (N[i] @ a) * a
-        nj = N[j] - (N[j] @ a) * a
-        M = np.column_stack([-ni, nj])
-        b = P[j] - P[i]
-        b = b - (b @ a) * a
-        t, *_ = np.linalg.lstsq(M, b, rcond=None)
-        if t[0] <= 0 or t[1] <= 0:
-            continue
-        r = 0.5 * (t[0] * np.linalg.norm(ni) + t[1] * np.linalg.norm(nj))
-        if not rlo <= r <= rhi:
-            continue
-        c = P[i] - t[0] * ni
-        res = _cyl_residual(P, a, c, r)
-        q = P - c
-        q = q - np.outer(q @ a, a)
-        outward = np.sum(q * N, axis=1) > 0.7 * np.linalg.norm(q, axis=1)
-        inl = (np.abs(res) < tol_m) & outward
+    J = np.full(n_iter, -1)
+    for k, js in enumerate(tree.query_ball_point(P[I], 2.0 * rhi)):
+        if js:
+            for u in rng.integers(0, len(js), 3):  # a partner not too close (the normals' difference)
+                j = S[js[u]]
+                if np.sum((P[j] - P[I[k]]) ** 2) > (0.3 * rlo) ** 2:
+                    J[k] = j
+                    break
+    I, J = I[J >= 0], J[J >= 0]
+    A = np.cross(N[I], N[J])
+    na = np.linalg.norm(A, axis=1)
+    keep = na >= 0.15
+    I, J, A = I[keep], J[keep], A[keep] / na[keep, None]
+    if axis_prior is not None:
+        keep = np.abs(A @ axis_prior) >= cos_tilt
+        I, J, A = I[keep], J[keep], A[keep]
+    # centre: p_i − t_i n_i = p_j − t_j n_j in the plane across the axis (least squares, 2 × 2)
+    ni = N[I] - np.sum(N[I] * A, 1)[:, None] * A
+    nj = N[J] - np.sum(N[J] * A, 1)[:, None] * A
+    b = P[J] - P[I]
+    b = b - np.sum(b * A, 1)[:, None] * A
+    m00, m01, m11 = np.sum(ni * ni, 1), -np.sum(ni * nj, 1), np.sum(nj * nj, 1)
+    r0, r1 = -np.sum(ni * b, 1), np.sum(nj * b, 1)
+    det = m00 * m11 - m01 * m01
+    ok = det > 1e-12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t0 = (m11 * r0 - m01 * r1) / det
+        t1 = (m00 * r1 - m01 * r0) / det
+    R = 0.5 * (t0 * np.sqrt(m00) + t1 * np.sqrt(m11))
+    ok &= (t0 > 0) & (t1 > 0) & (R >= rlo) & (R <= rhi)
+    I, A, R, ni, t0 = I[ok], A[ok], R[ok], ni[ok], t0[ok]
+    C = P[I] - t0[:, None] * ni
+    if not len(I):
+        return None
+    Ps, Ns = P[S], N[S]
+    scores = np.zeros(len(I))
+    for k0 in range(0, len(I), 64):
+        sl = slice(k0, k0 + 64)
+        a_, c_, r_ = A[sl, None, :], C[sl, None, :], R[sl, None]
+        q = Ps[None] - c_
+        h = np.sum(q * a_, -1)
+        q = q - h[..., None] * a_
+        rad = np.linalg.norm(q, axis=-1)
+        res = rad - r_
+        inl = (np.abs(res) < tol_m) & (np.sum(q * Ns[None], -1) > 0.7 * rad)
+        cnt = inl.sum(1)
+        score = cnt.astype(float)
+        if shell > 0:
+            hmax = np.where(inl, h, 0.0).max(1, keepdims=True)
+            hmin = np.where(inl, h, 0.0).min(1, keepdims=True)
+            m = 0.1 * (hmax - hmin)
+            band = (res > 2 * tol_m) & (res < shell * r_) & (h > hmin + m) & (h < hmax - m)
+            score -= band.sum(1)
+        score[cnt * n < min_inliers * len(S)] = 0.0
+        scores[sl] = score
+    # the best few on the subset, scored again on all points
+    best, best_score = None, 0
+    for k in np.argsort(-scores)[:n_final]:
+        if scores[k] <= 0:
+            break
+        inl, band = _model_masks(P, N, A[k], C[k], float(R[k]), tol_m, shell)
         cnt = int(inl.sum())
-        if cnt > best_cnt:
-            best, best_cnt = (a, c, r, inl), cnt
-    if best is None or best_cnt < min_inliers:
+        score = cnt - int(band.sum())
+        if cnt >= min_inliers and score > best_score:
+            best, best_score = (A[k], C[k], float(R[k]), inl), score
+    if best is None:
         return None
     a, c, r, inl = best
-    # the inliers within 3 cm of the RANSAC model's densest part (one object)
-    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
+    e1, e2 = _basis(a)
 
     def unpack(x):
         ax = a + x[0] * e1 + x[1] * e2
@@ -239,17 +304,41 @@ def fit_cylinder(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior
         if not rlo <= r2 <= rhi:
             break
         a, c, r = a2, c2, r2
-        e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(a, e1)
-        q = P - c
-        q = q - np.outer(q @ a, a)
-        outward = np.sum(q * N, axis=1) > 0.7 * np.linalg.norm(q, axis=1)
-        inl = (np.abs(_cyl_residual(P, a, c, r)) < tol_m) & outward
+        e1, e2 = _basis(a)
+        inl, _ = _model_masks(P, N, a, c, r, tol_m, 0.0)
         if inl.sum() < min_inliers:
             return None
     rms = float(np.sqrt(np.mean(_cyl_residual(P[inl], a, c, r) ** 2)))
     return a, c, float(r), inl, rms
+
+
+def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior=None, max_tilt_deg=20.0, min_inliers=60,
+                  shell=0.5, max_models=3):
+    """Up to ``max_models`` cylinders (:func:`fit_cylinder` with the shell score), each found among
+    the points the previous ones left (its surface and what lies inside it over its height are
+    taken out; its shell points stay, as evidence against a neighbouring patch of the same body):
+    a bigger cylindrical body or a plane in view must not hide the object.
+    → list of (axis, point on axis, radius, inlier mask over P, rms, shell points)."""
+    out = []
+    idx = np.arange(len(P))
+    for _ in range(max_models):
+        if len(idx) < max(10, min_inliers):
+            break
+        Pi, Ni = P[idx], N[idx]
+        fit = fit_cylinder(Pi, Ni, rng, radius_range_m, tol_m, n_iter, axis_prior, max_tilt_deg, min_inliers, shell)
+        if fit is None:
+            break
+        a, c, r, inl, rms = fit
+        full = np.zeros(len(P), bool)
+        full[idx[inl]] = True
+        _, band = _model_masks(P, N, a, c, r, tol_m, shell)  # the shell among all points
+        out.append((a, c, r, full, rms, int(band.sum())))
+        q = Pi - c
+        h = q @ a
+        rad = np.linalg.norm(q - np.outer(h, a), axis=1)
+        taken = (rad < r + 2 * tol_m) & (h > h[inl].min() - 0.01) & (h < h[inl].max() + 0.01)
+        idx = idx[~taken]
+    return out
 
 
 def _refit_fixed_radius(Q, a, c, r):
@@ -325,6 +414,7 @@ class CylinderDetector:
         ppm = o.px_per_mm
         self.label_px = (max(16, round(aw * 1000 * ppm)), max(16, round(ah * 1000 * ppm)))
         self.label = cv2.resize(g, self.label_px, interpolation=cv2.INTER_AREA)
+        self.label_f = cv2.GaussianBlur(self.label, (0, 0), 0.8).astype(np.float32)  # as ECC compares it
         self.sift = cv2.SIFT_create()
         self.kp, self.des = self.sift.detectAndCompute(self.label, None)
         if self.des is None or len(self.kp) < o.min_matches:
@@ -372,13 +462,31 @@ class CylinderDetector:
             P, N, uv = P[rest], N[rest], uv[rest]
         elif up_hint is not None:  # no bench in view (a grazing look): gravity is the axis prior
             up = up_hint
-        fit = fit_cylinder(P, N, rng, self.radius_range_m, o.fit_tol_m, o.ransac_iters,
-                           up if (o.upright and up is not None) else None, o.max_tilt_deg, o.min_inliers)
-        if fit is None:
+        fits = fit_cylinders(P, N, rng, self.radius_range_m, o.fit_tol_m, o.ransac_iters,
+                             up if (o.upright and up is not None) else None, o.max_tilt_deg, o.min_inliers,
+                             o.shell, o.max_candidates)
+        if not fits:
             return self._fail(f"no cylinder of radius {1000 * self.radius_range_m[0]:.0f}–{1000 * self.radius_range_m[1]:.0f} mm in the depth image", t0)
-        a, c, r, inl, rms = fit
+        # each cylinder found is a candidate; the label decides (the best correlation of those
+        # whose surface and label pass the checks)
+        best = None
+        for fit in fits:
+            cand = self._candidate(gray, P, up, fit)
+            if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
+                best = cand
+        kw = best["kw"]
+        if not best["ok"]:
+            return self._fail(best["reason"], t0, **kw)
+        return CylinderEstimate(True, best["T"], best["confidence"], "", self.name, timings_s={"total": time.perf_counter() - t0}, **kw)
+
+    def _candidate(self, gray, P, up, fit) -> dict:
+        """The label on one fitted cylinder → dict(ok, score, reason, kw (estimate fields), T, confidence)."""
+        o = self.options
+        a, c, r, inl, rms, n_shell = fit
+        r_fit = r
         if o.upright and o.axis_from_bench and up is not None and abs(a @ up) > math.cos(math.radians(3.0)):
             a, c, r, rms = _refit_fixed_axis(P[inl], up, c, r)
+            r_fit = r
         if o.declared_radius and self.radius_m is not None:
             c, rms = _refit_fixed_radius(P[inl], a, c, self.radius_m)
             r = self.radius_m
@@ -389,7 +497,13 @@ class CylinderDetector:
             a = -a
         hs = (P[inl] - c) @ a
         c = c + float(np.median(hs)) * a  # axis point at the middle of the seen surface
-        kw = dict(axis_cam=a, axis_point_cam=c, radius_m=r, inliers=int(inl.sum()), fit_rms_m=rms)
+        n_inl = int(inl.sum())
+        kw = dict(axis_cam=a, axis_point_cam=c, radius_m=r_fit, inliers=n_inl, fit_rms_m=rms, shell_points=n_shell)
+        out = dict(ok=False, score=-math.inf, kw=kw, T=None, confidence=0.0)
+        if n_shell > o.max_shell * n_inl:
+            out["reason"] = (f"the fitted cylinder is not a solid body ({n_shell} depth points just outside its surface, "
+                             f"{n_inl} on it; max_shell {o.max_shell})")
+            return out
         # unwrap onto (arc, height): e1 toward the camera, e2 = a × e1 (toward the label's right)
         tocam = -c - (-c @ a) * a
         e1 = tocam / np.linalg.norm(tocam)
@@ -418,24 +532,31 @@ class CylinderDetector:
                 l_xy = self.label_xy[[m.trainIdx for m in good]]
                 off = l_xy - v_xy  # label px = view px + offset (a pure translation on the unwrapped surface)
                 votes = np.linalg.norm(off[:, None, :] - off[None, :, :], axis=2) < 2.0
-                best = int(np.argmax(votes.sum(1)))
-                n_good = int(votes[best].sum())
+                bi = int(np.argmax(votes.sum(1)))
+                n_good = int(votes[bi].sum())
                 if n_good >= o.min_matches:
-                    t = off[votes[best]].mean(0)
+                    t = off[votes[bi]].mean(0)
         # candidate offsets: the SIFT vote (when enough matches agree) and the best peaks of the
         # normalized cross-correlation of the whole unwrapped view over the label padded with its
         # mean (a far or blurred view has too few features; the view may show glass beside the
         # label); each refined by ECC on the overlap of the label and the visible surface, the
         # best correlation wins (one start alone locked onto a wrong arc offset in 3 of 90 views)
         starts = ([t] if t is not None else []) + self._ncc_offsets(view, o.ncc_starts)
-        t, score = None, math.nan
+        view_f = cv2.GaussianBlur(view, (0, 0), 0.8).astype(np.float32)
+        t, score, cover = None, math.nan, 0.0
         for t0_ in starts:
-            t_i, s_i = self._ecc(view, inside, t0_)
+            t_i, s_i, c_i = self._ecc(view_f, inside, t0_)
             if t is None or (s_i > score or not score == score):  # NaN: no overlap to correlate
-                t, score = t_i, s_i
-        kw.update(label_matches=n_good, score=score)
+                t, score, cover = t_i, s_i, c_i
+        kw.update(label_matches=n_good, score=score, label_cover=cover)
+        out["score"] = score if score == score else -math.inf
         if not score >= o.min_score:
-            return self._fail(f"the label correlates poorly with the surface (ECC {score:.2f} < {o.min_score})", t0, **kw)
+            out["reason"] = f"the label correlates poorly with the surface (ECC {score:.2f} < {o.min_score})"
+            return out
+        if cover < o.min_label_cover:
+            out["score"] = -math.inf
+            out["reason"] = f"too little of the label on the visible surface ({100 * cover:.0f} % < {100 * o.min_label_cover:.0f} %)"
+            return out
         lw, lh = self.label_px
         # label centre in view px → arc length and height
         ucv = (lw - 1) / 2.0 - t[0]
@@ -449,9 +570,10 @@ class CylinderDetector:
         T[:3, 2] = z
         T[:3, 0] = np.cross(a, z)
         T[:3, 3] = c + h_c * a + r * z
+        kw.update(angle_rad=ang)
         conf = float(max(0.0, min(1.0, score)) * (1.0 - 0.5 * math.exp(-n_good / 10.0)))
-        return CylinderEstimate(True, T, conf, "", self.name, a, c, r, int(inl.sum()), rms, n_good, score, ang,
-                                {"total": time.perf_counter() - t0})
+        out.update(ok=True, T=T, confidence=conf, reason="")
+        return out
 
     def _ncc_offsets(self, view, k: int = 3) -> list[np.ndarray]:
         """The ``k`` best offsets (label px = view px + t) of the NCC map, at least a quarter of
@@ -471,24 +593,23 @@ class CylinderDetector:
             res[max(0, y0 - sup):y0 + sup + 1, max(0, x0 - sup):x0 + sup + 1] = -2.0
         return out
 
-    def _ecc(self, view, inside, t):
-        """Refine the label offset t (label px = view px + t) by ECC (translation) → (t, ρ): the view
+    def _ecc(self, view_f, inside, t):
+        """Refine the label offset t (label px = view px + t) by ECC (translation) → (t, ρ, share of the label compared): the view
         is the template, the label the input, masked to the label pixels on the visible surface."""
         lw, lh = self.label_px
         M = np.float32([[1, 0, t[0]], [0, 1, t[1]]])
         vis = cv2.warpAffine(inside.astype(np.uint8) * 255, M, (lw, lh), flags=cv2.INTER_NEAREST,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         vis = cv2.erode(vis, np.ones((5, 5), np.uint8))
+        cover = float(np.count_nonzero(vis)) / (lw * lh)
         if np.count_nonzero(vis) < 200:
-            return t, float("nan")
+            return t, float("nan"), cover
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
         try:
-            rho, W = cv2.findTransformECC(cv2.GaussianBlur(view, (0, 0), 0.8).astype(np.float32),
-                                          cv2.GaussianBlur(self.label, (0, 0), 0.8).astype(np.float32),
-                                          M.copy(), cv2.MOTION_TRANSLATION, crit, vis, 3)
+            rho, W = cv2.findTransformECC(view_f, self.label_f, M.copy(), cv2.MOTION_TRANSLATION, crit, vis, 3)
         except cv2.error:
-            return t, float("nan")
+            return t, float("nan"), cover
         t2 = np.array([W[0, 2], W[1, 2]], np.float64)
         if np.linalg.norm(t2 - t) > 6.0:  # ECC walked off the SIFT estimate: keep the vote
-            return t, float(rho)
-        return t2, float(rho)
+            return t, float(rho), cover
+        return t2, float(rho), cover

@@ -69,3 +69,43 @@ def test_caller_mistakes_raise():
         CylinderDetector(np.zeros((60, 60, 3), np.uint8), LABEL, K)
     with pytest.raises(InputError, match="radius_range_m"):
         CylinderDetector(lab, LABEL, K, radius_range_m=(0.03, 0.01))
+
+
+def _visible_cylinder(rng, centre, radius, height, step=0.001, noise=0.0005):
+    """Points and outward normals of the half of an upright (camera −y) cylinder facing a camera at
+    the origin, on a ``step`` grid, with ``noise`` along the viewing ray."""
+    c = np.asarray(centre, float)
+    tocam = -c * np.array([1.0, 0.0, 1.0])
+    phi0 = math.atan2(tocam[2], tocam[0])
+    ph = np.arange(-80, 81, math.degrees(step / radius)) * math.pi / 180 + phi0
+    ys = np.arange(-height / 2, height / 2, step)
+    ph, ys = np.meshgrid(ph, ys)
+    Nrm = np.stack([np.cos(ph), np.zeros_like(ph), np.sin(ph)], -1).reshape(-1, 3)
+    P = c + radius * Nrm + np.stack([np.zeros_like(ys), ys, np.zeros_like(ys)], -1).reshape(-1, 3)
+    P *= 1 + noise * rng.standard_normal((len(P), 1)) / np.linalg.norm(P, axis=1, keepdims=True)
+    return P, Nrm
+
+
+def test_fit_cylinders_finds_a_vial_beside_a_bottle():
+    """A 25 mm vial beside a bigger, nearer 45 mm bottle: the bottle's surface holds a 12.5 mm
+    cylinder patch within the fit tolerance (the one model of the single fit); the shell score and
+    the second search find the vial."""
+    from labarm.vision.cylinder import fit_cylinders
+
+    rng = np.random.default_rng(0)
+    Pb, Nb = _visible_cylinder(rng, (-0.06, 0.0, 0.35), 0.0225, 0.12, step=0.0006)  # 21200 points
+    Pv, Nv = _visible_cylinder(rng, (0.05, 0.02, 0.45), 0.0125, 0.08, step=0.0025)  # 480
+    P, N = np.vstack([Pb, Pv]), np.vstack([Nb, Nv])
+    up = np.array([0.0, -1.0, 0.0])
+    fits = fit_cylinders(P, N, rng, (0.0094, 0.0156), axis_prior=up)
+    assert fits
+    vial = [f for f in fits if np.linalg.norm(np.cross(f[1] - np.array([0.05, 0.02, 0.45]), f[0])) < 0.002]
+    assert vial, [f[1] for f in fits]
+    a, c, r, inl, rms, shell = vial[0]
+    # measured: radius within 0.05 mm, no shell points; asserted 1 mm and < 5 % of the inliers
+    assert abs(r - 0.0125) < 1e-3 and shell < 0.05 * inl.sum()
+    # the first model is a 15.5 mm patch of the bottle (6973 inliers, 4153 shell points), then the
+    # vial: a patch of the bigger body has shell points (measured ≥ 54 % of its inliers; the
+    # detector's max_shell is 25 %)
+    bottle = [f for f in fits if f is not vial[0]]
+    assert bottle and all(f[5] > 0.4 * f[3].sum() for f in bottle)
