@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "tracking_run", "tracking_model"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -115,6 +115,7 @@ def tracking_run(speed_m_s: float, *, quick: bool, leg_s: float = 0.8, duration_
     rows: list = []
     frames: list = []
     series: list = []
+    truth: list = []
 
     def rec(e) -> None:
         if e.get("kind") == "control":
@@ -122,6 +123,7 @@ def tracking_run(speed_m_s: float, *, quick: bool, leg_s: float = 0.8, duration_
             T_des = T_base_world @ np.array(sim.T_world_obj("book"), float) @ T_obj_tcp
             rows.append((float(e["t"]), np.asarray(e["q_cmd"], float), float(np.linalg.norm(T_tcp[:3, 3] - T_des[:3, 3]))))
             if keep_series:
+                truth.append((float(e["t"]), (T_base_world @ np.array(sim.T_world_obj("book"), float))[:3, 3].copy()))
                 series.append((float(e["t"]), T_des[:3, 3].copy(), T_tcp[:3, 3].copy(), np.asarray(e.get("T_base_obj_est", np.full((4, 4), np.nan)))[:3, 3] @ np.eye(3),
                                np.asarray(e["twist"], float)))
         elif e.get("kind") == "frame" and not e.get("dropped"):
@@ -162,7 +164,94 @@ def tracking_run(speed_m_s: float, *, quick: bool, leg_s: float = 0.8, duration_
             "jerk_rms_per_joint": np.sqrt(np.mean(jw ** 2, axis=0)).round(3).tolist(), "jerk_max_per_joint": np.abs(jw).max(axis=0).round(3).tolist(),
             "limits_ok": bool(lim["ok"]), "max_velocity_fraction": lim["max_velocity_fraction"], "max_acceleration_fraction": lim["max_acceleration_fraction"],
             "max_jerk_fraction": lim["max_jerk_fraction"], "min_jacobian_sigma": sig,
-            "wrist_px": [scn.camera("wrist").width, scn.camera("wrist").height], **({"series": series} if keep_series else {})}
+            "wrist_px": [scn.camera("wrist").width, scn.camera("wrist").height], **({"series": series, "truth": truth, "frames": [(tc, np.asarray(T)[:3, 3].copy()) for tc, T in frames if T is not None],
+                                                                       "latency_s": cfg.latency_s, "control_dt_s": cfg.control_dt_s} if keep_series else {})}
+
+
+def tracking_model(run: dict, estimator: str = "filter", *, target_filter=None, tau_s: float = 0.1, kp_1_s: float = 3.0, lead: bool = False,
+                   v_max_m_s: float = 0.25, a_max_m_s2: float = 1.0, latency_s: float | None = None, t_from_s: float = 1.0) -> dict:
+    """A Cartesian model of the tracking loop on a recorded run (``tracking_run(..., keep_series=True)``),
+    for locating the error (docs/control.md, "Issue 17, second pass"): a point x integrates the twist
+    V = v̂ + K·(p̂ − x) (+ τ·â with ``lead``, as ``ServoConfig.accel_feedforward``), saturated at
+    ``v_max_m_s``, rate-limited at ``a_max_m_s2`` and passed through the first-order velocity filter
+    τ = ``tau_s``, every control period; (p̂, v̂, â) is the target predicted for the next period by
+    ``estimator``, fed with the run's estimates at their capture times after ``latency_s``
+    (default the run's): "filter" (a :class:`~labarm.control.TargetFilter` with ``target_filter``,
+    default ``TRACKING_FILTER``), "truth" (the simulator's book at that instant), "exact_ca" /
+    "exact_cj" (the book's exact position, velocity, acceleration — and jerk — at the newest
+    capture, extrapolated with constant acceleration / jerk: ideal estimators).
+    Only the position (the book translates); truth and its derivatives by differences on the run's grid.
+
+    → dict: ``rmse_mm``, ``max_mm`` of x against the book from ``t_from_s`` after the start, and
+    ``jerk_rms``, ``jerk_max`` of x (third differences, m/s³)."""
+    import numpy as np
+
+    from labarm.control import TRACKING_FILTER, TargetFilter
+
+    dt = float(run["control_dt_s"])
+    lat = float(run["latency_s"] if latency_s is None else latency_s)
+    tt = np.array([r[0] for r in run["truth"]])
+    P = np.array([r[1] for r in run["truth"]])
+    V = np.gradient(P, dt, axis=0)
+    A = np.gradient(V, dt, axis=0)
+    J = np.gradient(A, dt, axis=0)
+
+    def at(t):
+        return int(np.clip(np.rint((t - tt[0]) / dt), 0, len(tt) - 1))
+
+    frames = [(float(tc), np.asarray(p, float)) for tc, p in run["frames"]]
+    filt = TargetFilter(target_filter or TRACKING_FILTER) if estimator == "filter" else None
+    if estimator not in ("filter", "truth", "exact_ca", "exact_cj"):
+        raise ValueError(f"estimator: expected filter, truth, exact_ca or exact_cj, got {estimator!r}")
+    newest = None
+    x = None
+    u = np.zeros(3)
+    Vp = np.zeros(3)
+    k = 0
+    xs, err = [], []
+    for i, t in enumerate(tt[:-1]):
+        while k < len(frames) and frames[k][0] + lat <= t + 1e-9:
+            tc, pm = frames[k]
+            if filt is not None:
+                T = np.eye(4)
+                T[:3, 3] = pm
+                filt.update(T, tc, t_now=t)
+            newest = tc
+            k += 1
+        if newest is None:
+            continue
+        tp = t + dt
+        if estimator == "filter":
+            Tp, tw = filt.predict(tp)
+            p, v, a = Tp[:3, 3], tw[:3], filt.acceleration(tp)
+        elif estimator == "truth":
+            j = at(tp)
+            p, v, a = P[j], V[j], A[j]
+        else:
+            j = at(newest)
+            h = tp - newest
+            jk = J[j] if estimator == "exact_cj" else np.zeros(3)
+            p = P[j] + V[j] * h + A[j] * h * h / 2 + jk * h ** 3 / 6
+            v = V[j] + A[j] * h + jk * h * h / 2
+            a = A[j] + jk * h
+        if x is None:
+            x = np.array(p, float)
+        W = v + (tau_s * a if lead else 0.0) + kp_1_s * (p - x)
+        n = float(np.linalg.norm(W))
+        W = W * min(1.0, v_max_m_s / n) if n > 0 else W
+        d = W - Vp
+        n = float(np.linalg.norm(d))
+        W = Vp + (d * min(1.0, a_max_m_s2 * dt / n) if n > 0 else d)
+        Vp = W
+        u = u + (W - u) * (dt / tau_s) if tau_s > 0 else W
+        x = x + u * dt
+        if tp >= tt[0] + t_from_s:
+            xs.append(x.copy())
+            err.append(float(np.linalg.norm(x - P[i + 1])))
+    xs = np.array(xs)
+    jn = np.linalg.norm(np.diff(xs, 3, axis=0) / dt ** 3, axis=1)
+    e = np.array(err) * 1e3
+    return {"rmse_mm": float(np.sqrt(np.mean(e ** 2))), "max_mm": float(e.max()), "jerk_rms": float(np.sqrt(np.mean(jn ** 2))), "jerk_max": float(jn.max())}
 
 
 def servo_config(text: str):
