@@ -211,3 +211,80 @@ def test_dls_without_damping_on_a_rank_deficient_jacobian_is_the_pseudoinverse(r
         dq = ik.dls_step(J, e, 0.0)
         np.testing.assert_allclose(dq, np.linalg.pinv(J, rcond=1e-12) @ e, atol=1e-9)
         assert np.all(np.isfinite(dq))
+
+
+def _shepperd_branch(D):
+    """Which of the four quaternion formulas Shepperd's method uses for D (the largest of
+    tr, D00, D11, D22)."""
+    return int(np.argmax([np.trace(D), D[0, 0], D[1, 1], D[2, 2]]))
+
+
+def test_pose_error_in_every_branch_and_near_pi():
+    """Rotations about axes close to x, y, z and generic ones, with angles from 1e-13 rad to
+    π − 1e-9: the rotation part equals scipy's rotation vector of R_t Rᵀ (measured ≤ 8.9e-16
+    absolute, asserted 1e-12; at 1e-13 rad measured equal, asserted relative 1e-6) and each
+    of Shepperd's four branches is taken (measured 40, 23, 21, 36 of the 120)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(17)
+    branches = np.zeros(4, int)
+    R = Rotation.from_rotvec([0.2, -0.4, 0.9]).as_matrix()
+    for k in range(120):
+        T = np.eye(4)
+        T[:3, :3] = R
+        axis = np.eye(3)[k % 3] + (0.3 if k % 4 else 0.01) * rng.normal(size=3)
+        if k % 5 == 0:
+            axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = (1e-13, 0.5, 2.0, 3.0, math.pi - 1e-6, math.pi - 1e-9)[k % 6]
+        D = Rotation.from_rotvec(axis * angle).as_matrix()
+        if angle < 1e-12:  # R = I, so that R_t Rᵀ is D without the 1e-16 rounding of a product
+            T = np.eye(4)
+        Tt = np.eye(4)
+        Tt[:3, :3] = D @ T[:3, :3]
+        Tt[:3, 3] = [0.1, 0.2, 0.3]
+        e = np.empty(6)
+        pe, re = K.pose_error(T, Tt, e)
+        want = Rotation.from_matrix(Tt[:3, :3] @ T[:3, :3].T).as_rotvec()
+        if angle < 1e-12:
+            np.testing.assert_allclose(e[3:], want, rtol=1e-6, atol=0)
+        else:
+            np.testing.assert_allclose(e[3:], want, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(e[:3], [0.1, 0.2, 0.3], rtol=0, atol=1e-15)
+        assert re == pytest.approx(np.linalg.norm(want), abs=1e-12)
+        branches[_shepperd_branch(Tt[:3, :3] @ T[:3, :3].T)] += 1
+    assert np.all(branches >= 15), branches
+
+
+def test_steps_on_rank_deficient_jacobians(rng):
+    """A zero first row puts a zero singular value first in the kernel's (unsorted) SVD: SDLS
+    must skip that direction and still take the others (the paper's algorithm, numpy's SVD),
+    adaptive damping with λ_min = λ_max = 0 is then the pseudoinverse, and the transpose step
+    of an error that J cannot produce at all (J = 0) is zero."""
+    for _ in range(5):
+        J = rng.normal(size=(6, 7))
+        J[0] = 0.0
+        e = rng.normal(size=6)
+        _, S, _ = K.svd_thin(J)
+        assert S[0] == 0.0
+        np.testing.assert_allclose(ik.sdls_step(J, e, gamma_max=10.0), _sdls_reference(J, e, 10.0), atol=1e-10)
+        dq = np.empty(7)
+        K.adaptive_dq(J, e, 0.02, 0.0, 0.0, dq)
+        np.testing.assert_allclose(dq, np.linalg.pinv(J, rcond=1e-12) @ e, atol=1e-9)
+    assert np.array_equal(ik.transpose_step(np.zeros((6, 7)), np.ones(6)), np.zeros(7))
+
+
+def test_secondary_is_the_rest_pull_and_the_joint_range_gradient():
+    """z = k_rest (q_rest − q) − k_lim (q − mid)/h² (Liégeois' criterion), with limits that are
+    not symmetric about 0 and one unlimited joint (h = ∞: no range term)."""
+    lo = np.array([-1.0, 0.2, -3.0, -0.5])
+    hi = np.array([2.0, 1.0, 0.0, np.inf])
+    mid = np.where(np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    half = np.where(np.isfinite(hi), 0.5 * (hi - lo), np.inf)
+    q = np.array([0.3, 0.9, -2.5, 4.0])
+    q_rest = np.array([1.0, 0.5, -1.0, 0.0])
+    for use_rest, k_rest, k_lim in ((True, 0.7, 0.0), (False, 0.7, 0.4), (True, 0.7, 0.4), (True, 0.0, 0.4)):
+        z = np.empty(4)
+        K.secondary(q, q_rest, use_rest, k_rest, mid, half, k_lim, z)
+        want = (k_rest * (q_rest - q) if use_rest else 0.0) - k_lim * np.where(np.isfinite(half), (q - mid) / half**2, 0.0)
+        np.testing.assert_allclose(z, want, rtol=1e-15, atol=1e-16)

@@ -397,16 +397,17 @@ def test_solve_many_is_solve_one_per_target_with_its_own_pool_offset(iiwa, ref):
     Tts = kinematics.fk(iiwa, q0s + 0.1)
     Tts[1, :3, 3] = [2.5, 0.0, 0.5]
     Tts[2, :3, 3] = [0.0, -2.5, 0.5]
-    p = _prm(stall_window=3)
+    p = _prm(stall_window=3, use_rest=1.0, ns_gain=0.2, lim_gain=0.1)  # with the null-space terms
+    q_rest = np.array([0.5, -0.4, 0.3, -1.0, 0.2, 0.6, -0.5])
     c = model_constants(iiwa)
     N, n = 3, iiwa.dof
     out = dict(q=np.empty((N, n)), status=np.empty(N, dtype=np.int64), it=np.empty(N, dtype=np.int64),
                restarts=np.empty(N, dtype=np.int64), pe=np.empty(N), re=np.empty(N))
     K.solve_many(np.ascontiguousarray(q0s), np.ascontiguousarray(Tts), c.v, c.w, c.M, c.lo, c.hi, c.mid,
-                 c.half_range, np.zeros(n), K.DLS, p, 60, 2, pool, out["q"], out["status"], out["it"],
+                 c.half_range, q_rest, K.DLS, p, 60, 2, pool, out["q"], out["status"], out["it"],
                  out["restarts"], out["pe"], out["re"])
     for i in range(N):
-        want = ref.solve(q0s[i], Tts[i], K.DLS, p, 60, max_restarts=2, pool=pool, pool_start=7 * i)
+        want = ref.solve(q0s[i], Tts[i], K.DLS, p, 60, max_restarts=2, pool=pool, pool_start=7 * i, q_rest=q_rest)
         assert (out["status"][i], out["it"][i], out["restarts"][i]) == (want["status"], want["it"], want["restarts"])
         np.testing.assert_allclose(out["q"][i], want["q"], rtol=0, atol=1e-9)
         assert out["pe"][i] == pytest.approx(want["pe"], rel=1e-6, abs=1e-12)
