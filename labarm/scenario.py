@@ -360,7 +360,8 @@ class RobotPlacement:
 @dataclass(frozen=True)
 class Bench:
     """A lab bench: top surface at ``height`` (m) centred on ``center_xy`` with ``size``
-    (x, y) extents; modelled as a solid block (cabinet) from the floor to the top."""
+    (x, y) extents of the cabinet, a solid block from the floor to the top; the top
+    (``top_thickness``) overhangs the cabinet by ``overhang_m`` on every side."""
 
     center_xy: tuple[float, float] = (0.95, 0.0)
     size: tuple[float, float] = (0.7, 1.6)
@@ -368,10 +369,21 @@ class Bench:
     top_thickness: float = 0.04
     rgba: tuple[float, float, float, float] = (0.80, 0.80, 0.78, 1.0)
     body_rgba: tuple[float, float, float, float] = (0.55, 0.58, 0.62, 1.0)
+    overhang_m: float = 0.01
 
     @property
     def T_world_center(self) -> np.ndarray:
         return lie.make_transform(None, np.array([self.center_xy[0], self.center_xy[1], self.height / 2]))
+
+    @property
+    def top_size(self) -> tuple[float, float, float]:
+        """Full extents (x, y, z) of the top slab, overhang included."""
+        return (self.size[0] + 2 * self.overhang_m, self.size[1] + 2 * self.overhang_m, self.top_thickness)
+
+    @property
+    def T_world_top(self) -> np.ndarray:
+        """Centre of the top slab."""
+        return lie.make_transform(None, np.array([self.center_xy[0], self.center_xy[1], self.height - self.top_thickness / 2]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -539,6 +551,7 @@ class Rack:
     rgba: tuple[float, float, float, float] = (0.25, 0.45, 0.75, 1.0)
     markers: tuple[MarkerSpec, ...] = ()
     marker_dictionary: str = "DICT_APRILTAG_36h11"
+    layout_pose: Pose | None = None  # where the cell's layout says it stands, when it was moved from there (see Nest)
 
     ROW_LETTERS = "ABCDEFGHIJKLMNOP"
 
@@ -595,6 +608,9 @@ class Nest:
     rgba: tuple[float, float, float, float] = (0.30, 0.32, 0.36, 1.0)
     markers: tuple[MarkerSpec, ...] = ()
     marker_dictionary: str = "DICT_APRILTAG_36h11"
+    # where the cell's layout says it stands when it was moved from there (a campaign's fixture
+    # variation): the simulator builds it at ``pose``, the world model starts from this one
+    layout_pose: Pose | None = None
 
     @property
     def T_world_seat(self) -> np.ndarray:
@@ -713,6 +729,8 @@ class Scenario:
         if self.bench is not None:
             b = self.bench
             out.append(Primitive("bench", "box", (b.size[0], b.size[1], b.height), b.T_world_center))
+            if b.overhang_m > 0:  # the top's overhang, as the simulator builds it
+                out.append(Primitive("bench_top", "box", b.top_size, b.T_world_top))
         for o in self.obstacles:
             out.append(Primitive(o.name, o.shape, tuple(o.size), o.pose.matrix))
         for fixture in self.racks + self.nests:
@@ -732,6 +750,22 @@ class Scenario:
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
+
+    def fixture(self, name: str) -> Rack | Nest:
+        for f in self.racks + self.nests:
+            if f.name == name:
+                return f
+        raise ScenarioError(f"fixture {name!r} not in the scenario; racks and nests: {[f.name for f in self.racks + self.nests]}")
+
+    def with_fixture(self, name: str, **changes) -> Scenario:
+        """A copy with one rack's or nest's fields replaced (e.g. ``pose=``); its stations (the
+        slots, or the nest) follow it."""
+        f = dataclasses.replace(self.fixture(name), **changes)
+        racks = tuple(f if r.name == name else r for r in self.racks)
+        nests = tuple(f if n.name == name else n for n in self.nests)
+        places = dict(f.slots()) if isinstance(f, Rack) else {f.name: f.T_world_seat}
+        stations = tuple(dataclasses.replace(st, pose=Pose.from_matrix(places[st.name])) if st.parent == name and st.name in places else st for st in self.stations)
+        return dataclasses.replace(self, racks=racks, nests=nests, stations=stations)
 
     def with_object(self, name: str, **changes) -> Scenario:
         """A copy with one object's fields replaced (e.g. ``pose=``, ``motion=``, ``texture=``)."""
@@ -1297,7 +1331,7 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = No
     if bs is not None:
         if not bs.boolean("enabled", True):
             bench = None
-            bs.used.update({"center_xy", "size", "height", "top_thickness", "rgba", "body_rgba"})
+            bs.used.update({"center_xy", "size", "height", "top_thickness", "rgba", "body_rgba", "overhang_m"})
         else:
             d = Bench()
             bench = Bench(
@@ -1307,6 +1341,7 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path | None = No
                 top_thickness=bs.number("top_thickness", default=d.top_thickness, positive=True),
                 rgba=_rgba(bs, d.rgba),
                 body_rgba=bs.vector("body_rgba", 4, default=d.body_rgba, unit=True),
+                overhang_m=bs.number("overhang_m", default=d.overhang_m, nonneg=True),
             )
         bs.done()
 

@@ -580,6 +580,31 @@ def test_labware_scenario_racks_slots_and_nest():
     assert wide.robot.gripper == "robotiq_2f140" and wide.robot.gripper_width_m == 0.14 and wide.object_names == s.object_names
 
 
+def test_a_moved_fixture_takes_its_slots_and_the_bench_top_overhangs_as_declared():
+    s = load_scenario(DEFAULT_SCENARIO_PATH.parent / "labware.toml")
+    rack = s.fixture("vial_rack_b")
+    assert [m.id for m in rack.markers] == [10, 11] and rack.layout_pose is None
+    T = lie.make_transform(lie.rot_z(math.radians(-80.0)), np.array([0.68, -0.10, 0.80]))
+    moved = s.with_fixture("vial_rack_b", pose=Pose.from_matrix(T), layout_pose=rack.pose)
+    for name in rack.slot_names():  # every slot keeps its place in the rack
+        T_rack_slot = lie.inverse(rack.pose.matrix) @ s.station(name).pose.matrix
+        assert moved.station(name).pose.matrix == pytest.approx(T @ T_rack_slot, abs=1e-12)
+    assert moved.station("vial_rack_a_A1").pose.matrix == pytest.approx(s.station("vial_rack_a_A1").pose.matrix)
+    assert moved.fixture("vial_rack_b").layout_pose == rack.pose and s.fixture("vial_rack_b").pose == rack.pose  # a copy
+    with pytest.raises(ScenarioError, match="fixture 'nope' not in the scenario"):
+        s.fixture("nope")
+    # the bench top overhangs the cabinet by overhang_m (default 1 cm): a primitive of its own
+    top = next(p for p in s.primitives() if p.name == "bench_top")
+    b = s.bench
+    assert top.size == pytest.approx((b.size[0] + 0.02, b.size[1] + 0.02, b.top_thickness)) and top.T_world[2, 3] == pytest.approx(b.height - b.top_thickness / 2)
+    raw = _labware_raw()
+    raw["bench"]["overhang_m"] = 0.0
+    assert "bench_top" not in {p.name for p in scenario_from_dict(raw).primitives()}
+    raw["bench"]["overhang_m"] = -0.01
+    with pytest.raises(ScenarioError, match=r"bench\.overhang_m"):
+        scenario_from_dict(raw)
+
+
 def test_object_markers_parse_in_the_object_frame():
     d = _labware_raw()
     d["objects"].append(dict(name="tag_plate", kind="fiducial", shape="box", size=[0.08, 0.08, 0.004], xyz=[0.8, -0.1, 0.804],

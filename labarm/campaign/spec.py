@@ -26,7 +26,7 @@ import numpy as np
 from labarm.errors import CampaignError
 from labarm.scenario import Linear, Pose, Texture
 
-__all__ = ["Range", "ObjectVariation", "OcclusionVariation", "RandomizationSpec", "spec_from_dict", "load_spec", "find_spec", "shipped_specs",
+__all__ = ["Range", "ObjectVariation", "FixtureVariation", "OcclusionVariation", "RandomizationSpec", "spec_from_dict", "load_spec", "find_spec", "shipped_specs",
            "check_spec", "sample", "apply", "LIBRARY"]
 
 LIBRARY = Path(__file__).parent / "library"
@@ -59,6 +59,18 @@ class ObjectVariation:
 
 
 @dataclass(frozen=True)
+class FixtureVariation:
+    """Offsets of one rack or nest from its scenario pose: ``dx_m`` / ``dy_m`` (world axes [m]),
+    ``dyaw_deg`` (about the world z axis through its origin); its slots move with it, the
+    objects standing in it do not."""
+
+    name: str
+    dx_m: Range | None = None
+    dy_m: Range | None = None
+    dyaw_deg: Range | None = None
+
+
+@dataclass(frozen=True)
 class OcclusionVariation:
     """With probability ``probability`` the lens of ``camera`` is covered once for
     ``duration_s``, starting at a time drawn from ``start_s`` (robot time [s])."""
@@ -75,6 +87,7 @@ class RandomizationSpec:
 
     name: str = "spec"
     objects: tuple[ObjectVariation, ...] = ()
+    fixtures: tuple[FixtureVariation, ...] = ()
     light_intensity: Range | None = None   # factor on every light's diffuse (clipped to [0, 1])
     light_tilt_deg: Range | None = None    # every light's direction tilted by this angle, random azimuth
     depth_noise_k: Range | None = None     # every camera's depth noise std = k·z² [m]
@@ -116,11 +129,12 @@ def _range(v, where: str, lo: float = -math.inf, hi: float = math.inf, unit: str
 
 
 _OBJ_KEYS = ("dx_m", "dy_m", "dz_m", "dyaw_deg", "speed_mps", "textures")
+_FIXTURE_KEYS = ("dx_m", "dy_m", "dyaw_deg")
 
 
 def spec_from_dict(data: Mapping[str, Any], source: Path | None = None) -> RandomizationSpec:
     """A :class:`RandomizationSpec` from a parsed file; :class:`CampaignError` names the field."""
-    d = _table(data, "", ("name", "objects", "lights", "cameras", "cell", "occlusions"))
+    d = _table(data, "", ("name", "objects", "fixtures", "lights", "cameras", "cell", "occlusions"))
     name = d.get("name", source.stem if source else "spec")
     if not isinstance(name, str) or not name:
         raise CampaignError(f"name: expected a non-empty string, got {name!r}")
@@ -134,6 +148,11 @@ def spec_from_dict(data: Mapping[str, Any], source: Path | None = None) -> Rando
         r = {k: _range(od[k], f"{w}.{k}", *((-180, 180, "deg") if k == "dyaw_deg" else (0, 10, "m/s") if k == "speed_mps" else (-1, 1, "m")))
              for k in _OBJ_KEYS[:5] if k in od}
         objs.append(ObjectVariation(oname, textures=tuple(tex), **r))
+    fixtures = []
+    for fname, fd in _table(d.get("fixtures", {}), "fixtures", tuple(d.get("fixtures", {}) or ())).items():
+        w = f"fixtures.{fname}"
+        fd = _table(fd, w, _FIXTURE_KEYS)
+        fixtures.append(FixtureVariation(fname, **{k: _range(fd[k], f"{w}.{k}", *((-180, 180, "deg") if k == "dyaw_deg" else (-1, 1, "m"))) for k in _FIXTURE_KEYS if k in fd}))
     lt = _table(d.get("lights", {}), "lights", ("intensity", "tilt_deg"))
     cam = _table(d.get("cameras", {}), "cameras", ("depth_noise_k",))
     cell = _table(d.get("cell", {}), "cell", ("vision_latency_s", "drop_rate"))
@@ -160,6 +179,7 @@ def spec_from_dict(data: Mapping[str, Any], source: Path | None = None) -> Rando
     return RandomizationSpec(
         name=name,
         objects=tuple(objs),
+        fixtures=tuple(fixtures),
         light_intensity=opt(lt, "intensity", "lights", 0, 5, ""),
         light_tilt_deg=opt(lt, "tilt_deg", "lights", 0, 90, "deg"),
         depth_noise_k=opt(cam, "depth_noise_k", "cameras", 0, 0.1, "1/m"),
@@ -221,6 +241,10 @@ def check_spec(spec: RandomizationSpec, scenario) -> None:
         motion = scenario.object(o.name).motion
         if o.speed_mps is not None and not isinstance(motion, Linear):
             raise CampaignError(f"objects.{o.name}.speed_mps: the object has no Linear motion in scenario {scenario.name!r} (it has {type(motion).__name__ if motion else 'none'})")
+    fixtures = [f.name for f in tuple(getattr(scenario, "racks", ())) + tuple(getattr(scenario, "nests", ()))]
+    for fv in spec.fixtures:
+        if fv.name not in fixtures:
+            raise CampaignError(f"fixtures.{fv.name}: unknown rack or nest in scenario {scenario.name!r}; known: {', '.join(fixtures) or 'none'}")
     for i, oc in enumerate(spec.occlusions):
         if oc.camera not in scenario.camera_names:
             raise CampaignError(f"occlusions[{i}].camera: unknown camera {oc.camera!r}; known: {', '.join(scenario.camera_names)}")
@@ -231,7 +255,8 @@ def check_spec(spec: RandomizationSpec, scenario) -> None:
 
 def sample(spec: RandomizationSpec, seed: int) -> dict:
     """The parameters of trial ``seed``: a pure function of (spec, seed), a JSON-able dict
-    with only the varied quantities (``objects.<name>.{dx_m, …, texture}``, ``light_intensity``,
+    with only the varied quantities (``objects.<name>.{dx_m, …, texture}``,
+    ``fixtures.<name>.{dx_m, dy_m, dyaw_deg}``, ``light_intensity``,
     ``light_tilt_deg`` / ``light_azimuth_deg``, ``depth_noise_k``, ``vision_latency_s``,
     ``drop_rate``, ``occlusions`` {camera: [[start, end]]})."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -255,6 +280,9 @@ def sample(spec: RandomizationSpec, seed: int) -> dict:
         objs[o.name] = d
     if objs:
         out["objects"] = objs
+    fixtures = {fv.name: {k: getattr(fv, k).draw(rng("fixture", fv.name, k)) for k in _FIXTURE_KEYS if getattr(fv, k) is not None} for fv in spec.fixtures}
+    if fixtures:
+        out["fixtures"] = fixtures
     if spec.light_intensity is not None:
         out["light_intensity"] = spec.light_intensity.draw(rng("light_intensity"))
     if spec.light_tilt_deg is not None:
@@ -290,14 +318,8 @@ def apply(scenario, params: Mapping[str, Any], seed: int = 0):
     for name, d in params.get("objects", {}).items():
         o = scn.object(name)
         changes = {}
-        T = np.array(o.pose.matrix, float)
         if any(k in d for k in ("dx_m", "dy_m", "dz_m", "dyaw_deg")):
-            yaw = math.radians(d.get("dyaw_deg", 0.0))
-            Rz = _rodrigues([0.0, 0.0, 1.0], yaw)
-            T2 = np.eye(4)
-            T2[:3, :3] = Rz @ T[:3, :3]
-            T2[:3, 3] = T[:3, 3] + [d.get("dx_m", 0.0), d.get("dy_m", 0.0), d.get("dz_m", 0.0)]
-            changes["pose"] = Pose.from_matrix(T2)
+            changes["pose"] = Pose.from_matrix(_moved(o.pose.matrix, d))
         if "speed_mps" in d and isinstance(o.motion, Linear):
             v = np.asarray(o.motion.velocity_mps, float)
             n = float(np.linalg.norm(v))
@@ -307,6 +329,9 @@ def apply(scenario, params: Mapping[str, Any], seed: int = 0):
             src = d["texture"]
             changes["texture"] = Texture(src) if src.startswith("builtin:") else Texture(src, path=Path(src).resolve())
         scn = scn.with_object(name, **changes)
+    for name, d in params.get("fixtures", {}).items():
+        f = scn.fixture(name)  # moved in the simulator; the world model still believes the layout
+        scn = scn.with_fixture(name, pose=Pose.from_matrix(_moved(f.pose.matrix, d)), layout_pose=f.layout_pose or f.pose)
     if "light_intensity" in params or "light_tilt_deg" in params:
         f = params.get("light_intensity", 1.0)
         tilt = math.radians(params.get("light_tilt_deg", 0.0))
@@ -327,6 +352,16 @@ def apply(scenario, params: Mapping[str, Any], seed: int = 0):
     if "occlusions" in params:
         kw["occlusions"] = {c: [tuple(s) for s in spans] for c, spans in params["occlusions"].items()}
     return scn, kw
+
+
+def _moved(T, d: Mapping[str, float]) -> np.ndarray:
+    """``T`` (world) turned by ``dyaw_deg`` about the world vertical through its origin and
+    shifted by ``dx_m`` / ``dy_m`` / ``dz_m``."""
+    T = np.array(T, float)
+    T2 = np.eye(4)
+    T2[:3, :3] = _rodrigues([0.0, 0.0, 1.0], math.radians(d.get("dyaw_deg", 0.0))) @ T[:3, :3]
+    T2[:3, 3] = T[:3, 3] + [d.get("dx_m", 0.0), d.get("dy_m", 0.0), d.get("dz_m", 0.0)]
+    return T2
 
 
 def _tilt_dir(d, tilt_rad: float, azimuth_rad: float) -> tuple[float, float, float]:

@@ -24,13 +24,13 @@ import numpy as np
 
 from labarm import lie
 from labarm._validate import check_rigid
-from labarm.collision import Box, CollisionChecker, Cylinder, Scene, scene_from_scenario
+from labarm.collision import Box, CollisionChecker, Cylinder, HalfSpace, Scene, Sphere, scene_from_scenario
 from labarm.errors import InputError
 from labarm.robot import Capsule, RobotModel
 from labarm.robots.grippers import GRIPPERS
 
 __all__ = ["PlanarPerception", "CylinderPerception", "MicroplatePerception", "FiducialPerception", "MarkerDecl", "GraspSpec", "ObjectSpec", "Station",
-           "ObjectBelief", "WorldModel", "world_from_scenario", "perception_for", "known", "PERCEPTION_BY_KIND"]
+           "Fixture", "ObjectBelief", "WorldModel", "world_from_scenario", "perception_for", "known", "PERCEPTION_BY_KIND"]
 
 
 def known(what: str, name, names) -> InputError:
@@ -96,6 +96,15 @@ class MicroplatePerception:
 # objects stand this much bigger in the planner's collision scene [m]: with none, a path the model
 # had as free brought a finger pad onto the 45 mm bottle and knocked it over (docs/labware.md)
 OBJECT_PAD_M = 0.015
+
+# the static scene (pedestal, bench, shelf, racks, nests; not the floor) stands this much bigger in
+# the planner's collision scene [m]: the two capsules per finger leave the corners of the Hand-E's
+# 20 × 8 mm pad up to 3.2 mm outside them, and with the scene as it is pads touched the bench top's
+# front edge, rack walls and the pedestal's column on the way to a pre-grasp or viewing pose
+# (docs/labware.md); the grasp's and the place's descents, which must go close, use it as it is
+STATIC_PAD_M = 0.005
+# obstacles never padded: the floor (a plane under everything)
+UNPADDED = ("floor",)
 
 # the wrist camera looks at a label on a cylinder from this far above its centre (deg)
 CYLINDER_VIEW_ELEVATION_DEG = 20.0
@@ -185,6 +194,26 @@ class Station:
 
 
 @dataclass(frozen=True, eq=False)
+class Fixture:
+    """A rack or a nest: ``T_base_fixture`` (4, 4) where it is believed to stand (origin at
+    the centre of its underside, z up), ``source`` of that belief ("scenario" or a camera),
+    its ``obstacles`` (names in the static scene) and ``stations`` (its slots, or the nest),
+    and the fiducial ``markers`` (:class:`MarkerDecl`, fixture frame) of ``dictionary`` it
+    carries; ``T_fixture_view``: the TCP pose from which the wrist camera sees them (None
+    without markers)."""
+
+    name: str
+    kind: str
+    T_base_fixture: np.ndarray
+    obstacles: tuple[str, ...]
+    stations: tuple[str, ...]
+    markers: tuple[MarkerDecl, ...] = ()
+    dictionary: str = "DICT_APRILTAG_36h11"
+    T_fixture_view: np.ndarray | None = None
+    source: str = "scenario"
+
+
+@dataclass(frozen=True, eq=False)
 class ObjectBelief:
     """Where an object is believed to be: ``T_base_obj`` (None while held), since robot time
     ``t_s``, from ``source`` ("scenario", a camera name, "placed"), with ``confidence``;
@@ -210,16 +239,21 @@ class WorldModel:
             of :meth:`scene` / :meth:`checker` [m] (default :data:`OBJECT_PAD_M`): the arm
             lags its planned path while it moves; a grasp's or a place's descent, where the
             fingers must pass close to the object, asks for 0.
+        static_pad_m: the same for the static scene (default :data:`STATIC_PAD_M`; every
+            obstacle but those named in :data:`UNPADDED`).
     """
 
     def __init__(self, robot: RobotModel, static_scene: Scene, objects: Mapping[str, ObjectSpec], stations: Mapping[str, Station] = {}, poses: Mapping[str, np.ndarray] = {},
-                 beliefs: Mapping[str, ObjectBelief] | None = None, object_pad_m: float = OBJECT_PAD_M) -> None:
+                 beliefs: Mapping[str, ObjectBelief] | None = None, object_pad_m: float = OBJECT_PAD_M, static_pad_m: float = STATIC_PAD_M,
+                 fixtures: Mapping[str, Fixture] = {}) -> None:
         self.robot = robot
         self.object_pad_m = float(object_pad_m)
+        self.static_pad_m = float(static_pad_m)
         self.static_scene = static_scene
         self.objects = dict(objects)
         self.stations = dict(stations)
         self.poses = {k: np.array(v, float) for k, v in poses.items()}
+        self.fixtures = dict(fixtures)
         self._beliefs: dict[str, ObjectBelief] = dict(beliefs or {})
 
     # -- lookups (unknown names list the known ones) ------------------------------------------
@@ -237,6 +271,25 @@ class WorldModel:
         if name not in self.poses:
             raise known("pose", name, self.poses)
         return self.poses[name].copy()
+
+    def fixture(self, name: str) -> Fixture:
+        if name not in self.fixtures:
+            raise known("fixture", name, self.fixtures)
+        return self.fixtures[name]
+
+    def move_fixture(self, name: str, T_base_fixture, source: str) -> np.ndarray:
+        """The fixture stands at ``T_base_fixture`` (seen by ``source``): its obstacles in the
+        static scene and its stations move with it (rigidly). Returns the motion applied
+        (T_new_old, base frame)."""
+        f = self.fixture(name)
+        T_new = check_rigid("T_base_fixture", T_base_fixture, atol=1e-5).copy()
+        D = T_new @ lie.inverse(f.T_base_fixture)
+        own = set(f.obstacles)
+        self.static_scene = Scene(tuple(o.transformed(D) if o.name in own else o for o in self.static_scene.obstacles), self.static_scene.name)
+        for st in f.stations:
+            self.stations[st] = dataclasses.replace(self.stations[st], T_base_station=D @ self.stations[st].T_base_station)
+        self.fixtures[name] = dataclasses.replace(f, T_base_fixture=T_new, source=source)
+        return D
 
     def station_goal(self, station: str, obj: str) -> np.ndarray:
         """T_base_obj (4, 4) of ``obj`` resting at ``station``: on a surface as it rested at its
@@ -273,12 +326,15 @@ class WorldModel:
         return b
 
     # -- collision models ----------------------------------------------------------------------
-    def scene(self, exclude=(), object_pad_m: float | None = None) -> Scene:
-        """Static scene + every believed, not held object (except ``exclude``) at its pose,
-        grown by ``object_pad_m`` (default: the model's ``object_pad_m``) on every side."""
+    def scene(self, exclude=(), object_pad_m: float | None = None, static_pad_m: float | None = None) -> Scene:
+        """Static scene grown by ``static_pad_m`` (default: the model's ``static_pad_m``; the
+        obstacles of :data:`UNPADDED` as they are) + every believed, not held object (except
+        ``exclude``) at its pose, grown by ``object_pad_m`` (default: the model's
+        ``object_pad_m``) on every side."""
         pad = self.object_pad_m if object_pad_m is None else float(object_pad_m)
+        spad = self.static_pad_m if static_pad_m is None else float(static_pad_m)
         ex = {exclude} if isinstance(exclude, str) else set(exclude)
-        obs = list(self.static_scene.obstacles)
+        obs = [o if o.name in UNPADDED else _grown(o, spad) for o in self.static_scene.obstacles]
         for name, b in self._beliefs.items():
             if name in ex or b.held or b.T_base_obj is None:
                 continue
@@ -300,11 +356,28 @@ class WorldModel:
         caps = _object_capsules(self.objects[name], T_flange_obj, self.robot.dof + 1)
         return dataclasses.replace(self.robot, capsules=tuple(self.robot.capsules) + caps)
 
-    def checker(self, exclude=(), margin_m: float = 0.0, with_held: bool = True, object_pad_m: float | None = None) -> CollisionChecker:
+    def checker(self, exclude=(), margin_m: float = 0.0, with_held: bool = True, object_pad_m: float | None = None, static_pad_m: float | None = None) -> CollisionChecker:
         """A collision checker of the current beliefs (held object attached when ``with_held``;
-        objects grown by ``object_pad_m``, default the model's)."""
+        objects grown by ``object_pad_m``, the static scene by ``static_pad_m``, defaults the
+        model's)."""
         robot = self.planning_robot() if with_held else self.robot
-        return CollisionChecker(robot, self.scene(exclude, object_pad_m), margin_m=margin_m)
+        return CollisionChecker(robot, self.scene(exclude, object_pad_m, static_pad_m), margin_m=margin_m)
+
+
+def _grown(o, pad_m: float):
+    """Obstacle ``o`` grown by ``pad_m`` on every side (a box stays a box: its corners grow
+    by up to √3·pad, the conservative side)."""
+    if pad_m <= 0:
+        return o
+    if isinstance(o, Box):
+        return Box(o.T_base_box, o.half_extents + pad_m, o.name)
+    if isinstance(o, Cylinder):
+        return Cylinder(o.T_base_cyl, o.radius + pad_m, o.half_length + pad_m, o.name)
+    if isinstance(o, Sphere):
+        return Sphere(o.center, o.radius + pad_m, o.name)
+    if isinstance(o, HalfSpace):
+        return HalfSpace(o.normal, o.offset + pad_m, o.name)
+    raise InputError(f"static scene: cannot pad a {type(o).__name__}")
 
 
 def _object_capsules(o: ObjectSpec, T_flange_obj: np.ndarray, frame: int, pad_m: float = 0.005) -> tuple[Capsule, ...]:
@@ -434,4 +507,46 @@ def world_from_scenario(scenario, robot: RobotModel, view_standoff_m: float = 0.
     home = np.array(scenario.robot.home_q, float) if len(scenario.robot.home_q) else robot.q_mid.copy()
     poses = {"home": home}
     poses.update({p.name: np.array(p.q, float) for p in getattr(scenario, "poses", ())})
-    return WorldModel(robot, static, objects, stations, poses, beliefs)
+    fixtures = {}
+    for f in tuple(getattr(scenario, "racks", ())) + tuple(getattr(scenario, "nests", ())):
+        is_rack = hasattr(f, "slots")
+        markers = tuple(MarkerDecl(m.id, m.size_m, m.pose.matrix) for m in f.markers)
+        fixtures[f.name] = Fixture(f.name, "rack" if is_rack else "nest", T_base_world @ f.pose.matrix, tuple(b[0] for b in f.boxes()),
+                                   tuple(n for n, _ in f.slots()) if is_rack else (f.name,), markers, f.marker_dictionary, fixture_view(markers))
+    world = WorldModel(robot, static, objects, stations, poses, beliefs, fixtures=fixtures)
+    for f in tuple(getattr(scenario, "racks", ())) + tuple(getattr(scenario, "nests", ())):
+        if getattr(f, "layout_pose", None) is not None:  # moved from the layout: the program believes the layout
+            world.move_fixture(f.name, T_base_world @ f.layout_pose.matrix, "scenario")
+    return world
+
+
+# the wrist camera looks at a fixture's markers with the TCP this far from them and this far above
+# them (deg): a 20 mm marker on a rack's front face is then ~27 px in a half-resolution wrist frame
+# (15 cm from the camera), found within 0.8 mm / 0.1° (measured; docs/labware.md)
+FIXTURE_VIEW_STANDOFF_M = 0.10
+FIXTURE_VIEW_ELEVATION_DEG = 30.0
+
+
+def fixture_view(markers) -> np.ndarray | None:
+    """The TCP pose (fixture frame) from which the wrist camera sees the fixture's markers:
+    ``FIXTURE_VIEW_STANDOFF_M`` from their centroid along their mean face normal, raised
+    ``FIXTURE_VIEW_ELEVATION_DEG`` above it (markers on a rack's front face are looked at from
+    in front and above), tool z toward the centroid, tool x up (the wrist camera, on the
+    flange's +x side, above the fingers, which stay level and clear of the bench); markers
+    facing up are looked at from straight above. None without markers."""
+    if not markers:
+        return None
+    up = np.array([0.0, 0.0, 1.0])
+    c = np.mean([m.T_obj_marker[:3, 3] for m in markers], axis=0)
+    n = np.mean([m.T_obj_marker[:3, 2] for m in markers], axis=0)
+    n_h = np.array([n[0], n[1], 0.0])
+    if np.linalg.norm(n_h) < 1e-6:
+        d, x = up, np.array([1.0, 0.0, 0.0])
+    else:
+        n_h /= np.linalg.norm(n_h)
+        e = math.radians(FIXTURE_VIEW_ELEVATION_DEG)
+        d = math.cos(e) * n_h + math.sin(e) * up
+        x = up - (up @ -d) * -d
+        x /= np.linalg.norm(x)
+    z = -d  # the tool looks back at the centroid
+    return lie.make_transform(np.column_stack([x, np.cross(z, x), z]), c + FIXTURE_VIEW_STANDOFF_M * d)

@@ -278,7 +278,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
         b = sc.bench
         cx, cy = b.center_xy
         world.append(f'<geom name="bench" type="box" size="{_f([b.size[0] / 2, b.size[1] / 2, (b.height - b.top_thickness) / 2])}" pos="{_f([cx, cy, (b.height - b.top_thickness) / 2])}" rgba="{_f(b.body_rgba)}" {_ENV}/>')
-        world.append(f'<geom name="bench_top" type="box" size="{_f([b.size[0] / 2 + 0.01, b.size[1] / 2 + 0.01, b.top_thickness / 2])}" pos="{_f([cx, cy, b.height - b.top_thickness / 2])}" rgba="{_f(b.rgba)}" {_ENV} friction="0.9 0.01 0.001"/>')
+        world.append(f'<geom name="bench_top" type="box" size="{_f(np.array(b.top_size) / 2)}" pos="{_f(b.T_world_top[:3, 3])}" rgba="{_f(b.rgba)}" {_ENV} friction="0.9 0.01 0.001"/>')
     for o in sc.obstacles:
         if o.shape == "box":
             size = np.array(o.size) / 2

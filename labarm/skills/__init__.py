@@ -19,15 +19,17 @@ the cell's Protocols::
     skills.home(cell)
 """
 
+from labarm.skills.fixture import locate_fixture
 from labarm.skills.grasp import grasp, hold, lift
 from labarm.skills.locate import locate
 from labarm.skills.motion import approach, home, move_to
 from labarm.skills.place import place
-from labarm.skills.results import GraspResult, HoldResult, LiftResult, LocateResult, MoveResult, PlaceResult, TrackResult
+from labarm.skills.results import FixtureResult, GraspResult, HoldResult, LiftResult, LocateResult, MoveResult, PlaceResult, TrackResult
 from labarm.skills.track import track
 
 __all__ = [
     "locate",
+    "locate_fixture",
     "move_to",
     "approach",
     "track",
@@ -37,6 +39,7 @@ __all__ = [
     "home",
     "hold",
     "LocateResult",
+    "FixtureResult",
     "MoveResult",
     "TrackResult",
     "GraspResult",

@@ -82,7 +82,7 @@ def _grasp(cell, obj, spec, pose, max_age_s, min_conf, redetect_s, cam_name, bud
     mv = move_to(cell, T @ g.T_obj_pregrasp(), plan_budget_s=budget_s, rng=rng)
     if not mv.ok:
         return GraspResult(mv.status, f"to the pre-grasp pose: {mv.reason}", **figures)
-    chk, why = guarded_line(cell, T_grasp, speed_m_s=0.05, checker=cell.world.checker(object_pad_m=0.0))  # the object too, as it is: only the fingers may straddle it
+    chk, why = guarded_line(cell, T_grasp, speed_m_s=0.05, checker=cell.world.checker(object_pad_m=0.0, static_pad_m=0.0))  # the object and the scene as they are: only the fingers may straddle it
     if why:
         status = Status.REFUSED if chk.status == "singular" else Status.FAILED
         return GraspResult(status, f"{'refused' if status is Status.REFUSED else 'failed'}: the Cartesian descent: {why}", max_wrist_condition=chk.max_condition, **figures)

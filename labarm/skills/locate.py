@@ -45,6 +45,18 @@ def _agree(a: np.ndarray, b: np.ndarray, tol_m: float, tol_rad: float) -> bool:
 
 
 def _locate(cell, obj, cam_name, cam, est, max_age_s, min_conf, n_conf, tol_m, tol_rad, timeout_s) -> LocateResult:
+    hit, frames, found, why = confirm_pose(cell, cam, est, max_age_s, min_conf, n_conf, tol_m, tol_rad, timeout_s)
+    if hit is None:
+        return LocateResult(Status.FAILED, f"{obj!r} not confirmed by camera {cam_name!r} within {timeout_s:.1f} s ({found} of {frames} frames found; last: {why})", obj, cam_name, frames=frames, detections=found)
+    T, r, t_c, age, conf = hit
+    cell.world.believe(obj, T, t_c, cam_name, conf)
+    cell.emit(ev.Located(cell.time_s, obj, cam_name, T, conf, age))
+    return LocateResult(Status.SUCCEEDED, f"{n_conf} consistent detections", obj, cam_name, T, np.asarray(r.T_cam_obj, float), t_c, age, conf, int(getattr(r, "inliers", 0)), frames, found)
+
+
+def confirm_pose(cell, cam, est, max_age_s, min_conf, n_conf, tol_m, tol_rad, timeout_s):
+    """The confirmation loop of :func:`locate` (the arm held still): ``((T_base_obj, newest
+    estimate, t_capture, age, lowest confidence) or None, frames, detections, last reason)``."""
     cell.brake_to_rest()
     t0 = cell.time_s
     period = 1.0 / cell.camera_fps
@@ -75,9 +87,7 @@ def _locate(cell, obj, cam_name, cam, est, max_age_s, min_conf, n_conf, tol_m, t
             age = cell.time_s - t_c
             if age <= max_age_s:
                 conf = min(float(h[2].confidence) for h in hits[-n_conf:])
-                cell.world.believe(obj, T, t_c, cam_name, conf)
-                cell.emit(ev.Located(cell.time_s, obj, cam_name, T, conf, age))
-                return LocateResult(Status.SUCCEEDED, f"{n_conf} consistent detections", obj, cam_name, T, np.asarray(r.T_cam_obj, float), t_c, age, conf, int(getattr(r, "inliers", 0)), frames, found)
+                return (T, r, t_c, age, conf), frames, found, why
             why = f"the newest pose is {age:.2f} s old (limit {max_age_s:.2f} s)"
         cell.hold(max(period - cell.vision_latency_s, cell.control_dt_s))
-    return LocateResult(Status.FAILED, f"{obj!r} not confirmed by camera {cam_name!r} within {timeout_s:.1f} s ({found} of {frames} frames found; last: {why})", obj, cam_name, frames=frames, detections=found)
+    return None, frames, found, why

@@ -139,12 +139,12 @@ def _move(cell, goal, T_goal, budget, speed_scale, exclude, rng, settle_s, n_ik,
     checker = cell.world.checker(exclude)
     if not checker.is_valid(q0):
         # where the arm is (e.g. after tracking, which is not planned) may lie inside the
-        # objects' safety padding without touching them: then this move is planned with the
-        # objects at their true size, so that the arm can leave; a start that collides with
+        # objects' (or the static scene's) safety padding without touching them: then this move
+        # is planned with both at their true size, so that the arm can leave; a start that collides with
         # the true geometry is refused
-        bare = cell.world.checker(exclude, object_pad_m=0.0)
+        bare = cell.world.checker(exclude, object_pad_m=0.0, static_pad_m=0.0)
         if bare.is_valid(q0):
-            cell.say(f"the start is inside the objects' {cell.world.object_pad_m * 1e3:.0f} mm safety padding (clearance {checker.clearance(q0) * 1e3:.1f} mm): planning this move with the objects at their true size")
+            cell.say(f"the start is inside the objects' {cell.world.object_pad_m * 1e3:.0f} mm / the static scene's {cell.world.static_pad_m * 1e3:.0f} mm safety padding (clearance {checker.clearance(q0) * 1e3:.1f} mm): planning this move with both at their true size")
         else:
             # touching by a hair (a servo's end posture; the capsules are the model's, not the
             # robot's surface): leave to the nearest free configuration first, as MoveIt's

@@ -52,7 +52,7 @@ def _place(cell, station, target, release, retreat_m, above_m, drop_m, budget_s,
     mv = move_to(cell, translated(T_tcp, [0.0, 0.0, above_m]), plan_budget_s=budget_s, rng=rng)
     if not mv.ok:
         return PlaceResult(mv.status, f"transfer: {mv.reason}", transfer=mv, **figures)
-    chk, why = guarded_line(cell, T_tcp, speed_m_s=0.04, checker=cell.world.checker(with_held=False, object_pad_m=0.0))
+    chk, why = guarded_line(cell, T_tcp, speed_m_s=0.04, checker=cell.world.checker(with_held=False, object_pad_m=0.0, static_pad_m=0.0))
     if why:
         return PlaceResult(Status.REFUSED if chk.status == "singular" else Status.FAILED, f"the Cartesian descent: {why}", transfer=mv, **figures)
     if not release:

@@ -13,7 +13,7 @@ import numpy as np
 
 from labarm.outcome import Outcome
 
-__all__ = ["LocateResult", "MoveResult", "TrackResult", "GraspResult", "LiftResult", "PlaceResult", "HoldResult"]
+__all__ = ["LocateResult", "FixtureResult", "MoveResult", "TrackResult", "GraspResult", "LiftResult", "PlaceResult", "HoldResult"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,6 +33,30 @@ class LocateResult(Outcome):
     inliers: int = 0
     frames: int = 0
     detections: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class FixtureResult(Outcome):
+    """A rack or nest found by its markers: where it stands now (``T_base_fixture``; on its
+    surface: the camera's position and yaw, the surface's height and level), where it was
+    believed to stand (``T_base_fixture_before``), how far that moved it (``moved_mm``,
+    ``turned_deg``), how far the raw estimate leaned from the surface's up (``tilt_deg``) and
+    sat above or below it (``height_error_mm``), ``markers`` seen in the newest frame,
+    ``confidence``, ``frames`` / ``detections``; ``view`` the move to the viewing pose."""
+
+    fixture: str = ""
+    camera: str = ""
+    T_base_fixture: np.ndarray | None = None
+    T_base_fixture_before: np.ndarray | None = None
+    moved_mm: float = math.nan
+    turned_deg: float = math.nan
+    tilt_deg: float = math.nan
+    height_error_mm: float = math.nan
+    markers: int = 0
+    confidence: float = 0.0
+    frames: int = 0
+    detections: int = 0
+    view: MoveResult | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,6 +68,7 @@ _SUFFIXES = (".toml", ".yaml", ".yml")
 # skill → (function whose signature gives the file keys, file-only target keys)
 SKILLS: dict[str, tuple[Callable, tuple[str, ...]]] = {
     "locate": (skills.locate, ()),
+    "locate_fixture": (skills.locate_fixture, ()),
     "move_to": (skills.move_to, ("pose", "q_deg", "q", "tcp_xyz", "tcp_rpy_deg")),
     "approach": (skills.approach, ()),
     "track": (skills.track, ()),

@@ -5,8 +5,10 @@ the skills never read) and the command stream every cell keeps.
   station's tolerance — a rack slot's or nest's 3 mm / 2°, a bench station's 5 mm / 3°) of
   its resting pose at ``station`` (:meth:`labarm.cell.WorldModel.station_goal`), by the
   simulator's pose (and reports ``tilt_deg``: how far its up axis leans from the station's z);
-  a round object (shape "cylinder": bottle, vial) is judged by its axis (``axis_error_deg``),
-  its turn about the axis reported (``spin_deg``) but not judged — its pose has no such angle;
+  a round object (shape "cylinder": bottle, vial) is judged by its axis: the position of its
+  centre on the axis and the axis' direction (``axis_error_deg``), its turn about the axis
+  reported (``spin_deg``; ``origin_error_mm``: how far that swings its frame's origin on the
+  label) but not judged — its pose has no such angle;
 * ``released`` — the gripper does not hold the object (not both finger pads on it);
 * ``no_contact`` — no contact of the arm with the scene during the steps in ``during``
   (contacts with the objects in ``ignore`` and with the object held when the step began
@@ -89,22 +91,27 @@ def run_check(cell, check: Check, rec, since: int):
         within_mm = a["within_mm"] if a["within_mm"] is not None else station.tolerance_m * 1e3
         within_deg = a["within_deg"] if a["within_deg"] is not None else math.degrees(station.tolerance_rad)
         T_true = truth.T_base_obj(obj)
-        T_goal = cell.world.station_goal(st, obj)
-        dp, dr = pose_error(T_true, T_goal)
-        pos_mm, rot_deg = dp * 1e3, math.degrees(dr)
-        # upright: the axis that is up at the goal (the station's z in the object frame) is up now
-        up_obj = T_goal[:3, :3].T @ station.T_base_station[:3, 2]
-        tilt_deg = math.degrees(math.acos(float(np.clip((T_true[:3, :3] @ up_obj) @ station.T_base_station[:3, 2], -1.0, 1.0))))
+        T_station = _true_station(cell, truth, st)
+        T_goal = T_station @ lie.inverse(station.T_base_station) @ cell.world.station_goal(st, obj)
         spec = cell.world.object(obj)
         round_ = spec.shape == "cylinder"  # a round object has no pose about its own axis (object y)
+        dp, dr = pose_error(T_true, T_goal)
+        origin_mm, rot_deg = dp * 1e3, math.degrees(dr)
+        # where it stands: a round object's position is its axis (the centre of the cylinder),
+        # not its frame's origin on the label, which its turn about the axis swings by radius × angle
+        C = np.asarray(spec.T_obj_center, float)
+        pos_mm = float(np.linalg.norm((T_true @ C)[:3, 3] - (T_goal @ C)[:3, 3])) * 1e3 if round_ else origin_mm
+        # upright: the axis that is up at the goal (the station's z in the object frame) is up now
+        up_obj = T_goal[:3, :3].T @ T_station[:3, 2]
+        tilt_deg = math.degrees(math.acos(float(np.clip((T_true[:3, :3] @ up_obj) @ T_station[:3, 2], -1.0, 1.0))))
         R_err = T_goal[:3, :3].T @ T_true[:3, :3]
         spin_deg = math.degrees(abs(math.atan2(R_err[0, 2] - R_err[2, 0], R_err[0, 0] + R_err[2, 2]))) if round_ else None
         axis_deg = math.degrees(math.acos(float(np.clip(R_err[1, 1], -1.0, 1.0)))) if round_ else None
         judged_deg = axis_deg if round_ else rot_deg
         ok = pos_mm <= within_mm and judged_deg <= within_deg
-        fig = dict(object=obj, station=st, station_kind=station.kind, position_error_mm=pos_mm, rotation_error_deg=rot_deg, tilt_deg=tilt_deg, axis_error_deg=axis_deg,
+        fig = dict(object=obj, station=st, station_kind=station.kind, position_error_mm=pos_mm, origin_error_mm=origin_mm, rotation_error_deg=rot_deg, tilt_deg=tilt_deg, axis_error_deg=axis_deg,
                    spin_deg=spin_deg, within_mm=within_mm, within_deg=within_deg, T_base_obj_true=T_true, T_base_obj_goal=T_goal)
-        what = (f"its axis {axis_deg:.3f}° off (turned {spin_deg:.2f}° about it, not judged: round)" if round_ else f"{rot_deg:.3f}°")
+        what = (f"its axis {axis_deg:.3f}° off (turned {spin_deg:.2f}° about it, not judged: round; its label's centre {origin_mm:.2f} mm off)" if round_ else f"{rot_deg:.3f}°")
         return CheckResult(Status.SUCCEEDED if ok else Status.FAILED, f"{obj!r} {pos_mm:.2f} mm / {what} from its pose at {st!r}, tilted {tilt_deg:.2f}° (limit {within_mm:g} mm / {within_deg:g}°)",
                            check.label, check.check, fig)
     if check.check == "released":
@@ -129,6 +136,16 @@ def run_check(cell, check: Check, rec, since: int):
             return CheckResult(Status.FAILED, f"cannot check: step(s) {', '.join(missing)} did not run", check.label, check.check, fig)
         return CheckResult(Status.SUCCEEDED, f"no arm contact with the scene during {', '.join(a['during'])}", check.label, check.check, fig)
     raise AssertionError(check.check)  # pragma: no cover - the loader knows every kind
+
+
+def _true_station(cell, truth, name: str) -> np.ndarray:
+    """T_base_station of ``name`` where it really is: the simulator's scenario (a rack moved
+    from the layout takes its slots along; the world model may still believe the layout),
+    else the world model's."""
+    scn = getattr(getattr(truth, "sim", None), "scenario", None)
+    if scn is not None and any(s.name == name for s in scn.stations):
+        return truth.T_base_world @ scn.station(name).pose.matrix
+    return cell.world.station(name).T_base_station
 
 
 def _at_goal(cell, check, rec, CheckResult):

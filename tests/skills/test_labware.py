@@ -14,6 +14,7 @@ pytest.importorskip("mujoco")
 
 from labarm import lie, skills  # noqa: E402
 from labarm.cell import SimCell  # noqa: E402
+from labarm.errors import InputError  # noqa: E402
 from labarm.outcome import Status  # noqa: E402
 from labarm.scenario import DEFAULT_SCENARIO_PATH, load_scenario, scenario_from_dict  # noqa: E402
 from labarm.tasks import find_task, run_task  # noqa: E402
@@ -108,7 +109,119 @@ def test_each_labware_task_places_its_object_within_tolerance_by_ground_truth(sh
     up_obj = T_goal[:3, :3].T @ up
     assert math.degrees(math.acos(min(1.0, float((T_true[:3, :3] @ up_obj) @ up)))) < 1.0
     assert not cell.truth.is_grasped(obj) and cell.world.held is None
-    assert {c.label: c.ok for c in res.checks} == {"placed": True, "released": True, "no_contact": True, "command_limits": True}
+    assert {c.label: c.ok for c in res.checks} == {"placed": True, "released": True, "no_contact": True, "no_scene_contact": True, "grasp_contact": True, "command_limits": True}
     if name == "plate_to_nest":  # the wide gripper spanned the plate's short side
         assert cell.model.tool_name == "robotiq_2f140"
         assert res.step("grasp").result.width_m == pytest.approx(0.08548, abs=0.004)
+
+
+def test_the_planner_has_the_bench_top_as_the_simulator_builds_it_and_pads_the_static_scene(cell):
+    import mujoco
+
+    # the top overhangs the cabinet by 1 cm: the planner's bench_top is the simulator's geom
+    m, d = cell.sim.model, cell.sim.data
+    gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "bench_top")
+    top = next(o for o in cell.world.static_scene.obstacles if o.name == "bench_top")
+    np.testing.assert_allclose(top.half_extents, m.geom_size[gid], atol=1e-9)
+    np.testing.assert_allclose((cell.sim.T_world_base @ top.T_base_box)[:3, 3], d.geom_xpos[gid], atol=1e-9)
+    # planning pads the static scene by STATIC_PAD_M (the pedestal too; not the floor)
+    from labarm.cell.world import STATIC_PAD_M, UNPADDED
+
+    padded = {o.name: o for o in cell.world.scene(static_pad_m=None).obstacles}
+    bare = {o.name: o for o in cell.world.scene(static_pad_m=0.0).obstacles}
+    for o in cell.world.static_scene.obstacles:
+        if o.name in UNPADDED:
+            assert padded[o.name] is o
+        elif hasattr(o, "half_extents"):
+            np.testing.assert_allclose(padded[o.name].half_extents, o.half_extents + STATIC_PAD_M)
+            assert bare[o.name] is o
+    # a finger pad 3 mm in front of the overhang's front face: free as it is, in collision padded
+    x_front = (top.T_base_box @ np.array([-top.half_extents[0], 0.0, 0.0, 1.0]))[0]
+    from labarm.collision import capsule_primitive_distance
+
+    a = np.array([x_front - 0.003 - 0.0055, -0.2, top.T_base_box[2, 3] - 0.03])
+    b = a + [0.0, 0.0, 0.06]
+    assert capsule_primitive_distance(a, b, 0.0055, bare["bench_top"]) == pytest.approx(0.003, abs=1e-6)
+    assert capsule_primitive_distance(a, b, 0.0055, padded["bench_top"]) < 0
+
+
+def test_a_round_object_is_judged_where_its_axis_stands_not_by_its_label_swung_about_it(cell):
+    """The vial turned 37° about its own axis in the pocket (vial_between_racks seed 6: the label's
+    angle was estimated 37° off): its axis is on the pocket's, its frame's origin on the label
+    12.5 mm out swings 2·r·sin(37°/2) = 7.9 mm — a turn the check reports, not a position."""
+    from types import SimpleNamespace
+
+    from labarm.tasks.spec import Check
+    from labarm.tasks.verify import run_check
+
+    T_goal = cell.world.station_goal("vial_rack_b_A2", "vial")
+    C = cell.world.object("vial").T_obj_center
+    spin = lie.make_transform(lie.rot_z(math.radians(37.0)), np.zeros(3))  # about the vial's axis (its centre frame's z)
+    T_true = T_goal @ C @ spin @ lie.inverse(C)
+    fake = SimpleNamespace(world=cell.world, truth=SimpleNamespace(T_base_obj=lambda name: T_true))
+    chk = Check("placed", "placed", {"object": "vial", "station": "vial_rack_b_A2", "within_mm": None, "within_deg": None}, "")
+    r = run_check(fake, chk, SimpleNamespace(contacts={}), 0)
+    assert r.ok, r.reason
+    f = r.figures
+    assert f["position_error_mm"] == pytest.approx(0.0, abs=1e-6) and f["spin_deg"] == pytest.approx(37.0, abs=1e-6)
+    assert f["origin_error_mm"] == pytest.approx(2 * 12.5 * math.sin(math.radians(18.5)), abs=1e-3)
+    # moved off the axis, it fails by the axis' distance
+    T_off = lie.make_transform(None, np.array([0.0035, 0.0, 0.0])) @ T_true
+    r = run_check(SimpleNamespace(world=cell.world, truth=SimpleNamespace(T_base_obj=lambda name: T_off)), chk, SimpleNamespace(contacts={}), 0)
+    assert not r.ok and r.figures["position_error_mm"] == pytest.approx(3.5, abs=1e-6)
+
+
+def _moved_rack_cell(dx, dy, dyaw_deg):
+    from labarm.campaign.spec import apply, check_spec, spec_from_dict
+
+    scn = load_scenario(LABWARE)
+    spec = spec_from_dict({"fixtures": {"vial_rack_b": {"dx_m": dx, "dy_m": dy, "dyaw_deg": dyaw_deg}}})
+    check_spec(spec, scn)
+    moved, _ = apply(scn, {"fixtures": {"vial_rack_b": {"dx_m": dx, "dy_m": dy, "dyaw_deg": dyaw_deg}}})
+    return scn, moved, SimCell.from_scenario(moved, quick=True)
+
+
+def test_a_campaign_moves_a_rack_in_the_simulator_not_in_the_world_model():
+    from labarm.campaign.spec import check_spec, sample, spec_from_dict
+    from labarm.errors import CampaignError
+
+    spec = spec_from_dict({"fixtures": {"vial_rack_b": {"dx_m": [-0.03, 0.03], "dyaw_deg": [-10, 10]}}})
+    p = sample(spec, 3)["fixtures"]["vial_rack_b"]
+    assert set(p) == {"dx_m", "dyaw_deg"} and abs(p["dx_m"]) <= 0.03 and abs(p["dyaw_deg"]) <= 10 and sample(spec, 3) == sample(spec, 3)
+    with pytest.raises(CampaignError, match=r"fixtures\.vial_rack_b\.dz_m: unknown key"):
+        spec_from_dict({"fixtures": {"vial_rack_b": {"dz_m": 0.01}}})
+    with pytest.raises(CampaignError, match=r"fixtures\.shelf: unknown rack or nest"):
+        check_spec(spec_from_dict({"fixtures": {"shelf": {"dx_m": 0.01}}}), load_scenario(LABWARE))
+    scn, moved, cell = _moved_rack_cell(0.02, -0.01, 5.0)
+    T_layout = lie.inverse(scn.T_world_base) @ scn.fixture("vial_rack_b").pose.matrix
+    T_real = lie.inverse(scn.T_world_base) @ moved.fixture("vial_rack_b").pose.matrix
+    assert T_real[:3, 3] - T_layout[:3, 3] == pytest.approx([0.02, -0.01, 0.0], abs=1e-12)
+    # the program believes the layout (rack, slots, collision geometry), the simulator has it moved
+    assert cell.world.fixture("vial_rack_b").T_base_fixture == pytest.approx(T_layout, abs=1e-9)
+    assert cell.world.station("vial_rack_b_A2").T_base_station == pytest.approx(lie.inverse(scn.T_world_base) @ scn.station("vial_rack_b_A2").pose.matrix, abs=1e-9)
+    floor = next(o for o in cell.world.static_scene.obstacles if o.name == "vial_rack_b_floor")
+    assert floor.T_base_box[:3, 3] == pytest.approx(T_layout[:3, 3] + [0, 0, 0.0025], abs=1e-9)
+
+
+def test_locate_fixture_finds_a_moved_rack_by_its_markers_and_moves_its_slots():
+    scn, moved, cell = _moved_rack_cell(-0.025, 0.02, -8.0)
+    r = skills.locate_fixture(cell, "vial_rack_b", rng=np.random.default_rng(0))
+    assert r.ok, r.reason
+    T_real = lie.inverse(scn.T_world_base) @ moved.fixture("vial_rack_b").pose.matrix
+    e = lie.pose_error(T_real, r.T_base_fixture)
+    # measured 0.5–0.7 mm / ≤ 0.4° over five poses (one tag in view: 0.4°); margins ×2 and ×2.5
+    assert np.linalg.norm(e[:3]) < 0.0015 and math.degrees(np.linalg.norm(e[3:])) < 1.0, (e, r.reason)
+    assert r.moved_mm == pytest.approx(math.hypot(25, 20), abs=2.0) and r.turned_deg == pytest.approx(-8.0, abs=1.0)
+    T_slot = lie.inverse(scn.T_world_base) @ moved.station("vial_rack_b_A2").pose.matrix
+    assert np.linalg.norm(cell.world.station("vial_rack_b_A2").T_base_station[:3, 3] - T_slot[:3, 3]) < 0.0015
+    floor = next(o for o in cell.world.static_scene.obstacles if o.name == "vial_rack_b_floor")
+    assert np.linalg.norm(floor.T_base_box[:3, 3] - (T_real @ np.array([0, 0, 0.0025, 1]))[:3]) < 0.0015
+    assert cell.world.fixture("vial_rack_b").source == "wrist"
+    # the lens covered: a failure with the reason, the belief kept
+    before = cell.world.fixture("vial_rack_b").T_base_fixture.copy()
+    cell.cover("wrist")
+    r = skills.locate_fixture(cell, "vial_rack_b", view=False, timeout_s=0.5)
+    assert r.status is Status.FAILED and r.reason.startswith("not found: the markers of 'vial_rack_b'") and r.detections == 0
+    assert np.array_equal(cell.world.fixture("vial_rack_b").T_base_fixture, before)
+    with pytest.raises(InputError, match="carries no markers"):
+        skills.locate_fixture(cell, "vial_rack_a")
