@@ -79,6 +79,7 @@ class CylinderOptions:
     max_shell: float = 0.25
     max_candidates: int = 3
     min_label_cover: float = 0.3
+    support_planes: int = 2
 
     def __post_init__(self) -> None:
         if self.radius_range_m is not None and not (len(self.radius_range_m) == 2 and 0 < self.radius_range_m[0] < self.radius_range_m[1]):
@@ -143,28 +144,32 @@ def _point_map(depth, K, stride, lo, hi):
     return Pm[ok], N[ok], np.stack([uu[ok] * stride, vv[ok] * stride], -1)
 
 
-def _support_plane(P, rng, min_above: int = 200, max_planes: int = 3, up=None, max_tilt_deg: float = 20.0):
-    """The plane the object stands on: of the dominant planes (RANSAC, each found among the
-    points the previous ones left), the first with at least ``min_above`` points in front of
-    it (toward the camera) and, when ``up`` (3,) is known (gravity in the camera frame), a
+def _support_planes(P, rng, min_above: int = 200, max_planes: int = 3, up=None, max_tilt_deg: float = 20.0):
+    """Candidates for the plane the object stands on: of the dominant planes (RANSAC, each found
+    among the points the previous ones left), those with at least ``min_above`` points in front
+    of them (toward the camera) and, when ``up`` (3,) is known (gravity in the camera frame), a
     normal within ``max_tilt_deg`` of it — a camera beyond the bench's edge sees its vertical
-    front face as the largest plane. → (n, d, inliers) or None."""
+    front face as the largest plane. Yields (n, d, inliers), largest first."""
     idx = np.arange(len(P))
     cos_tilt = math.cos(math.radians(max_tilt_deg))
     for _ in range(max_planes):
         pl = ransac_plane(P[idx], rng, 0.004, 150)
         if pl is None:
-            return None
+            return
         n, d, keep = pl
         level = up is None or float(n @ up) >= cos_tilt
         if level and int(np.count_nonzero(P @ n - d > 0.004)) >= min_above:
             full = np.zeros(len(P), bool)
             full[idx[keep]] = True
-            return n, d, full
+            yield n, d, full
         idx = idx[~keep]
         if len(idx) < min_above:
-            return None
-    return None
+            return
+
+
+def _support_plane(P, rng, min_above: int = 200, max_planes: int = 3, up=None, max_tilt_deg: float = 20.0):
+    """The first of :func:`_support_planes` → (n, d, inliers) or None."""
+    return next(_support_planes(P, rng, min_above, max_planes, up, max_tilt_deg), None)
 
 
 def _cyl_residual(P, a, c, r):
@@ -452,28 +457,36 @@ class CylinderDetector:
             if not (np.all(np.isfinite(up_hint)) and np.linalg.norm(up_hint) > 1e-9):
                 return self._fail(f"up_cam: expected a finite non-zero (3,) direction, got {up_cam!r}", t0)
             up_hint = up_hint / np.linalg.norm(up_hint)
-        bench = _support_plane(P, rng, up=up_hint)
-        up = None
-        if bench is not None:
-            n, d, keep = bench
-            h = P @ n - d
-            rest = h > 0.004  # above the bench
-            up = n
-            P, N, uv = P[rest], N[rest], uv[rest]
-        elif up_hint is not None:  # no bench in view (a grazing look): gravity is the axis prior
-            up = up_hint
-        fits = fit_cylinders(P, N, rng, self.radius_range_m, o.fit_tol_m, o.ransac_iters,
-                             up if (o.upright and up is not None) else None, o.max_tilt_deg, o.min_inliers,
-                             o.shell, o.max_candidates)
-        if not fits:
-            return self._fail(f"no cylinder of radius {1000 * self.radius_range_m[0]:.0f}–{1000 * self.radius_range_m[1]:.0f} mm in the depth image", t0)
-        # each cylinder found is a candidate; the label decides (the best correlation of those
-        # whose surface and label pass the checks)
+        # the support plane: the largest with something in front of it; without gravity known the
+        # largest may be a vertical face (a shelf's side, the bench's front) with the object not on
+        # it, so a second plane is tried when the first leaves no candidate that passes
+        planes = _support_planes(P, rng, up=up_hint)
         best = None
-        for fit in fits:
-            cand = self._candidate(gray, P, up, fit)
-            if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
-                best = cand
+        for k in range(1 if up_hint is not None else o.support_planes):
+            bench = next(planes, None)
+            if bench is None and k > 0:
+                break
+            up, Pk, Nk = None, P, N
+            if bench is not None:
+                n, d, _ = bench
+                rest = P @ n - d > 0.004  # above the bench
+                up = n
+                Pk, Nk = P[rest], N[rest]
+            elif up_hint is not None:  # no bench in view (a grazing look): gravity is the axis prior
+                up = up_hint
+            fits = fit_cylinders(Pk, Nk, rng, self.radius_range_m, o.fit_tol_m, o.ransac_iters,
+                                 up if (o.upright and up is not None) else None, o.max_tilt_deg, o.min_inliers,
+                                 o.shell, o.max_candidates)
+            # each cylinder found is a candidate; the label decides (the best correlation of those
+            # whose surface and label pass the checks)
+            for fit in fits:
+                cand = self._candidate(gray, Pk, up, fit)
+                if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
+                    best = cand
+            if best is not None and best["ok"]:
+                break
+        if best is None:
+            return self._fail(f"no cylinder of radius {1000 * self.radius_range_m[0]:.0f}–{1000 * self.radius_range_m[1]:.0f} mm in the depth image", t0)
         kw = best["kw"]
         if not best["ok"]:
             return self._fail(best["reason"], t0, **kw)
