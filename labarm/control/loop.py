@@ -20,6 +20,7 @@ everything up to then.
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -173,6 +174,39 @@ def follow_trajectory(
     return TrajectoryResult("completed", "trajectory played", robot.read().t_s, q, qd)
 
 
+class _JointHistory:
+    """The measured joints of the last ``maxlen`` reads, for the joints at a frame's capture
+    stamp: a wrist camera's pose is carried to the base with the arm where it was when the
+    image was taken, not where it is when the frame arrives (a ROS camera's frame can be tens
+    of milliseconds old; a simulator's is stamped now and gets the newest read unchanged)."""
+
+    def __init__(self, maxlen: int = 512) -> None:
+        self._t: list[float] = []
+        self._q: list[np.ndarray] = []
+        self._maxlen = maxlen
+
+    def add(self, t_s: float, q: np.ndarray) -> None:
+        if self._t and t_s <= self._t[-1]:  # the same read again (or a clock step back): keep the newest
+            self._t[-1], self._q[-1] = float(t_s), np.asarray(q, float)
+            return
+        self._t.append(float(t_s))
+        self._q.append(np.asarray(q, float))
+        if len(self._t) > self._maxlen:
+            del self._t[0], self._q[0]
+
+    def at(self, t_s: float) -> np.ndarray:
+        """q at ``t_s``: linear between the two reads around it; the newest read at or after
+        the newest stamp (within 1 ns), the oldest one before the oldest."""
+        ts = self._t
+        if t_s >= ts[-1] - 1e-9:
+            return self._q[-1]
+        if t_s <= ts[0]:
+            return self._q[0]
+        k = bisect.bisect_right(ts, t_s)  # ts[k - 1] <= t_s < ts[k]
+        w = (t_s - ts[k - 1]) / (ts[k] - ts[k - 1])
+        return (1.0 - w) * self._q[k - 1] + w * self._q[k]
+
+
 def run_servo(
     robot: Robot,
     camera: Camera,
@@ -225,6 +259,8 @@ def run_servo(
     t0 = st.t_s
     t = t0
     next_capture = t0
+    history = _JointHistory()
+    history.add(st.t_s, st.q)
     pending: list[tuple[float, CameraFrame, np.ndarray]] = []
     counts = {"frames": 0, "dropped": 0, "found": 0, "accepted": 0}
     errors: list[str] = []
@@ -246,7 +282,8 @@ def run_servo(
             # 1. camera
             if t >= next_capture - 1e-9:
                 next_capture += cfg.camera_period_s
-                q_capture = robot.read().q
+                st_now = robot.read()
+                history.add(st_now.t_s, st_now.q)
                 try:
                     frame = camera.capture()
                 except Exception as exc:
@@ -258,7 +295,7 @@ def run_servo(
                     _safe_record(recorder, {"kind": "frame", "phase": phase, "t": t, "t_capture": t, "dropped": True, "found": False, "accepted": False, "reason": "frame dropped"}, errors)
                 else:
                     counts["frames"] += 1
-                    pending.append((float(frame.t_s) + cfg.latency_s, frame, q_capture))
+                    pending.append((float(frame.t_s) + cfg.latency_s, frame, history.at(float(frame.t_s))))
             # 2. estimates that are ready
             while pending and pending[0][0] <= t + 1e-9:
                 _, frame, q_capture = pending.pop(0)
@@ -317,6 +354,7 @@ def run_servo(
             q_cmd, qd_cmd = step.q_next, step.qd
             st = robot.read()
             t = st.t_s
+            history.add(t, st.q)
             ev = {"kind": "control", "phase": phase, "t": t, "q_cmd": q_cmd, "qd_cmd": qd_cmd, "q": st.q, "qd": st.qd, "state": wd.state, "weight": weight, "twist": step.twist, "error": step.error}
             if T_pred is not None:
                 ev["T_base_obj_est"] = T_pred

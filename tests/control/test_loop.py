@@ -278,3 +278,61 @@ def test_loop_survives_robot_and_camera_failures(iiwa_hand_e):
     assert res.status is Status.INTERRUPTED and res.reason == "SIGTERM"  # the handler's name is carried
     with pytest.raises(InputError, match="duration_s"):
         run_servo(robot, _StaticCamera(robot), mount, src, servo, float("nan"))
+
+
+class _RecordingRobot(KinematicRobot):
+    """A KinematicRobot that keeps every state it reached (the "true" joint history)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.states = [(self._t, self._q.copy())]
+
+    def command(self, q_cmd, qd_cmd, duration_s):
+        super().command(q_cmd, qd_cmd, duration_s)
+        self.states.append((self._t, self._q.copy()))
+
+
+class _LateCamera(ProjectiveCamera):
+    """A wrist camera whose frames arrive ``age_s`` after they were taken (a ROS camera): each
+    frame shows the target and the arm as they were ``age_s`` ago and carries that stamp."""
+
+    def __init__(self, robot, mount, target, rng, age_s):
+        super().__init__(robot, mount, target, rng, noise_px=0.0)
+        self.age_s = age_s
+
+    def capture(self):
+        t_now = self.robot.read().t_s
+        t_img, q_img = min(self.robot.states, key=lambda s: abs(s[0] - (t_now - self.age_s)))
+        if t_img < t_now - self.age_s - 1e-6:
+            return None  # the run is younger than the camera's delay
+        T_cam_obj = lie.inverse(self.mount.T_base_cam(self.robot.model, q_img)) @ self.target(t_img)
+        uv = (lie.transform_points(T_cam_obj, corners_obj()) @ K.T)
+        return CameraFrame(None, None, t_img, self.name, {"corners_px": uv[:, :2] / uv[:, 2:3]})
+
+
+def test_a_late_frame_is_carried_to_the_base_with_the_joints_at_its_stamp(iiwa_hand_e, rng):
+    """A frame stamped 60 ms before it arrives, from a moving wrist camera: its pose in the base
+    is the target's at the stamp (the joints read then), not shifted by the arm's motion since."""
+    T0 = kinematics.fk(iiwa_hand_e, Q0) @ lie.inverse(T_OBJ_TCP)
+    target = moving_target(T0, [0.0, 0.10, 0.0], t_start=0.2, t_stop=3.0)
+    robot = _RecordingRobot(iiwa_hand_e, Q0)
+    mount = CameraMount("flange", T_FLANGE_CAM)
+    cam = _LateCamera(robot, mount, target, rng, age_s=0.06)
+    log = Log()
+    res = run_servo(robot, cam, mount, PnPPoseSource(), PBVSServo(iiwa_hand_e, T_OBJ_TCP, ServoConfig()), 2.5, recorder=log)
+    assert res.status is Status.SUCCEEDED and res.n_accepted > 25
+    frames = [e for e in log if e["kind"] == "frame" and e.get("T_base_obj_meas") is not None]
+    states = dict((round(t, 6), q) for t, q in robot.states)
+    err_stamp, err_arrival = [], []
+    for e in frames:
+        truth = target(e["t_capture"])[:3, 3]
+        err_stamp.append(np.linalg.norm(e["T_base_obj_meas"][:3, 3] - truth))
+        np.testing.assert_allclose(e["q_capture"], states[round(e["t_capture"], 6)], atol=1e-12)
+        # what pairing the frame with the joints at its arrival would have given
+        q_arrival = states[round(e["t_capture"] + 0.06, 6)]
+        T_arrival = mount.T_base_cam(iiwa_hand_e, q_arrival) @ e["T_cam_obj"]
+        err_arrival.append(np.linalg.norm(T_arrival[:3, 3] - truth))
+    # measured over 38 frames: ≤ 4e-11 m at the stamp (noise-free corners, IPPE); at arrival up to
+    # 10 mm while the arm follows the 10 cm/s target (asserted: 1 µm, and > 3 mm so the case is real)
+    assert max(err_stamp) < 1e-6, max(err_stamp)
+    assert max(err_arrival) > 3e-3, max(err_arrival)
