@@ -198,9 +198,12 @@ def _png(img: np.ndarray) -> bytes:
 MARKER_QUIET_ZONE = 0.25  # white margin around a drawn marker, in units of its side (labarm.vision.fiducials.marker_image)
 
 
-def _marker_geom(name: str, m, dictionary: str, T_parent: np.ndarray, asset_xml: list, assets: dict) -> str:
+def _marker_geom(name: str, m, dictionary: str, T_parent: np.ndarray, asset_xml: list, assets: dict, proud_m: float = 0.0003 + FACE_SKIN_M * 0.5) -> str:
     """A declared fiducial drawn as a thin textured skin (visual only) at ``T_parent @ m.pose``:
-    the black square ``m.size_m`` wide inside its white quiet zone, 0.3 mm proud of the surface."""
+    the black square ``m.size_m`` wide inside its white quiet zone, its printed face ``proud_m``
+    in front of the declared pose — on an object 0.3 mm over the face's own textured skin
+    (``FACE_SKIN_M``), on a rack's or nest's bare face 0.3 mm (a sticker: drawn 0.7 mm proud,
+    the fixture's markers put it 0.7 mm off, measured)."""
 
     img = marker_image(m.id, 240, dictionary, MARKER_QUIET_ZONE)
     side = m.size_m * (1 + 2 * MARKER_QUIET_ZONE)
@@ -211,7 +214,7 @@ def _marker_geom(name: str, m, dictionary: str, T_parent: np.ndarray, asset_xml:
     P = np.zeros((2, 2, 3))
     P[:, :, 0] = xs[:, None]
     P[:, :, 1] = xs[None, :]
-    P[:, :, 2] = 0.0003 + FACE_SKIN_M * 0.5
+    P[:, :, 2] = proud_m
     Nrm = np.zeros_like(P)
     Nrm[:, :, 2] = 1.0
     uv = np.stack(np.meshgrid([0.0, 1.0], [0.0, 1.0], indexing="ij"), axis=-1)
@@ -292,7 +295,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
             world.append(f'<geom name="{bname}" type="box" size="{_f(np.array(bsize) / 2)}" {_pose_attr(T)} rgba="{_f(fx.rgba)}" {_ENV} friction="0.6 0.01 0.001"/>')
         top = fx.pose.matrix
         for m in fx.markers:
-            world.append(_marker_geom(f"{fx.name}_m{m.id}", m, fx.marker_dictionary, top, asset_xml, assets))
+            world.append(_marker_geom(f"{fx.name}_m{m.id}", m, fx.marker_dictionary, top, asset_xml, assets, proud_m=0.0003))
     for lt in sc.lights:
         kind = 'directional="true"' if lt.directional else ""
         world.append(

@@ -21,7 +21,7 @@ from labarm.skills.results import FixtureResult
 __all__ = ["locate_fixture"]
 
 
-def locate_fixture(cell, fixture: str, camera: str | None = None, *, view: bool = True, max_age_s: float = 0.5, min_confidence: float = 0.3, confirm_frames: int = 3,
+def locate_fixture(cell, fixture: str, camera: str | None = None, *, view: bool = True, max_age_s: float = 0.5, min_confidence: float = 0.15, confirm_frames: int = 3,
                    consistency_m: float = 0.002, consistency_rad: float = 0.02, timeout_s: float = 3.0, max_tilt_deg: float = 5.0, max_height_mm: float = 10.0,
                    plan_budget_s: float = PLAN_GUARD_S, rng: np.random.Generator | None = None) -> FixtureResult:
     """Find the rack or nest ``fixture`` by its declared markers with ``camera`` (default the

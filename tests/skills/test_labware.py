@@ -209,13 +209,13 @@ def test_locate_fixture_finds_a_moved_rack_by_its_markers_and_moves_its_slots():
     assert r.ok, r.reason
     T_real = lie.inverse(scn.T_world_base) @ moved.fixture("vial_rack_b").pose.matrix
     e = lie.pose_error(T_real, r.T_base_fixture)
-    # measured 0.5–0.7 mm / ≤ 0.4° over five poses (one tag in view: 0.4°); margins ×2 and ×2.5
-    assert np.linalg.norm(e[:3]) < 0.0015 and math.degrees(np.linalg.norm(e[3:])) < 1.0, (e, r.reason)
+    # measured 0.13–0.27 mm / ≤ 0.01° over five rack poses (both tags centred by the second view); margin ×3.7, 0.5°
+    assert np.linalg.norm(e[:3]) < 0.001 and math.degrees(np.linalg.norm(e[3:])) < 0.5, (e, r.reason)
     assert r.moved_mm == pytest.approx(math.hypot(25, 20), abs=2.0) and r.turned_deg == pytest.approx(-8.0, abs=1.0)
     T_slot = lie.inverse(scn.T_world_base) @ moved.station("vial_rack_b_A2").pose.matrix
-    assert np.linalg.norm(cell.world.station("vial_rack_b_A2").T_base_station[:3, 3] - T_slot[:3, 3]) < 0.0015
+    assert np.linalg.norm(cell.world.station("vial_rack_b_A2").T_base_station[:3, 3] - T_slot[:3, 3]) < 0.001
     floor = next(o for o in cell.world.static_scene.obstacles if o.name == "vial_rack_b_floor")
-    assert np.linalg.norm(floor.T_base_box[:3, 3] - (T_real @ np.array([0, 0, 0.0025, 1]))[:3]) < 0.0015
+    assert np.linalg.norm(floor.T_base_box[:3, 3] - (T_real @ np.array([0, 0, 0.0025, 1]))[:3]) < 0.001
     assert cell.world.fixture("vial_rack_b").source == "wrist"
     # the lens covered: a failure with the reason, the belief kept
     before = cell.world.fixture("vial_rack_b").T_base_fixture.copy()
