@@ -80,6 +80,7 @@ class CylinderOptions:
     max_candidates: int = 3
     min_label_cover: float = 0.3
     support_planes: int = 2
+    select_on_surface: bool = True
 
     def __post_init__(self) -> None:
         if self.radius_range_m is not None and not (len(self.radius_range_m) == 2 and 0 < self.radius_range_m[0] < self.radius_range_m[1]):
@@ -556,11 +557,17 @@ class CylinderDetector:
         # best correlation wins (one start alone locked onto a wrong arc offset in 3 of 90 views)
         starts = ([t] if t is not None else []) + self._ncc_offsets(view, o.ncc_starts)
         view_f = cv2.GaussianBlur(view, (0, 0), 0.8).astype(np.float32)
-        t, score, cover = None, math.nan, 0.0
+        t, score, cover, key = None, math.nan, 0.0, -math.inf
+        surf = cv2.erode(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         for t0_ in starts:
             t_i, s_i, c_i = self._ecc(view_f, inside, t0_)
-            if t is None or (s_i > score or not score == score):  # NaN: no overlap to correlate
-                t, score, cover = t_i, s_i, c_i
+            if not s_i == s_i:  # NaN: no overlap to correlate
+                if t is None:
+                    t, cover = t_i, c_i
+                continue
+            k_i = self._surface_ncc(view_f, surf, t_i) if o.select_on_surface else s_i
+            if k_i > key:
+                t, score, cover, key = t_i, s_i, c_i, k_i
         kw.update(label_matches=n_good, score=score, label_cover=cover)
         out["score"] = score if score == score else -math.inf
         if not score >= o.min_score:
@@ -605,6 +612,24 @@ class CylinderDetector:
             out.append(np.array([x0 - nw, y0 - nh], np.float64))
             res[max(0, y0 - sup):y0 + sup + 1, max(0, x0 - sup):x0 + sup + 1] = -2.0
         return out
+
+    def _surface_ncc(self, view_f, surf, t) -> float:
+        """How well the label placed at offset t explains the whole visible surface (``surf``, view
+        px): R² of the view ≈ gain · label + offset on the label's footprint and a constant (the
+        bare body) beside it — the same pixels for every offset, unlike ECC's correlation, which
+        covers only the label's overlap with the visible surface (on the 25 mm vial a shift of a
+        quarter of the label correlated better over its smaller overlap)."""
+        nh, nw = view_f.shape
+        M = np.float32([[1, 0, -t[0]], [0, 1, -t[1]]])
+        lab = cv2.warpAffine(self.label_f, M, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        foot = cv2.warpAffine(np.ones_like(self.label_f), M, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        y, x, f = view_f[surf].astype(np.float64), lab[surf].astype(np.float64), foot[surf].astype(np.float64)
+        if len(y) < 200:
+            return -math.inf
+        X = np.column_stack([x, f, 1.0 - f])
+        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+        ss = float(np.sum((y - y.mean()) ** 2))
+        return 1.0 - float(np.sum((y - X @ coef) ** 2)) / ss if ss > 0 else -math.inf
 
     def _ecc(self, view_f, inside, t):
         """Refine the label offset t (label px = view px + t) by ECC (translation) → (t, ρ, share of the label compared): the view
