@@ -1,6 +1,6 @@
 """Mutation testing of labarm's core with mutmut, one module at a time: ``make mutate``.
 
-    .venv/bin/python tests/mutate.py [MODULE ...] [--max-children N] [--survivors] [--list]
+    .venv/bin/python tests/mutate.py [MODULE ...] [--max-children N] [--survivors] [--only PATTERN] [--list]
     make mutate MODULES="lie metrics" ARGS="--max-children 2"
 
 Not part of the test suite (pytest collects ``test_*.py`` only). For each module a working
@@ -73,7 +73,7 @@ def prepare(name: str) -> Path:
     return d
 
 
-def run(name: str, max_children: int, survivors: bool = False) -> int:
+def run(name: str, max_children: int, survivors: bool = False, only: list[str] | None = None) -> int:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     if MODULES[name][2]:
         env["NUMBA_DISABLE_JIT"] = "1"
@@ -82,10 +82,12 @@ def run(name: str, max_children: int, survivors: bool = False) -> int:
     if survivors and (WORK / name / "mutants").is_dir():
         old = subprocess.run([mutmut, "results"], cwd=WORK / name, env=env, capture_output=True, text=True).stdout
         names = [line.split(":")[0].strip() for line in old.splitlines() if line.strip().endswith(": survived")]
+    names += only or []
     d = prepare(name)
     print(f"[mutate] {name}: {', '.join(MODULES[name][0])} judged by {', '.join(MODULES[name][1])} (in {d})"
-          + (f"; re-testing the {len(names)} survivors of the last run" if survivors else ""), flush=True)
-    if survivors and not names:
+          + (f"; re-testing the {len(names)} survivors of the last run" if survivors else "")
+          + (f"; only the mutants matching {only}" if only else ""), flush=True)
+    if (survivors or only) and not names:
         rc = 0
     else:
         rc = subprocess.call([mutmut, "run", "--max-children", str(max_children), *names], cwd=d, env=env)
@@ -112,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-children", type=int, default=1, help="parallel mutant workers (default 1: a shared machine)")
     p.add_argument("--list", action="store_true", help="print the modules and their test files")
     p.add_argument("--survivors", action="store_true", help="re-test only the survivors of the last run (after adding tests)")
+    p.add_argument("--only", action="append", metavar="PATTERN",
+                   help="run only the mutants whose names match (fnmatch, e.g. 'labarm.vision.pose.x_fit_plane*'); repeatable")
     args = p.parse_args(argv)
     if args.list:
         for k, (files, tests, strip) in MODULES.items():
@@ -120,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = [m for m in args.modules if m not in MODULES]
     if bad:
         p.error(f"unknown module(s) {bad}; known: {', '.join(MODULES)}")
-    return max(run(m, args.max_children, args.survivors) for m in args.modules)
+    return max(run(m, args.max_children, args.survivors, args.only) for m in args.modules)
 
 
 if __name__ == "__main__":

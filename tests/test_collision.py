@@ -571,3 +571,100 @@ def test_scene_from_scenario_builds_each_shape(rng):
     with pytest.raises(InputError) as exc:
         scene_from_scenario(object())
     assert str(exc.value) == "scenario: expected a labarm.scenario.Scenario, got object"
+
+
+def _capsule_gap_by_sampling(F, ci, cj, k=401):
+    """Distance between two capsules at link frames F, from k samples along each segment."""
+    s = np.linspace(0.0, 1.0, k)[:, None]
+    ends = []
+    for c in (ci, cj):
+        R, p = F[c.frame, :3, :3], F[c.frame, :3, 3]
+        a, b = R @ c.a + p, R @ c.b + p
+        ends.append(a + s * (b - a))
+    return float(np.linalg.norm(ends[0][:, None] - ends[1][None], axis=-1).min()) - ci.radius - cj.radius
+
+
+def test_default_self_pairs_are_the_docstrings_rule(iiwa_hand_e):
+    """Pairs i < j on frames at least 2 apart, minus those that touch at q = 0 or at mid-range
+    (distance by dense sampling; the closest is 9 mm from the threshold, measured), in order, as
+    int64; a robot whose capsules sit on adjacent frames only has no pairs, shape (0, 2)."""
+    import dataclasses
+
+    from labarm.collision import default_self_pairs
+
+    m = iiwa_hand_e
+    caps = m.capsules
+    F = kinematics.link_frames(m, np.stack([np.zeros(m.dof), m.clip(m.q_mid)]))
+    want = []
+    for i in range(len(caps)):
+        for j in range(i + 1, len(caps)):
+            if abs(caps[i].frame - caps[j].frame) < 2:
+                continue
+            gaps = [_capsule_gap_by_sampling(Fk, caps[i], caps[j]) for Fk in F]
+            assert min(abs(g) for g in gaps) > 3e-3  # unambiguous at the sampling's resolution
+            if min(gaps) > 0:
+                want.append((i, j))
+    got = default_self_pairs(m)
+    assert got.dtype == np.int64 and got.tolist() == [list(p) for p in want]
+    assert 20 < len(want) < 56  # (55 of the 56 candidates, measured)
+    none = default_self_pairs(dataclasses.replace(m, capsules=caps[:2]))
+    assert none.shape == (0, 2) and none.dtype == np.int64
+    ch = CollisionChecker(m, (), self_pairs=got)  # explicit pairs: the same checker
+    q = m.random_q(np.random.default_rng(5), 30)
+    np.testing.assert_array_equal(ch.clearance(q), CollisionChecker(m, ()).clearance(q))
+    assert ch.scene.names == () and isinstance(ch.scene, Scene)
+    with pytest.raises(InputError, match=r"self_pairs: expected \(P, 2\) integer capsule indices in 0\.\.12, got list"):
+        CollisionChecker(m, (), self_pairs=[[0, 2], [3]])  # ragged: numpy refuses it
+
+
+def test_checker_counts_checks_and_names_its_errors(iiwa_hand_e):
+    ch = CollisionChecker(iiwa_hand_e, ())
+    assert ch.n_checks == 0
+    ch.clearance(np.zeros((5, 7)))
+    ch.is_valid(np.zeros((2, 3, 7)))
+    ch.in_collision(np.zeros(7))
+    assert ch.n_checks == 5 + 6 + 1
+    with pytest.raises(InputError, match=r"^q: expected shape \(7,\) or \(\.\.\., 7\)"):
+        ch.clearance(np.zeros(6))
+    with pytest.raises(InputError, match=r"^robot: expected a RobotModel, got str$"):
+        CollisionChecker("iiwa", ())
+    import dataclasses
+
+    with pytest.raises(InputError, match=r"^robot: .* has no collision capsules$"):
+        CollisionChecker(dataclasses.replace(iiwa_hand_e, capsules=()), ())
+
+
+def test_primitives_store_converted_fields():
+    s = Sphere([0, 1, 2], 1, "ball")
+    assert isinstance(s.center, np.ndarray) and not s.center.flags.writeable
+    assert type(s.radius) is float and s.radius == 1.0
+    assert Box.axis_aligned((0, 0, 0), (1, 1, 1)).name == "box"
+    with pytest.raises(InputError, match=r"^Sphere 'ball': center: "):
+        Sphere([0, 1], 1, "ball")
+
+
+def test_clearance_is_exact_for_far_obstacles_too(iiwa_hand_e):
+    """The checker's clearance (no early exit) is the minimum over the arm's moving capsules of
+    the exact capsule–primitive distance (``capsule_primitive_distance``, checked against coal
+    above) also for obstacles away from the arm, where the kernel may cut a search short only
+    for a pair that cannot be the nearest (measured: equal; asserted 1e-12). Two small cubes
+    whose nearest point lies inside a capsule's segment: the value from the three samples
+    (ends and middle) that a cut-short search returns is up to 0.42 mm larger there (measured,
+    in 3 of the 12 configurations)."""
+    m = iiwa_hand_e
+    T_1 = lie.make_transform(lie.so3_exp([0.947, -0.704, -1.265]), [0.758, -1.193, 0.24])
+    T_2 = lie.make_transform(lie.so3_exp([-1.32, -0.662, 0.935]), [0.619, -0.006, 1.143])
+    scene = Scene((Box(T_1, (0.05, 0.05, 0.05), "cube1"), Box(T_2, (0.05, 0.05, 0.05), "cube2")))
+    ch = CollisionChecker(m, scene, self_collision=False)
+    Q = m.random_q(np.random.default_rng(8), 12)
+    F = kinematics.link_frames(m, Q)
+    for Fk, d in zip(F, ch.clearance(Q)):
+        want = np.inf
+        for c in m.capsules:
+            if c.frame == 0:
+                continue
+            R, p = Fk[c.frame, :3, :3], Fk[c.frame, :3, 3]
+            for o in scene.obstacles:
+                want = min(want, capsule_primitive_distance(R @ c.a + p, R @ c.b + p, c.radius, o))
+        assert want > 0.05  # clear of both (measured ≥ 0.10 m)
+        assert d == pytest.approx(want, abs=1e-12)
