@@ -30,7 +30,7 @@ import numpy as np
 
 from labarm.ros import convert, localhost_only
 from labarm.ros.config import RosConfig
-from labarm.ros.node import qos
+from labarm.ros.node import process_node, qos
 
 __all__ = ["STATUS_TOPIC", "MARKER_TOPIC", "pose_topic", "frame_refusal", "nearest_depth", "frustum_points", "outline_points", "run_estimator_node"]
 
@@ -120,11 +120,8 @@ def run_estimator_node(config: RosConfig, scenario=None, *, camera: str = "scene
                        duration_s: float | None = None, say=None) -> int:
     """Run the node until SIGINT/SIGTERM (or ``duration_s`` of wall time); returns 0."""
     localhost_only()
-    import signal
-
     import rclpy
     from geometry_msgs.msg import Point, PoseStamped
-    from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import CameraInfo, Image
     from std_msgs.msg import String
@@ -150,105 +147,97 @@ def run_estimator_node(config: RosConfig, scenario=None, *, camera: str = "scene
         specs[o] = spec.perception
     topics = config.camera(camera)
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt("SIGTERM")))
-    node = rclpy.create_node("labarm_estimator")
-    log = node.get_logger()
-    st = {"rgb": None, "depths": [], "info": None, "intr": None, "clock": None, "trackers": {}, "frames": 0, "refused": 0, "found": 0, "last_reason": "", "last_log": 0.0}
-    status_pub = node.create_publisher(String, STATUS_TOPIC, qos("reliable", 20))
-    marker_pub = node.create_publisher(MarkerArray, MARKER_TOPIC, qos("reliable", 5))
-    pose_pubs = {o: node.create_publisher(PoseStamped, pose_topic(o), qos("reliable", 10)) for o in objects}
+    with process_node("labarm_estimator") as node:
+        log = node.get_logger()
+        st = {"rgb": None, "depths": [], "info": None, "intr": None, "clock": None, "trackers": {}, "frames": 0, "refused": 0, "found": 0, "last_reason": "", "last_log": 0.0}
+        status_pub = node.create_publisher(String, STATUS_TOPIC, qos("reliable", 20))
+        marker_pub = node.create_publisher(MarkerArray, MARKER_TOPIC, qos("reliable", 5))
+        pose_pubs = {o: node.create_publisher(PoseStamped, pose_topic(o), qos("reliable", 10)) for o in objects}
 
-    def now_s() -> float:
-        return st["clock"] if st["clock"] is not None else time.time()
+        def now_s() -> float:
+            return st["clock"] if st["clock"] is not None else time.time()
 
-    def refuse(t_frame: float, reason: str) -> None:
-        st["refused"] += 1
-        status_pub.publish(String(data=json.dumps({"t": t_frame, "camera": camera, "refused": reason, "frames": st["frames"], "refused_total": st["refused"]})))
-        w = time.monotonic()
-        if reason != st["last_reason"] or w - st["last_log"] > 2.0:  # the same reason at most every 2 s
-            log.warning(f"frame at t = {t_frame:.3f} s refused: {reason}")
-            st["last_reason"], st["last_log"] = reason, w
+        def refuse(t_frame: float, reason: str) -> None:
+            st["refused"] += 1
+            status_pub.publish(String(data=json.dumps({"t": t_frame, "camera": camera, "refused": reason, "frames": st["frames"], "refused_total": st["refused"]})))
+            w = time.monotonic()
+            if reason != st["last_reason"] or w - st["last_log"] > 2.0:  # the same reason at most every 2 s
+                log.warning(f"frame at t = {t_frame:.3f} s refused: {reason}")
+                st["last_reason"], st["last_log"] = reason, w
 
-    def on_clock(msg) -> None:
-        st["clock"] = convert.from_time(msg.clock)
+        def on_clock(msg) -> None:
+            st["clock"] = convert.from_time(msg.clock)
 
-    def on_info(msg) -> None:
-        try:
-            intr = convert.intrinsics_from_info(msg)
-        except Exception as exc:  # noqa: BLE001 - a bad CameraInfo is logged, not fatal
-            log.warning(f"CameraInfo ignored: {exc}")
-            return
-        if st["intr"] is None or (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height) != (st["intr"].fx, st["intr"].fy, st["intr"].cx, st["intr"].cy, st["intr"].width, st["intr"].height):
-            st["intr"] = intr
-            st["trackers"] = {o: vision.PlanarTracker(vision.PlanarPoseEstimator(p.template, p.face_size_m, intr, name=o), filter=False) for o, p in specs.items()}
-
-    def on_rgb(msg) -> None:
-        t = convert.from_time(msg.header.stamp)
-        why = frame_refusal(msg.encoding, msg.width, msg.height, t, now_s(), topics.max_age_s, st["intr"])
-        if why:
-            refuse(t, why)
-            return
-        st["rgb"] = msg  # the newest usable frame; an older one not processed yet is superseded
-
-    def on_depth(msg) -> None:
-        st["depths"] = [*st["depths"][-5:], (convert.from_time(msg.header.stamp), msg)]
-
-    node.create_subscription(Clock, config.clock_topic, on_clock, qos("reliable", 10))
-    node.create_subscription(CameraInfo, topics.info_topic, on_info, qos(topics.qos, 2))
-    node.create_subscription(Image, topics.image_topic, on_rgb, qos(topics.qos, 2))
-    node.create_subscription(Image, topics.depth_topic, on_depth, qos(topics.qos, 4))
-
-    def process(msg) -> None:
-        t = convert.from_time(msg.header.stamp)
-        dmsg, why = nearest_depth(t, st["depths"], max_sync_s)
-        if dmsg is None:
-            refuse(t, why)
-            return
-        rgb, depth = convert.rgb_from_image(msg), convert.depth_from_image(dmsg)
-        if depth.shape != rgb.shape[:2]:
-            refuse(t, f"depth {depth.shape[1]}x{depth.shape[0]} is not aligned to the colour frame {rgb.shape[1]}x{rgb.shape[0]}")
-            return
-        st["frames"] += 1
-        out = {}
-        for i, (o, tracker) in enumerate(st["trackers"].items()):
-            w0 = time.perf_counter()
-            est = tracker.update(rgb, depth, t)
-            vis_s = time.perf_counter() - w0
-            ok = bool(est.found and est.T_cam_obj is not None and np.isfinite(est.T_cam_obj).all())
-            out[o] = {"found": ok, "confidence": float(est.confidence) if ok else 0.0, "reason": est.reason, "vision_s": vis_s}
-            if ok:
-                st["found"] += 1
-                ps = PoseStamped(header=msg.header, pose=convert.pose_msg(est.T_cam_obj))
-                pose_pubs[o].publish(ps)
-            marker_pub.publish(_markers(MarkerArray, Marker, Point, msg.header, o, i, est.T_cam_obj if ok else None, specs[o].face_size_m, st["intr"], ok))
-        status_pub.publish(String(data=json.dumps({"t": t, "camera": camera, "objects": out, "frames": st["frames"], "refused_total": st["refused"]})))
-
-    if say:
-        say(f"estimator node up: camera {camera!r} ({topics.image_topic}, {topics.depth_topic}), objects {list(objects)} → {[pose_topic(o) for o in objects]}")
-    wall0 = time.monotonic()
-    try:
-        while rclpy.ok() and (duration_s is None or time.monotonic() - wall0 < duration_s):
-            rclpy.spin_once(node, timeout_sec=0.02)
-            msg = st["rgb"]
-            if msg is None:
-                continue
-            t = convert.from_time(msg.header.stamp)
-            if not any(abs(td - t) <= max_sync_s for td, _ in st["depths"]) and now_s() - t < max_sync_s + 0.05:
-                continue  # its depth may still be on the way
-            st["rgb"] = None
+        def on_info(msg) -> None:
             try:
-                process(msg)
-            except Exception as exc:  # noqa: BLE001 - one bad frame never kills the node
-                refuse(t, f"{type(exc).__name__}: {exc}")
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+                intr = convert.intrinsics_from_info(msg)
+            except Exception as exc:  # noqa: BLE001 - a bad CameraInfo is logged, not fatal
+                log.warning(f"CameraInfo ignored: {exc}")
+                return
+            if st["intr"] is None or (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height) != (st["intr"].fx, st["intr"].fy, st["intr"].cx, st["intr"].cy, st["intr"].width, st["intr"].height):
+                st["intr"] = intr
+                st["trackers"] = {o: vision.PlanarTracker(vision.PlanarPoseEstimator(p.template, p.face_size_m, intr, name=o), filter=False) for o, p in specs.items()}
+
+        def on_rgb(msg) -> None:
+            t = convert.from_time(msg.header.stamp)
+            why = frame_refusal(msg.encoding, msg.width, msg.height, t, now_s(), topics.max_age_s, st["intr"])
+            if why:
+                refuse(t, why)
+                return
+            st["rgb"] = msg  # the newest usable frame; an older one not processed yet is superseded
+
+        def on_depth(msg) -> None:
+            st["depths"] = [*st["depths"][-5:], (convert.from_time(msg.header.stamp), msg)]
+
+        node.create_subscription(Clock, config.clock_topic, on_clock, qos("reliable", 10))
+        node.create_subscription(CameraInfo, topics.info_topic, on_info, qos(topics.qos, 2))
+        node.create_subscription(Image, topics.image_topic, on_rgb, qos(topics.qos, 2))
+        node.create_subscription(Image, topics.depth_topic, on_depth, qos(topics.qos, 4))
+
+        def process(msg) -> None:
+            t = convert.from_time(msg.header.stamp)
+            dmsg, why = nearest_depth(t, st["depths"], max_sync_s)
+            if dmsg is None:
+                refuse(t, why)
+                return
+            rgb, depth = convert.rgb_from_image(msg), convert.depth_from_image(dmsg)
+            if depth.shape != rgb.shape[:2]:
+                refuse(t, f"depth {depth.shape[1]}x{depth.shape[0]} is not aligned to the colour frame {rgb.shape[1]}x{rgb.shape[0]}")
+                return
+            st["frames"] += 1
+            out = {}
+            for i, (o, tracker) in enumerate(st["trackers"].items()):
+                w0 = time.perf_counter()
+                est = tracker.update(rgb, depth, t)
+                vis_s = time.perf_counter() - w0
+                ok = bool(est.found and est.T_cam_obj is not None and np.isfinite(est.T_cam_obj).all())
+                out[o] = {"found": ok, "confidence": float(est.confidence) if ok else 0.0, "reason": est.reason, "vision_s": vis_s}
+                if ok:
+                    st["found"] += 1
+                    ps = PoseStamped(header=msg.header, pose=convert.pose_msg(est.T_cam_obj))
+                    pose_pubs[o].publish(ps)
+                marker_pub.publish(_markers(MarkerArray, Marker, Point, msg.header, o, i, est.T_cam_obj if ok else None, specs[o].face_size_m, st["intr"], ok))
+            status_pub.publish(String(data=json.dumps({"t": t, "camera": camera, "objects": out, "frames": st["frames"], "refused_total": st["refused"]})))
+
         if say:
-            say(f"estimator node down: {st['frames']} frames, {st['found']} poses, {st['refused']} refused")
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+            say(f"estimator node up: camera {camera!r} ({topics.image_topic}, {topics.depth_topic}), objects {list(objects)} → {[pose_topic(o) for o in objects]}")
+        wall0 = time.monotonic()
+        try:
+            while rclpy.ok() and (duration_s is None or time.monotonic() - wall0 < duration_s):
+                rclpy.spin_once(node, timeout_sec=0.02)
+                msg = st["rgb"]
+                if msg is None:
+                    continue
+                t = convert.from_time(msg.header.stamp)
+                if not any(abs(td - t) <= max_sync_s for td, _ in st["depths"]) and now_s() - t < max_sync_s + 0.05:
+                    continue  # its depth may still be on the way
+                st["rgb"] = None
+                try:
+                    process(msg)
+                except Exception as exc:  # noqa: BLE001 - one bad frame never kills the node
+                    refuse(t, f"{type(exc).__name__}: {exc}")
+        finally:
+            if say:
+                say(f"estimator node down: {st['frames']} frames, {st['found']} poses, {st['refused']} refused")
     return 0
 

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import atexit
+import signal
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from labarm.ros import localhost_only
 
-__all__ = ["BackgroundNode", "qos"]
+__all__ = ["BackgroundNode", "process_node", "qos"]
 
 
 def qos(name: str, depth: int = 10):
@@ -21,6 +24,36 @@ def qos(name: str, depth: int = 10):
     if name == "reliable":
         return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
     return qos_profile_system_default
+
+
+def _sigterm(*_) -> None:
+    raise KeyboardInterrupt("SIGTERM")
+
+
+@contextmanager
+def process_node(name: str) -> Iterator:
+    """The node of a ``labarm ros <node>`` process: loopback only, rclpy initialised without its
+    signal handlers, SIGTERM ending the node like Ctrl-C (a KeyboardInterrupt the ``with`` block
+    ends on, quietly); on the way out the SIGTERM handler is restored, the node destroyed and
+    rclpy shut down. The block's own ``finally`` (its "node down" line) runs before that."""
+    localhost_only()
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    previous = signal.signal(signal.SIGTERM, _sigterm)
+    node = None
+    try:
+        node = rclpy.create_node(name)
+        yield node
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
 
 
 class BackgroundNode:

@@ -34,7 +34,7 @@ import numpy as np
 
 from labarm.ros import convert, localhost_only
 from labarm.ros.config import RosConfig
-from labarm.ros.node import qos
+from labarm.ros.node import process_node, qos
 
 __all__ = ["STATUS_TOPIC", "run_servo_node", "T_base_obj_from_pose"]
 
@@ -58,11 +58,8 @@ def run_servo_node(config: RosConfig, scenario=None, *, obj: str = "book", pose_
                    horizon_s: float = 0.5, duration_s: float | None = None, say=None) -> int:
     """Run the node until SIGINT/SIGTERM (or ``duration_s`` of wall time); returns 0."""
     localhost_only()
-    import signal
-
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState as JointStateMsg
     from std_msgs.msg import Float64MultiArray, String
     from trajectory_msgs.msg import JointTrajectory
@@ -90,121 +87,113 @@ def run_servo_node(config: RosConfig, scenario=None, *, obj: str = "book", pose_
     pbvs = PBVSServo(model, spec.T_obj_view, servo_cfg)
     names = list(config.joint_names)
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt("SIGTERM")))
-    node = rclpy.create_node("labarm_servo")
-    log = node.get_logger()
-    cmd_pub = node.create_publisher(Float64MultiArray if config.command_mode == "position" else JointTrajectory, config.command_topic, qos(config.command_qos, 10))
-    status_pub = node.create_publisher(String, STATUS_TOPIC, qos("reliable", 20))
-    s = {"js": None, "js_wall": 0.0, "seq": 0, "done": 0, "q_cmd": None, "t_cycle": -np.inf, "hist": deque(maxlen=300), "wd": Watchdog(wd_cfg), "filt": TargetFilter(),
-         "n_wd": 0, "stale": False, "lost": False, "commands": 0, "state": "waiting", "poses": 0, "refused": 0}
+    with process_node("labarm_servo") as node:
+        log = node.get_logger()
+        cmd_pub = node.create_publisher(Float64MultiArray if config.command_mode == "position" else JointTrajectory, config.command_topic, qos(config.command_qos, 10))
+        status_pub = node.create_publisher(String, STATUS_TOPIC, qos("reliable", 20))
+        s = {"js": None, "js_wall": 0.0, "seq": 0, "done": 0, "q_cmd": None, "t_cycle": -np.inf, "hist": deque(maxlen=300), "wd": Watchdog(wd_cfg), "filt": TargetFilter(),
+             "n_wd": 0, "stale": False, "lost": False, "commands": 0, "state": "waiting", "poses": 0, "refused": 0}
 
-    def tell(state: str, reason: str, t: float, level: str = "info") -> None:
-        s["state"] = state
-        status_pub.publish(String(data=json.dumps({"t": t, "state": state, "reason": reason, "commands": s["commands"], "poses": s["poses"]})))
-        text = f"{state}: {reason}"
-        if level == "error":  # one call site per severity (rclpy refuses to change it at one site)
-            log.error(text)
-        elif level == "warning":
-            log.warning(text)
-        else:
-            log.info(text)
-        if say:
-            say(f"t = {t:.2f} s {state}: {reason}")
+        def tell(state: str, reason: str, t: float, level: str = "info") -> None:
+            s["state"] = state
+            status_pub.publish(String(data=json.dumps({"t": t, "state": state, "reason": reason, "commands": s["commands"], "poses": s["poses"]})))
+            text = f"{state}: {reason}"
+            if level == "error":  # one call site per severity (rclpy refuses to change it at one site)
+                log.error(text)
+            elif level == "warning":
+                log.warning(text)
+            else:
+                log.info(text)
+            if say:
+                say(f"t = {t:.2f} s {state}: {reason}")
 
-    def on_js(msg) -> None:
-        try:
-            q, qd, t = convert.joint_state_arrays(msg, names)
-        except Exception:  # noqa: BLE001 - another robot's joint states
-            return
-        s["js"], s["js_wall"] = (q, qd, t), time.monotonic()
-        s["seq"] += 1
-        s["hist"].append((t, q))
-
-    def q_at(t: float) -> np.ndarray:
-        h = s["hist"]
-        return min(h, key=lambda x: abs(x[0] - t))[1]
-
-    def on_pose(msg) -> None:
-        if s["js"] is None:
-            return
-        t_cap, t_now = convert.from_time(msg.header.stamp), s["js"][2]
-        try:
-            T = T_base_obj_from_pose(convert.T_from_pose(msg.pose), msg.header.frame_id, config.base_frame, frames, model, lambda: q_at(t_cap))
-            accepted = s["filt"].update(T, t_cap, t_now=t_now)
-        except Exception as exc:  # noqa: BLE001 - a bad pose is refused, not fatal
-            s["refused"] += 1
-            log.warning(f"pose refused: {exc}")
-            accepted = False
-        s["poses"] += 1
-        s["wd"].on_pose(t_cap, bool(accepted))
-
-    def send(q) -> None:
-        if config.command_mode == "position":
-            cmd_pub.publish(convert.position_command(q))
-        else:
-            cmd_pub.publish(convert.trajectory_command(names, q, pbvs.qd_prev, control_dt_s))
-        s["commands"] += 1
-
-    node.create_subscription(JointStateMsg, config.joint_state_topic, on_js, qos(config.joint_state_qos, 10))
-    node.create_subscription(PoseStamped, topic, on_pose, qos("reliable", 10))
-    if say:
-        say(f"servo node up: {obj!r} from {topic}, joint states {config.joint_state_topic}, commands {config.command_topic} ({config.command_mode}), dt {control_dt_s:g} s")
-    wall0 = time.monotonic()
-    try:
-        while rclpy.ok() and (duration_s is None or time.monotonic() - wall0 < duration_s):
-            rclpy.spin_once(node, timeout_sec=0.002)
-            if s["js"] is None:
-                continue
-            q, _, t = s["js"]
-            if s["q_cmd"] is None:  # the stream starts at rest at the measured joints
-                s["q_cmd"] = q.copy()
-                pbvs.reset(q_rest=q)
-                tell("searching", f"joint states on {config.joint_state_topic}: waiting for poses on {topic}", t)
-            age = time.monotonic() - s["js_wall"]
-            if age > config.stale_joint_state_s:
-                if not s["stale"]:
-                    s["stale"] = True
-                    tell("holding", f"no fresh joint state on {config.joint_state_topic} for {age:.2f} s (limit {config.stale_joint_state_s:g} s): braking to rest, holding", t, "warning")
-                if age > config.lost_joint_state_s and not s["lost"]:
-                    s["lost"] = True
-                    tell("holding", f"robot lost: no joint state on {config.joint_state_topic} for {config.lost_joint_state_s:g} s; waiting for it", t, "error")
-                at_rest = np.abs(pbvs.qd_prev).max() < 1e-9 and np.abs(pbvs.qdd_prev).max() < 1e-7
-                if not at_rest and time.monotonic() - s.get("brake_wall", 0.0) >= control_dt_s:  # brake open-loop at the control period
-                    s["brake_wall"] = time.monotonic()
-                    step = pbvs.brake(s["q_cmd"], control_dt_s)
-                    s["q_cmd"] = step.q_next
-                    send(step.q_next)
-                continue
-            if s["stale"]:
-                s["stale"] = s["lost"] = False  # the stream is at rest; the watchdog and the target's track go on
-                tell(s["wd"].state, "fresh joint state again: resuming", t)
-            if s["seq"] == s["done"] or t < s["t_cycle"] + control_dt_s - 1e-6:
-                continue
-            s["done"], s["t_cycle"] = s["seq"], t
-            wd, filt = s["wd"], s["filt"]
-            weight = wd.tick(t)
-            for tt, state, why in wd.transitions[s["n_wd"]:]:
-                tell(state, f"pose: {why}", tt, "warning" if state != TRACKING else "info")
-            s["n_wd"] = len(wd.transitions)
+        def on_js(msg) -> None:
             try:
-                if wd.state == TRACKING and filt.initialized:
-                    T_pred, tw = filt.predict(t + control_dt_s, horizon_s)
-                    step = pbvs.step(s["q_cmd"], T_pred, tw, control_dt_s, weight)
-                else:
-                    step = pbvs.brake(s["q_cmd"], control_dt_s)
-            except Exception as exc:  # noqa: BLE001 - a failing step brakes
-                log.warning(f"servo step failed ({type(exc).__name__}: {exc}): braking")
-                step = pbvs.brake(s["q_cmd"], control_dt_s)
-            s["q_cmd"] = step.q_next
-            send(step.q_next)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+                q, qd, t = convert.joint_state_arrays(msg, names)
+            except Exception:  # noqa: BLE001 - another robot's joint states
+                return
+            s["js"], s["js_wall"] = (q, qd, t), time.monotonic()
+            s["seq"] += 1
+            s["hist"].append((t, q))
+
+        def q_at(t: float) -> np.ndarray:
+            h = s["hist"]
+            return min(h, key=lambda x: abs(x[0] - t))[1]
+
+        def on_pose(msg) -> None:
+            if s["js"] is None:
+                return
+            t_cap, t_now = convert.from_time(msg.header.stamp), s["js"][2]
+            try:
+                T = T_base_obj_from_pose(convert.T_from_pose(msg.pose), msg.header.frame_id, config.base_frame, frames, model, lambda: q_at(t_cap))
+                accepted = s["filt"].update(T, t_cap, t_now=t_now)
+            except Exception as exc:  # noqa: BLE001 - a bad pose is refused, not fatal
+                s["refused"] += 1
+                log.warning(f"pose refused: {exc}")
+                accepted = False
+            s["poses"] += 1
+            s["wd"].on_pose(t_cap, bool(accepted))
+
+        def send(q) -> None:
+            if config.command_mode == "position":
+                cmd_pub.publish(convert.position_command(q))
+            else:
+                cmd_pub.publish(convert.trajectory_command(names, q, pbvs.qd_prev, control_dt_s))
+            s["commands"] += 1
+
+        node.create_subscription(JointStateMsg, config.joint_state_topic, on_js, qos(config.joint_state_qos, 10))
+        node.create_subscription(PoseStamped, topic, on_pose, qos("reliable", 10))
         if say:
-            say(f"servo node down: {s['commands']} commands, {s['poses']} poses ({s['refused']} refused)")
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+            say(f"servo node up: {obj!r} from {topic}, joint states {config.joint_state_topic}, commands {config.command_topic} ({config.command_mode}), dt {control_dt_s:g} s")
+        wall0 = time.monotonic()
+        try:
+            while rclpy.ok() and (duration_s is None or time.monotonic() - wall0 < duration_s):
+                rclpy.spin_once(node, timeout_sec=0.002)
+                if s["js"] is None:
+                    continue
+                q, _, t = s["js"]
+                if s["q_cmd"] is None:  # the stream starts at rest at the measured joints
+                    s["q_cmd"] = q.copy()
+                    pbvs.reset(q_rest=q)
+                    tell("searching", f"joint states on {config.joint_state_topic}: waiting for poses on {topic}", t)
+                age = time.monotonic() - s["js_wall"]
+                if age > config.stale_joint_state_s:
+                    if not s["stale"]:
+                        s["stale"] = True
+                        tell("holding", f"no fresh joint state on {config.joint_state_topic} for {age:.2f} s (limit {config.stale_joint_state_s:g} s): braking to rest, holding", t, "warning")
+                    if age > config.lost_joint_state_s and not s["lost"]:
+                        s["lost"] = True
+                        tell("holding", f"robot lost: no joint state on {config.joint_state_topic} for {config.lost_joint_state_s:g} s; waiting for it", t, "error")
+                    at_rest = np.abs(pbvs.qd_prev).max() < 1e-9 and np.abs(pbvs.qdd_prev).max() < 1e-7
+                    if not at_rest and time.monotonic() - s.get("brake_wall", 0.0) >= control_dt_s:  # brake open-loop at the control period
+                        s["brake_wall"] = time.monotonic()
+                        step = pbvs.brake(s["q_cmd"], control_dt_s)
+                        s["q_cmd"] = step.q_next
+                        send(step.q_next)
+                    continue
+                if s["stale"]:
+                    s["stale"] = s["lost"] = False  # the stream is at rest; the watchdog and the target's track go on
+                    tell(s["wd"].state, "fresh joint state again: resuming", t)
+                if s["seq"] == s["done"] or t < s["t_cycle"] + control_dt_s - 1e-6:
+                    continue
+                s["done"], s["t_cycle"] = s["seq"], t
+                wd, filt = s["wd"], s["filt"]
+                weight = wd.tick(t)
+                for tt, state, why in wd.transitions[s["n_wd"]:]:
+                    tell(state, f"pose: {why}", tt, "warning" if state != TRACKING else "info")
+                s["n_wd"] = len(wd.transitions)
+                try:
+                    if wd.state == TRACKING and filt.initialized:
+                        T_pred, tw = filt.predict(t + control_dt_s, horizon_s)
+                        step = pbvs.step(s["q_cmd"], T_pred, tw, control_dt_s, weight)
+                    else:
+                        step = pbvs.brake(s["q_cmd"], control_dt_s)
+                except Exception as exc:  # noqa: BLE001 - a failing step brakes
+                    log.warning(f"servo step failed ({type(exc).__name__}: {exc}): braking")
+                    step = pbvs.brake(s["q_cmd"], control_dt_s)
+                s["q_cmd"] = step.q_next
+                send(step.q_next)
+        finally:
+            if say:
+                say(f"servo node down: {s['commands']} commands, {s['poses']} poses ({s['refused']} refused)")
     return 0
