@@ -265,6 +265,25 @@ class CellCalibration(Outcome):
 
 
 # -- the routine --------------------------------------------------------------------------------
+def _routine_setup(cell, camera: str, board, board_object, rng, n_views, min_n_views: int):
+    """The checks and defaults both routines share: (the camera, "eye_in_hand" / "eye_to_hand"
+    by its mount, the board, the board's object in the world model) — the bench board for a
+    wrist camera, the flange board for a fixed one."""
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    if not isinstance(n_views, int) or isinstance(n_views, bool) or not min_n_views <= n_views <= 200:
+        raise InputError(f"n_views: expected a whole number in [{min_n_views}, 200], got {n_views!r}")
+    cam = cell.camera(camera)
+    mode = "eye_in_hand" if cam.mount.kind == "flange" else "eye_to_hand"
+    board = board if board is not None else CALIBRATION_BOARD if mode == "eye_in_hand" else FLANGE_BOARD
+    board_object = board_object or (BOARD_OBJECT if mode == "eye_in_hand" else FLANGE_BOARD_OBJECT)
+    if board_object not in cell.world.objects:
+        how = "a board on the bench: board_scenario()" if mode == "eye_in_hand" else "the board on the flange: flange_board_cell()"
+        raise InputError(f"board_object: {board_object!r} is not in the world model ({camera!r} is mounted {cam.mount.kind!r}, so the routine needs "
+                         f"{how}); objects: {sorted(cell.world.objects)}")
+    return cam, mode, board, board_object
+
+
 def calibrate_cell(cell, camera: str = "wrist", board: CharucoSpec | None = None, *, n_views: int = 15, rng: np.random.Generator,
                    board_object: str | None = None, nominal_mount=None, nominal_board=None, max_candidates: int | None = None,
                    options: HandEyeOptions | None = None, plan_budget_s: float = 1.0, settle_s: float = 0.3, out: str | Path | None = None,
@@ -288,18 +307,7 @@ def calibrate_cell(cell, camera: str = "wrist", board: CharucoSpec | None = None
     FAILED when fewer than ``options.min_views`` views saw the board (or the hand-eye fit
     failed), REFUSED when the views are degenerate; INTERRUPTED/ERROR from the robot."""
 
-    if not isinstance(rng, np.random.Generator):
-        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-    if not isinstance(n_views, int) or isinstance(n_views, bool) or not 3 <= n_views <= 200:
-        raise InputError(f"n_views: expected a whole number in [3, 200], got {n_views!r}")
-    cam = cell.camera(camera)
-    mode = "eye_in_hand" if cam.mount.kind == "flange" else "eye_to_hand"
-    board = board if board is not None else CALIBRATION_BOARD if mode == "eye_in_hand" else FLANGE_BOARD
-    board_object = board_object or (BOARD_OBJECT if mode == "eye_in_hand" else FLANGE_BOARD_OBJECT)
-    if board_object not in cell.world.objects:
-        how = "a board on the bench: board_scenario()" if mode == "eye_in_hand" else "the board on the flange: flange_board_cell()"
-        raise InputError(f"board_object: {board_object!r} is not in the world model ({camera!r} is mounted {cam.mount.kind!r}, so the routine needs "
-                         f"{how}); objects: {sorted(cell.world.objects)}")
+    cam, mode, board, board_object = _routine_setup(cell, camera, board, board_object, rng, n_views, 3)
     if nominal_mount is None:
         T_nom = cam.mount.T
     elif isinstance(nominal_mount, CameraMount):
@@ -389,16 +397,7 @@ def calibrate_cell_intrinsics(cell, camera: str, board: CharucoSpec | None = Non
     of every candidate); the result is REFUSED by the coverage check when the views do not
     cover the image or the tilts (see :func:`~labarm.calibration.intrinsics.calibrate_intrinsics`)."""
 
-    if not isinstance(rng, np.random.Generator):
-        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-    if not isinstance(n_views, int) or isinstance(n_views, bool) or not 6 <= n_views <= 200:
-        raise InputError(f"n_views: expected a whole number in [6, 200], got {n_views!r}")
-    cam = cell.camera(camera)
-    mode = "eye_in_hand" if cam.mount.kind == "flange" else "eye_to_hand"
-    board = board if board is not None else CALIBRATION_BOARD if mode == "eye_in_hand" else FLANGE_BOARD
-    board_object = board_object or (BOARD_OBJECT if mode == "eye_in_hand" else FLANGE_BOARD_OBJECT)
-    if board_object not in cell.world.objects:
-        raise InputError(f"board_object: {board_object!r} is not in the world model; objects: {sorted(cell.world.objects)}")
+    cam, mode, board, board_object = _routine_setup(cell, camera, board, board_object, rng, n_views, 6)
     m = cell.model
     q0 = cell.robot.read().q
     T_flange_tcp = lie.inverse(kinematics.fk(m, q0, frame="flange")) @ kinematics.fk(m, q0)
