@@ -1,19 +1,25 @@
 """6-DoF pose of a labelled bottle or vial (the label lies on a cylinder) from one RGB-D frame.
 
 1. Depth → points on a ``stride_px`` grid with normals (cross product of the neighbours'
-   differences); the bench plane (RANSAC, :func:`~labarm.vision.microplate.ransac_plane`) and
-   everything on it is removed.
-2. Robust cylinder fit: RANSAC on pairs of nearby points with normals — the axis is
-   n₁ × n₂, the circle centre where the two normal lines meet in the plane across the axis,
-   the radius their distance (within ``radius_range_m``; with ``upright``, the axis within
-   ``max_tilt_deg`` of the bench normal); inliers lie within ``fit_tol_m`` of the surface with
-   a normal pointing away from the axis. Then a least-squares refit (``scipy.optimize``,
-   soft-L1) of axis, centre and radius on the inliers.
-3. Rotation about the axis and height: the image is unwrapped onto (arc length, height) of the
-   fitted cylinder (``px_per_mm``, the visible ±``view_half_angle_deg``); SIFT matches of the
-   label template against the unwrapped view vote for one translation (1-point RANSAC), which
-   ECC (``cv2.findTransformECC``, translation) refines to a fraction of a pixel; arc offset /
-   radius is the label's angle about the axis.
+   differences); the support plane (RANSAC, :func:`~labarm.vision.microplate.ransac_plane`)
+   and everything on it is removed (without ``up_cam``, a second plane is tried when the
+   largest leaves no candidate).
+2. Robust cylinder fits (:func:`fit_cylinders`): up to ``max_candidates`` cylinders, each among
+   the points the previous ones left; RANSAC on pairs of points within two radii with normals —
+   the axis is n₁ × n₂, the circle centre where the two normal lines meet in the plane across
+   the axis, the radius their distance (within ``radius_range_m``; with ``upright``, the axis
+   within ``max_tilt_deg`` of the bench normal); inliers lie within ``fit_tol_m`` of the
+   surface with a normal pointing away from the axis; a hypothesis scores its inliers less its
+   shell points (the space just outside a solid cylinder is empty). Then a least-squares refit
+   (``scipy.optimize``, soft-L1) of axis, centre and radius on the inliers.
+3. Per candidate, rotation about the axis and height: the image is unwrapped onto (arc length,
+   height) of the fitted cylinder (``px_per_mm``, the visible ±``view_half_angle_deg``); SIFT
+   matches of the label template against the unwrapped view vote for one translation (1-point
+   RANSAC) and the best NCC peaks are further starts, each refined by ECC
+   (``cv2.findTransformECC``, translation) to a fraction of a pixel and ranked by how well it
+   explains the whole visible surface; arc offset / radius is the label's angle about the axis.
+   The best candidate that passes (solid, enough of the label compared, ECC ≥ ``min_score``)
+   is the pose.
 
 Frames: camera = OpenCV optical. Object frame (the scenario's for a cylinder label): origin on
 the surface at the label's centre, y along the axis toward the label's top (up), z out of the
@@ -55,8 +61,16 @@ class CylinderOptions:
     scene camera of the labware cell saw a correct label at 0.69). ncc_starts: NCC peaks tried as ECC starts
     beside the SIFT vote. depth_range_m: valid depth. seed: RANSAC.
     declared_radius: with ``radius_m`` given, refit the centre at that radius instead of using
-    the fitted one (off by default: on the vial of the labware scene the fit said 14.6 mm for
-    12.5 mm, yet the label's angle about the axis came out 0.4° worse at the declared radius).
+    the fitted one (on by default: in the labware benchmark the fit ran up to 3 % small on the
+    bottle at 0.7–0.8 m, which put the axis 0.4 mm to the side and the label's radial direction
+    1.2° off; it had been off while the simulator printed labels 0.8 mm proud of the body).
+    shell: the shell of a hypothesis reaches ``shell``·r outside its surface. max_shell: more
+    shell points than this share of the inliers → not a solid cylinder (a plane, a bigger body).
+    max_candidates: cylinders fitted one after another and tried with the label.
+    min_label_cover: least share of the label on the visible surface for its correlation to
+    count (a correct bottle label covers 63–72 %, a false detection on a plane's edge had 5–11 %).
+    support_planes: planes tried as the support without ``up_cam``. select_on_surface: rank the
+    ECC-refined label offsets by the R² of the whole visible surface (else by ECC's ρ).
     """
 
     radius_range_m: tuple | None = None

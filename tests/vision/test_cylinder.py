@@ -23,27 +23,47 @@ def views():
     return labware_views("bottle", (0.3, 0.55), 3)
 
 
-def test_bottle_pose_on_labsim_renders(views):
-    det = CylinderDetector(builtin_texture("reagent_label"), LABEL, views[0]["K"], radius_m=0.0225)
-    n_pos = 0
+def _errors_on_renders(views, det, what):
+    """(position m, rotation °, fitted radius m, axis · true axis) per view with the object in view
+    and unoccluded; asserts nothing is found on the views without it."""
+    out = []
     for v in views:
         r = det.estimate(v["rgb"], v["depth"])
         T = v["T_cam_obj"]
         if T is None:
-            assert not r.found, "a bottle found where there is none"
+            assert not r.found, f"a {what} found where there is none"
             continue
         if v["visible"] < 0.9:  # occluded by other labware or cut by the image border
             continue
-        n_pos += 1
         assert r.found, r.reason
         pe = float(np.linalg.norm(r.T_cam_obj[:3, 3] - T[:3, 3]))
         re = math.degrees(float(rotation_distance(r.T_cam_obj[:3, :3], T[:3, :3])))
+        out.append((pe, re, r.radius_m, abs(float(r.axis_cam @ T[:3, 1])), T[2, 3]))
+    assert len(out) >= 6
+    return out
+
+
+def test_bottle_pose_on_labsim_renders(views):
+    det = CylinderDetector(builtin_texture("reagent_label"), LABEL, views[0]["K"], radius_m=0.0225)
+    for pe, re, radius, axis_dot, z in _errors_on_renders(views, det, "bottle"):
         # measured at 0.3–0.55 m: ≤ 0.8 mm, ≤ 1.3° (the rotation about the axis: the label's angle
         # is arc offset / 22.5 mm radius); margins ×1.5–2 (the issue's 1° goal is not met everywhere)
-        assert pe < 1.5e-3 and re < 2.0, (pe, re, T[2, 3])
-        assert abs(r.radius_m - 0.0225) < 1.5e-3  # fitted radius (label skin 0.8 mm proud)
-        assert abs(r.axis_cam @ T[:3, 1]) > math.cos(math.radians(1.0))
-    assert n_pos >= 6
+        assert pe < 1.5e-3 and re < 2.0, (pe, re, z)
+        assert abs(radius - 0.0225) < 1.5e-3  # fitted radius
+        assert axis_dot > math.cos(math.radians(1.0))
+
+
+def test_vial_pose_on_labsim_renders():
+    """The 25 mm vial (labware.toml) on the bench among the other labware, the 45 mm bottle with the
+    same label among them; frames without the vial."""
+    views = labware_views("vial", (0.3, 0.55), 3)
+    det = CylinderDetector(builtin_texture("reagent_label"), (0.032, 0.03), views[0]["K"], radius_m=0.0125)
+    for pe, re, radius, axis_dot, z in _errors_on_renders(views, det, "vial"):
+        # measured at 0.3–0.55 m (8 views): ≤ 0.46 mm, ≤ 1.11° (0.1 mm of label offset along the
+        # arc is 0.5° on a 12.5 mm radius), radius within 0.32 mm, axis ≤ 0.62°; asserted ×2–3
+        assert pe < 1.0e-3 and re < 2.5, (pe, re, z)
+        assert abs(radius - 0.0125) < 1.0e-3
+        assert axis_dot > math.cos(math.radians(1.5))
 
 
 def test_bad_frames_give_reasons():
