@@ -213,3 +213,22 @@ def test_differential_step_follows_the_reference_at_the_limits(iiwa):
         counts["scaled"] += want[2] < 1.0
         counts["inside_margin"] += bool(np.any((q > lo) & (q < lo + margin)) or np.any((q < hi) & (q > hi - margin)))
     assert counts["sat2"] >= 15 and counts["scaled"] >= 20 and counts["inside_margin"] >= 10, counts
+
+
+def test_differential_step_when_most_joints_saturate(iiwa):
+    """Every joint inside its 0.05 rad margin and a large twist: up to 6 joints saturate one
+    after the other (measured, in the 11th of these cases), each time the task is solved again
+    with the rest; the kernel agrees with the reference in every case (asserted 1e-9)."""
+    rng = np.random.default_rng(0)
+    lo, hi = iiwa.q_lower, iiwa.q_upper
+    most = 0
+    for _ in range(11):
+        side = rng.integers(0, 2, 7)
+        q = np.where(side, hi - 0.03 * rng.uniform(0, 1, 7), lo + 0.03 * rng.uniform(0, 1, 7))
+        tw = rng.normal(size=6) * 2.0
+        want = _differential_reference(iiwa, q, tw, 0.01, iiwa.qd_max, 0.05, 1e-3, 0.08, 0.04)
+        info = ik.differential_step_info(iiwa, q, tw, 0.01, position_margin_rad=0.05)
+        np.testing.assert_allclose(info.qd, want[0], rtol=0, atol=1e-9)
+        assert info.saturated == want[3]
+        most = max(most, want[3])
+    assert most >= 6

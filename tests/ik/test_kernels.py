@@ -256,6 +256,24 @@ def test_pose_error_in_every_branch_and_near_pi():
     assert np.all(branches >= 15), branches
 
 
+def test_pose_error_near_pi_about_axes_in_a_coordinate_plane():
+    """π − 1e-9 about axes with an exactly zero component (x, y, z and axes in the x–y, y–z
+    and z–x planes): the trace and one diagonal entry of R_t Rᵀ are then nearly equal and the
+    branch must follow the largest diagonal entry, or 1 + tr ≈ 1e-18 is divided by; scipy's
+    rotation vector agrees to 1e-12 (measured ≤ 4.5e-16)."""
+    from scipy.spatial.transform import Rotation
+
+    c, s = math.cos(0.3), math.sin(0.3)
+    axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (c, s, 0), (s, c, 0), (0, c, s), (0, s, c), (s, 0, c), (c, 0, s)]
+    for axis in axes:
+        for angle in (math.pi - 1e-9, math.pi - 1e-6, 3.0):
+            Tt = np.eye(4)
+            Tt[:3, :3] = Rotation.from_rotvec(np.array(axis, float) * angle).as_matrix()
+            e = np.empty(6)
+            K.pose_error(np.eye(4), Tt, e)
+            np.testing.assert_allclose(e[3:], Rotation.from_matrix(Tt[:3, :3]).as_rotvec(), rtol=0, atol=1e-12)
+
+
 def test_steps_on_rank_deficient_jacobians(rng):
     """A zero first row puts a zero singular value first in the kernel's (unsorted) SVD: SDLS
     must skip that direction and still take the others (the paper's algorithm, numpy's SVD),

@@ -456,9 +456,15 @@ def test_rigid_ok_is_the_definition_at_every_entry():
 
 
 def test_rigid_ok_tells_rotations_from_reflections():
-    """60 random rotations pass and the same matrices with one axis mirrored (det −1, still
-    orthonormal) fail: the determinant's sign is read correctly for general rotations."""
-    rots = Rotation.random(60, random_state=9).as_matrix()
+    """60 random rotations and the 24 signed permutation matrices of det +1 pass, the same
+    matrices with one axis mirrored (det −1, still orthonormal) fail: the determinant's sign
+    is read correctly for general rotations and for those with entries of exactly ±1."""
+    import itertools
+
+    perms = [np.eye(3)[list(p)] * np.array(s)[:, None] for p in itertools.permutations(range(3))
+             for s in itertools.product((1.0, -1.0), repeat=3)]
+    rots = list(Rotation.random(60, random_state=9).as_matrix()) + [P for P in perms if np.linalg.det(P) > 0]
+    assert len(rots) == 84
     for k, R in enumerate(rots):
         T = np.eye(4)
         T[:3, :3] = R
