@@ -62,7 +62,7 @@ def test_values_are_typed_and_degrees_become_radians():
 
 
 @pytest.mark.parametrize("data, message", [
-    ({"name": "t", "steps": [{"skill": "fly"}]}, r"^steps\[0\]\.skill: unknown skill 'fly'; known: approach, grasp, hold, home, lift, locate, locate_fixture, move_to, place, track$"),
+    ({"name": "t", "steps": [{"skill": "fly"}]}, r"^steps\[0\]\.skill: unknown skill 'fly'; known: approach, grasp, hold, home, lift, locate, locate_fixture, move_to, place, track, verify_place$"),
     ({"name": "t", "steps": [{"object": "book"}]}, r"^steps\[0\]\.skill: required; known: approach"),
     ({"name": "t", "steps": [{"skill": "locate", "object": "book", "speed": 1}]}, r"^steps\[0\]\.speed: unknown argument of skill 'locate'; known: camera, confirm_frames, consistency_deg, consistency_m, max_age_s, min_confidence, motion, name, object, timeout_s$"),
     ({"name": "t", "steps": [{"skill": "locate"}]}, r"^steps\[0\]\.object: required by skill 'locate'$"),

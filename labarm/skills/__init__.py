@@ -16,6 +16,7 @@ the cell's Protocols::
     skills.grasp(cell, "book")
     skills.lift(cell, 0.08)
     skills.place(cell, "drop_zone")
+    skills.verify_place(cell, "book", "drop_zone")   # re-located by the wrist camera
     skills.home(cell)
 """
 
@@ -24,8 +25,19 @@ from labarm.skills.grasp import grasp, hold, lift
 from labarm.skills.locate import locate
 from labarm.skills.motion import approach, home, move_to
 from labarm.skills.place import place
-from labarm.skills.results import FixtureResult, GraspResult, HoldResult, LiftResult, LocateResult, MoveResult, PlaceResult, TrackResult
+from labarm.skills.results import (
+    FixtureResult,
+    GraspResult,
+    HoldResult,
+    LiftResult,
+    LocateResult,
+    MoveResult,
+    PlaceResult,
+    TrackResult,
+    VerifyPlaceResult,
+)
 from labarm.skills.track import track
+from labarm.skills.verify_place import verify_place
 
 __all__ = [
     "locate",
@@ -36,6 +48,7 @@ __all__ = [
     "grasp",
     "lift",
     "place",
+    "verify_place",
     "home",
     "hold",
     "LocateResult",
@@ -45,5 +58,6 @@ __all__ = [
     "GraspResult",
     "LiftResult",
     "PlaceResult",
+    "VerifyPlaceResult",
     "HoldResult",
 ]

@@ -13,7 +13,7 @@ import numpy as np
 
 from labarm.outcome import Outcome
 
-__all__ = ["LocateResult", "FixtureResult", "MoveResult", "TrackResult", "GraspResult", "LiftResult", "PlaceResult", "HoldResult"]
+__all__ = ["LocateResult", "FixtureResult", "MoveResult", "TrackResult", "GraspResult", "LiftResult", "PlaceResult", "VerifyPlaceResult", "HoldResult"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,6 +131,36 @@ class PlaceResult(Outcome):
     released: bool = False
     retreat_m: float = 0.0
     transfer: MoveResult | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class VerifyPlaceResult(Outcome):
+    """``obj`` re-located at ``station`` by ``camera`` (no ground truth): the located pose
+    ``T_base_obj_seen`` against the station's ``T_base_obj_goal`` (the world model's),
+    ``position_error_mm`` (a round object's at its axis), ``origin_error_mm``,
+    ``rotation_error_deg`` (full), ``axis_error_deg`` / ``spin_deg`` (round objects, else
+    None), ``judged_deg`` (the axis' angle for a round object, else the full rotation),
+    ``tilt_deg``, the limits ``within_mm`` / ``within_deg``, ``confidence`` (the lowest of the
+    confirming frames), ``frames`` / ``detections``; ``view`` the move to the viewing pose."""
+
+    obj: str = ""
+    station: str = ""
+    camera: str = ""
+    T_base_obj_seen: np.ndarray | None = None
+    T_base_obj_goal: np.ndarray | None = None
+    position_error_mm: float = math.nan
+    origin_error_mm: float = math.nan
+    rotation_error_deg: float = math.nan
+    axis_error_deg: float | None = None
+    spin_deg: float | None = None
+    judged_deg: float = math.nan
+    tilt_deg: float = math.nan
+    within_mm: float = math.nan
+    within_deg: float = math.nan
+    confidence: float = 0.0
+    frames: int = 0
+    detections: int = 0
+    view: MoveResult | None = None
 
 
 @dataclass(frozen=True, eq=False)

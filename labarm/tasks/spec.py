@@ -75,6 +75,7 @@ SKILLS: dict[str, tuple[Callable, tuple[str, ...]]] = {
     "grasp": (skills.grasp, ()),
     "lift": (skills.lift, ()),
     "place": (skills.place, ("station", "xyz", "rpy_deg")),
+    "verify_place": (skills.verify_place, ()),
     "home": (skills.home, ()),
     "hold": (skills.hold, ()),
 }
@@ -465,7 +466,7 @@ def find_task(name_or_path: str | Path) -> Task:
 def check_names(task: Task, *, objects, stations, cameras, poses) -> None:
     """Raise :class:`TaskError` for the first object, station, camera or pose name the task
     uses that is not among the given ones (``steps[2].station: unknown station 'x'; known: drop_zone``)."""
-    table = {"obj": ("object", "object", objects), "camera": ("camera", "camera", cameras)}
+    table = {"obj": ("object", "object", objects), "camera": ("camera", "camera", cameras), "station": ("station", "station", stations)}
     for s in task.steps + task.finally_steps:
         for arg, (key, what, names) in table.items():
             v = s.args.get(arg)

@@ -39,6 +39,7 @@ import numpy as np
 
 from labarm import kinematics, lie, metrics
 from labarm.outcome import Status
+from labarm.skills.verify_place import placement_error
 from labarm.tasks.spec import Check
 
 __all__ = ["run_check", "pose_error"]
@@ -94,20 +95,9 @@ def run_check(cell, check: Check, rec, since: int):
         T_station = _true_station(cell, truth, st)
         T_goal = T_station @ lie.inverse(station.T_base_station) @ cell.world.station_goal(st, obj)
         spec = cell.world.object(obj)
-        round_ = spec.shape == "cylinder"  # a round object has no pose about its own axis (object y)
-        dp, dr = pose_error(T_true, T_goal)
-        origin_mm, rot_deg = dp * 1e3, math.degrees(dr)
-        # where it stands: a round object's position is its axis (the centre of the cylinder),
-        # not its frame's origin on the label, which its turn about the axis swings by radius × angle
-        C = np.asarray(spec.T_obj_center, float)
-        pos_mm = float(np.linalg.norm((T_true @ C)[:3, 3] - (T_goal @ C)[:3, 3])) * 1e3 if round_ else origin_mm
-        # upright: the axis that is up at the goal (the station's z in the object frame) is up now
-        up_obj = T_goal[:3, :3].T @ T_station[:3, 2]
-        tilt_deg = math.degrees(math.acos(float(np.clip((T_true[:3, :3] @ up_obj) @ T_station[:3, 2], -1.0, 1.0))))
-        R_err = T_goal[:3, :3].T @ T_true[:3, :3]
-        spin_deg = math.degrees(abs(math.atan2(R_err[0, 2] - R_err[2, 0], R_err[0, 0] + R_err[2, 2]))) if round_ else None
-        axis_deg = math.degrees(math.acos(float(np.clip(R_err[1, 1], -1.0, 1.0)))) if round_ else None
-        judged_deg = axis_deg if round_ else rot_deg
+        e = placement_error(spec, T_true, T_goal, T_station[:3, 2])
+        round_, judged_deg = e["round"], e["judged_deg"]
+        pos_mm, origin_mm, rot_deg, tilt_deg, axis_deg, spin_deg = (e[k] for k in ("position_error_mm", "origin_error_mm", "rotation_error_deg", "tilt_deg", "axis_error_deg", "spin_deg"))
         ok = pos_mm <= within_mm and judged_deg <= within_deg
         fig = dict(object=obj, station=st, station_kind=station.kind, position_error_mm=pos_mm, origin_error_mm=origin_mm, rotation_error_deg=rot_deg, tilt_deg=tilt_deg, axis_error_deg=axis_deg,
                    spin_deg=spin_deg, within_mm=within_mm, within_deg=within_deg, T_base_obj_true=T_true, T_base_obj_goal=T_goal)
