@@ -584,6 +584,23 @@ def _capsule_gap_by_sampling(F, ci, cj, k=401):
     return float(np.linalg.norm(ends[0][:, None] - ends[1][None], axis=-1).min()) - ci.radius - cj.radius
 
 
+def _self_pairs_by_rule(m):
+    """Pairs i < j on frames at least 2 apart that do not touch at q = 0 or mid-range (gaps by
+    dense sampling, each asserted unambiguous at its 2 mm resolution)."""
+    caps = m.capsules
+    F = kinematics.link_frames(m, np.stack([np.zeros(m.dof), m.clip(m.q_mid)]))
+    want = []
+    for i in range(len(caps)):
+        for j in range(i + 1, len(caps)):
+            if abs(caps[i].frame - caps[j].frame) < 2:
+                continue
+            gaps = [_capsule_gap_by_sampling(Fk, caps[i], caps[j]) for Fk in F]
+            assert min(abs(g) for g in gaps) > 3e-3
+            if min(gaps) > 0:
+                want.append([i, j])
+    return want
+
+
 def test_default_self_pairs_are_the_docstrings_rule(iiwa_hand_e):
     """Pairs i < j on frames at least 2 apart, minus those that touch at q = 0 or at mid-range
     (distance by dense sampling; the closest is 9 mm from the threshold, measured), in order, as
@@ -594,21 +611,15 @@ def test_default_self_pairs_are_the_docstrings_rule(iiwa_hand_e):
 
     m = iiwa_hand_e
     caps = m.capsules
-    F = kinematics.link_frames(m, np.stack([np.zeros(m.dof), m.clip(m.q_mid)]))
-    want = []
-    for i in range(len(caps)):
-        for j in range(i + 1, len(caps)):
-            if abs(caps[i].frame - caps[j].frame) < 2:
-                continue
-            gaps = [_capsule_gap_by_sampling(Fk, caps[i], caps[j]) for Fk in F]
-            assert min(abs(g) for g in gaps) > 3e-3  # unambiguous at the sampling's resolution
-            if min(gaps) > 0:
-                want.append((i, j))
+    want = _self_pairs_by_rule(m)
     got = default_self_pairs(m)
-    assert got.dtype == np.int64 and got.tolist() == [list(p) for p in want]
+    assert got.dtype == np.int64 and got.tolist() == want
     assert 20 < len(want) < 56  # (55 of the 56 candidates, measured)
     none = default_self_pairs(dataclasses.replace(m, capsules=caps[:2]))
     assert none.shape == (0, 2) and none.dtype == np.int64
+    # only the even links have capsules: neighbouring indices are two frames apart
+    even = dataclasses.replace(m, capsules=tuple(c for c in caps if c.frame in (0, 2, 4, 6)))
+    assert default_self_pairs(even).tolist() == _self_pairs_by_rule(even) == [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]
     ch = CollisionChecker(m, (), self_pairs=got)  # explicit pairs: the same checker
     q = m.random_q(np.random.default_rng(5), 30)
     np.testing.assert_array_equal(ch.clearance(q), CollisionChecker(m, ()).clearance(q))
