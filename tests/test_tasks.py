@@ -34,11 +34,11 @@ def test_place_book_is_shipped_and_reads_as_written():
     assert "place_book" in shipped_tasks()
     t = find_task("place_book")
     assert t.name == "place_book" and t.seed == 0 and t.scenario.name == "default.toml"
-    assert [(s.label, s.skill) for s in t.steps] == [("locate", "locate"), ("approach", "approach"), ("track", "track"), ("grasp", "grasp"), ("lift", "lift"), ("transfer", "place")]
+    assert [(s.label, s.skill) for s in t.steps] == [("locate", "locate"), ("approach", "approach"), ("track", "track"), ("grasp", "grasp"), ("lift", "lift"), ("transfer", "place"), ("verify_place", "verify_place")]
     assert [s.skill for s in t.finally_steps] == ["home"]
     assert t.steps[0].args == {"obj": "book", "camera": "scene"}
     assert t.steps[2].args == {"obj": "book", "until_settled": True, "max_s": 4.0}
-    assert t.steps[5].args == {"target": "drop_zone"}
+    assert t.steps[5].args == {"target": "drop_zone"} and t.steps[6].args == {"obj": "book", "station": "drop_zone"}
     placed = t.verify[0]
     assert placed.check == "placed" and placed.args == {"object": "book", "station": "drop_zone", "within_mm": 5.0, "within_deg": 3.0}
     assert [c.check for c in t.verify] == ["placed", "released", "no_contact", "command_limits"]
@@ -187,12 +187,14 @@ def place_book(tmp_path_factory):
 def test_place_book_passes_its_ground_truth_verification(place_book):
     r, cell = place_book["res"], place_book["cell"]
     assert r.ok, r.reason
-    assert [s.label for s in r.steps] == ["locate", "approach", "track", "grasp", "lift", "transfer"] and [s.label for s in r.finally_steps] == ["home"]
+    assert [s.label for s in r.steps] == ["locate", "approach", "track", "grasp", "lift", "transfer", "verify_place"] and [s.label for s in r.finally_steps] == ["home"]
     assert all(s.ok for s in r.steps + r.finally_steps) and r.unverified == ()
     dp, dr = place_book["err"]  # recomputed here from the simulator
     assert dp < 0.005 and dr < math.radians(3.0), (dp * 1e3, math.degrees(dr))
     placed = r.check("placed")
-    assert placed.ok and placed.figures["position_error_mm"] == pytest.approx(dp * 1e3, abs=0.05)  # the book rests: the hold after the check moved it < 0.05 mm
+    assert placed.ok and placed.figures["position_error_mm"] == pytest.approx(dp * 1e3, abs=0.05)
+    vp = r.step("verify_place").result  # the book re-located by the wrist camera (no ground truth): 1.47 vs 1.47 mm at seed 0
+    assert vp.ok and vp.position_error_mm == pytest.approx(dp * 1e3, abs=0.5) and vp.judged_deg == pytest.approx(math.degrees(dr), abs=0.5)  # the book rests: the hold after the check moved it < 0.05 mm
     assert placed.figures["rotation_error_deg"] == pytest.approx(math.degrees(dr), abs=0.01)
     assert r.check("released").ok and not cell.truth.is_grasped("book")
     nc = r.check("no_contact")
@@ -201,7 +203,7 @@ def test_place_book_passes_its_ground_truth_verification(place_book):
     assert cl.ok and r.command_limits["ok"] and 0 < r.command_limits["max_jerk_fraction"] <= 1.0
     assert r.command_limits["samples"] == len(cell.robot.t)  # every command of the task
     # the world model knows where the book is and that nothing is held; the arm is home
-    assert cell.world.held is None and cell.world.belief("book").source == "placed"
+    assert cell.world.held is None and cell.world.belief("book").source == "wrist"  # re-located by verify_place
     assert np.max(np.abs(cell.robot.read().q - cell.world.pose("home"))) < 1e-3
 
 
@@ -221,7 +223,7 @@ def test_the_log_holds_typed_step_events_in_order(place_book):
     kinds = [e["kind"] for e in evs]
     assert kinds[0] == "task_started" and kinds[-1] == "task_ended"
     steps = [(e["kind"], e["label"]) for e in evs if e["kind"] in ("step_started", "step_ended")]
-    labels = ["locate", "approach", "track", "grasp", "lift", "transfer", "home"]
+    labels = ["locate", "approach", "track", "grasp", "lift", "transfer", "verify_place", "home"]
     assert steps == [(k, lab) for lab in labels for k in ("step_started", "step_ended")]
     # the skills' own events sit inside their step
     i0 = next(i for i, e in enumerate(evs) if e["kind"] == "step_started" and e["label"] == "grasp")
@@ -231,13 +233,13 @@ def test_the_log_holds_typed_step_events_in_order(place_book):
     assert sum(e["kind"] == "commanded" for e in evs) == len(place_book["cell"].robot.t)
     assert [e["label"] for e in evs if e["kind"] == "check_ended"] == ["placed", "released", "no_contact", "command_limits"]
     assert evs[-1]["status"] == "succeeded"
-    assert ("transfer", "step 6/6: place") in place_book["said"] and ("home", "finally 1/1: home") in place_book["said"]
+    assert ("transfer", "step 6/7: place") in place_book["said"] and ("home", "finally 1/1: home") in place_book["said"]
 
 
 def test_report_from_the_log(place_book):
     m, out = place_book["m"], place_book["out"]
     assert m["run"]["ok"] and m["run"]["status"] == "succeeded" and m["task"]["task"] == "place_book"
-    assert [(s["label"], s["status"]) for s in m["steps"]] == [(lab, "succeeded") for lab in ["locate", "approach", "track", "grasp", "lift", "transfer", "home"]]
+    assert [(s["label"], s["status"]) for s in m["steps"]] == [(lab, "succeeded") for lab in ["locate", "approach", "track", "grasp", "lift", "transfer", "verify_place", "home"]]
     assert m["not_run"] == [] and m["unverified"] == []
     placed = next(c for c in m["verification"] if c["label"] == "placed")
     assert placed["figures"]["position_error_mm"] == pytest.approx(place_book["res"].check("placed").figures["position_error_mm"])
@@ -259,7 +261,7 @@ def test_a_killed_run_still_gets_a_report(tmp_path, place_book):
     m = write_task_report(tmp_path)
     assert m["run"]["status"].startswith("incomplete") and not m["run"]["ok"]
     assert [(s["label"], s["status"]) for s in m["steps"]][-2:] == [("track", "succeeded"), ("grasp", "not finished")]
-    assert [s["label"] for s in m["not_run"]] == ["lift", "transfer", "home"]
+    assert [s["label"] for s in m["not_run"]] == ["lift", "transfer", "verify_place", "home"]
     assert "not finished" in (tmp_path / "report.html").read_text()
 
 
@@ -335,7 +337,7 @@ def test_sigterm_mid_run_writes_the_report_and_exits_143(tmp_path):
     proc = subprocess.Popen(CLI + ["run", "place_book", "--quick", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
     try:
         for line in proc.stderr:
-            if "step 3/6: track" in line:
+            if "step 3/7: track" in line:
                 break
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=60)
