@@ -626,6 +626,9 @@ def test_default_self_pairs_are_the_docstrings_rule(iiwa_hand_e):
     assert ch.scene.names == () and isinstance(ch.scene, Scene)
     with pytest.raises(InputError, match=r"self_pairs: expected \(P, 2\) integer capsule indices in 0\.\.12, got list"):
         CollisionChecker(m, (), self_pairs=[[0, 2], [3]])  # ragged: numpy refuses it
+    empty = CollisionChecker(m, (), self_pairs=[])  # no pairs given: no self-collision test
+    assert empty.pairs.shape == (0, 2)
+    np.testing.assert_array_equal(empty.clearance(q), CollisionChecker(m, (), self_collision=False).clearance(q))
 
 
 def test_checker_counts_checks_and_names_its_errors(iiwa_hand_e):
