@@ -626,6 +626,9 @@ def test_default_self_pairs_are_the_docstrings_rule(iiwa_hand_e):
     assert ch.scene.names == () and isinstance(ch.scene, Scene)
     with pytest.raises(InputError, match=r"self_pairs: expected \(P, 2\) integer capsule indices in 0\.\.12, got list"):
         CollisionChecker(m, (), self_pairs=[[0, 2], [3]])  # ragged: numpy refuses it
+    for bad, shape in (([[0, 13]], r"\(1, 2\)"), ([[-1, 2]], r"\(1, 2\)"), ([0, 1], r"\(2,\)"), ([[0, 1, 2]], r"\(1, 3\)")):
+        with pytest.raises(InputError, match=r"self_pairs: expected \(P, 2\) capsule indices in 0\.\.12, got shape " + shape):
+            CollisionChecker(m, (), self_pairs=bad)
     empty = CollisionChecker(m, (), self_pairs=[])  # no pairs given: no self-collision test
     assert empty.pairs.shape == (0, 2)
     np.testing.assert_array_equal(empty.clearance(q), CollisionChecker(m, (), self_collision=False).clearance(q))
