@@ -432,3 +432,28 @@ def test_estimate_carries_the_outcome_convention(est, gen):
     bad = est.estimate(np.zeros((480, 640, 3), np.float64), None)
     assert not bad.found and not bad.ok and bad.status is Status.FAILED and "uint8" in bad.reason
     assert bad.as_dict()["status"] == "failed"
+
+
+def test_pose_from_reference_points_names_the_bad_argument():
+    """Every argument's error names it; coincident and collinear points are refused with a
+    scale-free test (|x × y| < 1e-12 |x| |y|: at 1 km the same relative collinearity)."""
+    from labarm.vision.pose import pose_from_reference_points
+
+    good = [np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0])]
+    for i, name in enumerate(("P_c", "P_x", "P_y")):
+        for bad, msg in (([np.nan, 0, 0], r"contains 1 NaN/inf value\(s\); all entries must be finite$"),
+                         (["a", 0, 0], r"expected a numeric array, got list"),
+                         ([1.0, 0], r"expected a \(3,\) point in the camera frame, got shape \(2,\)$")):
+            args = list(good)
+            args[i] = bad
+            with pytest.raises(InputError, match=rf"^{name}: {msg}"):
+                pose_from_reference_points(*args)
+    refused = "^reference points: collinear or coincident; cannot build a frame$"
+    for P_x, P_y in (([1e-10, 0, 0], [0, 1, 0]), ([1, 0, 0], [0, 1e-10, 0]), ([1, 0, 0], [2, 0, 0]),
+                     ([1000, 0, 0], [1000, 1e-10, 0])):
+        with pytest.raises(InputError, match=refused):
+            pose_from_reference_points([0, 0, 0], P_x, P_y)
+    # the same nearly collinear shape (|x × y| = 1e-6 |x| |y|) at 1 m and at 1 km: accepted at
+    # both scales, with the same frame
+    R1, R1000 = (pose_from_reference_points([0, 0, 0], [s, 0, 0], [s, s * 1e-6, 0])[:3, :3] for s in (1.0, 1000.0))
+    np.testing.assert_allclose(R1000, R1, atol=1e-9)
