@@ -59,7 +59,8 @@ def verify_place(cell, obj: str, station: str, camera: str | None = None, *, vie
 
     With a camera on the arm and ``view``, the arm first moves (RRT*) to the object's viewing
     pose at the station (``ObjectSpec.T_obj_view``; ``standoff_m`` overrides its distance, as
-    in ``approach``). The detector is the object's (``Cell.estimator``, by its kind); the pose
+    in ``approach``); for a round object, when that pose has no IK solution, the view turned
+    about its axis by :data:`VIEW_TURNS_DEG` in turn. The detector is the object's (``Cell.estimator``, by its kind); the pose
     is confirmed as :func:`labarm.skills.locate` confirms one (``confirm_frames`` consecutive
     detections, confidence ≥ ``min_confidence``, agreeing within ``consistency_m`` /
     ``consistency_rad``, the newest ≤ ``max_age_s`` old). A round object (bottle, vial) is
@@ -95,6 +96,10 @@ def verify_place(cell, obj: str, station: str, camera: str | None = None, *, vie
                                      timeout_s, plan_budget_s, rng))
 
 
+# the views of a round object tried in turn when the one before has no IK solution [deg about its axis]
+VIEW_TURNS_DEG = (15.0, -15.0, 30.0, -30.0)
+
+
 def _estimator(cell, spec, st, cam_name, cam):
     """The object's detector (``Cell.estimator``); a plate's told how high it now rests: its
     detector segments the bench and looks for the plate's top ``height_m`` above it, and a
@@ -119,7 +124,15 @@ def _verify(cell, spec, st, cam_name, cam, est, view, standoff_m, tol_m, tol_rad
         T_view = np.array(spec.T_obj_view, float)
         if standoff_m is not None:
             T_view[:3, 3] = T_view[:3, :3] @ np.array([0.0, 0.0, -float(standoff_m)])
-        mv = move_to(cell, T_goal @ T_view, plan_budget_s=budget_s, rng=rng)
+        # a round object shows the same from any side: when its viewing pose has no IK solution
+        # (a rack moved toward the robot and turned), the view turned about its axis
+        C = np.asarray(spec.T_obj_center, float)
+        for turn_deg in (0.0, *VIEW_TURNS_DEG) if spec.shape == "cylinder" else (0.0,):
+            T_turn = C @ lie.make_transform(lie.rot_z(math.radians(turn_deg)), np.zeros(3)) @ lie.inverse(C)
+            mv = move_to(cell, T_goal @ T_turn @ T_view, plan_budget_s=budget_s, rng=rng)
+            if mv.ok or not mv.reason.startswith("no goal configuration"):
+                break
+            cell.say(f"no configuration views {obj!r} at {st.name!r} {'face to face' if not turn_deg else f'turned {turn_deg:+g}° about its axis'}: the next view")
         if not mv.ok:
             return VerifyPlaceResult(mv.status, f"to the viewing pose of {obj!r} at {st.name!r}: {mv.reason}", view=mv, **base)
     hit, frames, found, why = confirm_pose(cell, cam, est, max_age_s, min_conf, n_conf, c_m, c_rad, timeout_s)
