@@ -103,12 +103,21 @@ def test_each_labware_task_places_its_object_within_tolerance_by_ground_truth(sh
     obj, station = placed.figures["object"], placed.figures["station"]
     # ground truth, independently of the check's arithmetic: in the slot within 3 mm / 2°, upright, released
     T_true, T_goal = cell.truth.T_base_obj(obj), cell.world.station_goal(station, obj)
-    e = lie.pose_error(T_true, T_goal)
-    assert np.linalg.norm(e[:3]) <= 0.003 and math.degrees(np.linalg.norm(e[3:])) <= 2.0
+    spec = cell.world.object(obj)
+    if spec.shape == "cylinder":  # round: no pose about its axis — its centre and its axis' direction (the centre frame's z)
+        C = spec.T_obj_center
+        A, B = T_true @ C, T_goal @ C
+        assert np.linalg.norm(A[:3, 3] - B[:3, 3]) <= 0.003 and math.degrees(math.acos(min(1.0, float(A[:3, 2] @ B[:3, 2])))) <= 2.0
+    else:
+        e = lie.pose_error(T_true, T_goal)
+        assert np.linalg.norm(e[:3]) <= 0.003 and math.degrees(np.linalg.norm(e[3:])) <= 2.0
     up = cell.world.station(station).T_base_station[:3, 2]
     up_obj = T_goal[:3, :3].T @ up
     assert math.degrees(math.acos(min(1.0, float((T_true[:3, :3] @ up_obj) @ up)))) < 1.0
     assert not cell.truth.is_grasped(obj) and cell.world.held is None
+    # the task's own check without ground truth (the object re-located by the wrist camera) agrees
+    vp = res.step("verify_place").result
+    assert vp.ok and vp.station == station and abs(vp.position_error_mm - placed.figures["position_error_mm"]) <= 1.0
     assert {c.label: c.ok for c in res.checks} == {"placed": True, "released": True, "no_contact": True, "no_scene_contact": True, "grasp_contact": True, "command_limits": True}
     if name == "plate_to_nest":  # the wide gripper spanned the plate's short side
         assert cell.model.tool_name == "robotiq_2f140"
