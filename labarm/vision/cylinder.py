@@ -71,6 +71,22 @@ class CylinderOptions:
     count (a correct bottle label covers 63–72 %, a false detection on a plane's edge had 5–11 %).
     support_planes: planes tried as the support without ``up_cam``. select_on_surface: rank the
     ECC-refined label offsets by the R² of the whole visible surface (else by ECC's ρ).
+    match_blur: the label template of ECC and the surface ranking is blurred by σ =
+    hypot(0.8, ``match_blur`` · k) unwrapped px, k the unwrapped px per source px at the
+    candidate's distance (0: a fixed 0.8 px): the unwrapped view of a far object is an upsampled
+    blur of few source pixels (3 px/mm from 0.8 px/mm at 0.8 m), which a sharp label correlated
+    with at ECC 0.36–0.59 on correct poses (labware benchmark, vial: recall 92.0/92.8 → 94.3/94.0 %
+    on seeds 0/1 with 0.5, the bottle unchanged).
+    max_radius_excess: with ``radius_m`` declared, a candidate whose fitted radius exceeds it by
+    more than this share is rejected (another, bigger body; the fit on a small arc runs small, not
+    large: in the labware benchmark the correct fits ran 12 % under to 1.2 % over, the two wrong
+    vial detections 13 % and 21 % over). None: no check.
+    refine (off; experimental): after ECC, a Gauss-Newton alignment of the label on the source
+    pixels (:meth:`CylinderDetector._refine_source`, the ``refine_*`` options). Measured on the
+    labware benchmark's vial it made the rotation worse (seed 0 p95 2.1 → 3.2° with the axis held,
+    4.6° with the axis' sideways offset free: that offset and the angle are nearly one direction in
+    the photometric cost), because the photometric optimum itself lies 2–4° off the truth in views
+    beyond 0.5 m, on the same side as ECC's estimates (docs/labware.md).
     """
 
     radius_range_m: tuple | None = None
@@ -95,6 +111,17 @@ class CylinderOptions:
     min_label_cover: float = 0.3
     support_planes: int = 2
     select_on_surface: bool = True
+    match_blur: float = 0.5
+    max_radius_excess: float | None = 0.06
+    refine: bool = False
+    refine_offset: bool = True
+    refine_offset_sigma_m: float = 0.0003
+    refine_iters: int = 10
+    refine_margin_m: float = 0.003
+    refine_blur_px: float = 0.8
+    refine_max_view_deg: float = 65.0
+    refine_depth_tol_m: float = 0.006
+    refine_max_shift_m: float = 0.003
 
     def __post_init__(self) -> None:
         if self.radius_range_m is not None and not (len(self.radius_range_m) == 2 and 0 < self.radius_range_m[0] < self.radius_range_m[1]):
@@ -132,6 +159,7 @@ class CylinderEstimate:
     angle_rad: float = float("nan")
     shell_points: int = 0
     label_cover: float = 0.0
+    refine_r2: float = float("nan")
     timings_s: dict = field(default_factory=dict)
 
 
@@ -435,6 +463,8 @@ class CylinderDetector:
         self.label_px = (max(16, round(aw * 1000 * ppm)), max(16, round(ah * 1000 * ppm)))
         self.label = cv2.resize(g, self.label_px, interpolation=cv2.INTER_AREA)
         self.label_f = cv2.GaussianBlur(self.label, (0, 0), 0.8).astype(np.float32)  # as ECC compares it
+        self._blurred: dict = {}
+        self.label_full = g.astype(np.float32)  # the source-pixel refinement resamples it per distance
         self.sift = cv2.SIFT_create()
         self.kp, self.des = self.sift.detectAndCompute(self.label, None)
         if self.des is None or len(self.kp) < o.min_matches:
@@ -476,6 +506,10 @@ class CylinderDetector:
         # largest may be a vertical face (a shelf's side, the bench's front) with the object not on
         # it, so a second plane is tried when the first leaves no candidate that passes
         planes = _support_planes(P, rng, up=up_hint)
+        src = None
+        if o.refine:  # the source image for the label's refinement: blurred a little, its gradients
+            gf = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 0.7)
+            src = (gf, cv2.Sobel(gf, cv2.CV_32F, 1, 0, ksize=3) / 8.0, cv2.Sobel(gf, cv2.CV_32F, 0, 1, ksize=3) / 8.0, depth)
         best = None
         for k in range(1 if up_hint is not None else o.support_planes):
             bench = next(planes, None)
@@ -495,7 +529,7 @@ class CylinderDetector:
             # each cylinder found is a candidate; the label decides (the best correlation of those
             # whose surface and label pass the checks)
             for fit in fits:
-                cand = self._candidate(gray, Pk, up, fit)
+                cand = self._candidate(gray, Pk, up, fit, src)
                 if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
                     best = cand
             if best is not None and best["ok"]:
@@ -507,7 +541,7 @@ class CylinderDetector:
             return self._fail(best["reason"], t0, **kw)
         return CylinderEstimate(True, best["T"], best["confidence"], "", self.name, timings_s={"total": time.perf_counter() - t0}, **kw)
 
-    def _candidate(self, gray, P, up, fit) -> dict:
+    def _candidate(self, gray, P, up, fit, src=None) -> dict:
         """The label on one fitted cylinder → dict(ok, score, reason, kw (estimate fields), T, confidence)."""
         o = self.options
         a, c, r, inl, rms, n_shell = fit
@@ -528,6 +562,10 @@ class CylinderDetector:
         n_inl = int(inl.sum())
         kw = dict(axis_cam=a, axis_point_cam=c, radius_m=r_fit, inliers=n_inl, fit_rms_m=rms, shell_points=n_shell)
         out = dict(ok=False, score=-math.inf, kw=kw, T=None, confidence=0.0)
+        if self.radius_m is not None and o.max_radius_excess is not None and r_fit > (1 + o.max_radius_excess) * self.radius_m:
+            out["reason"] = (f"the fitted cylinder is larger than declared ({1000 * r_fit:.1f} mm for {1000 * self.radius_m:.1f} mm; "
+                             f"max_radius_excess {o.max_radius_excess})")
+            return out
         if n_shell > o.max_shell * n_inl:
             out["reason"] = (f"the fitted cylinder is not a solid body ({n_shell} depth points just outside its surface, "
                              f"{n_inl} on it; max_shell {o.max_shell})")
@@ -573,13 +611,20 @@ class CylinderDetector:
         view_f = cv2.GaussianBlur(view, (0, 0), 0.8).astype(np.float32)
         t, score, cover, key = None, math.nan, 0.0, -math.inf
         surf = cv2.erode(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        lab_f = None
+        if o.match_blur:  # the label blurred as the source's pixels blur the unwrapped view
+            k = float(np.linalg.norm(c)) / self.K[0, 0] * 1000 * ppm  # view px per source px
+            sig = round(4 * math.hypot(0.8, o.match_blur * k)) / 4
+            lab_f = self._blurred.get(sig)
+            if lab_f is None:
+                lab_f = self._blurred[sig] = cv2.GaussianBlur(self.label, (0, 0), sig).astype(np.float32)
         for t0_ in starts:
-            t_i, s_i, c_i = self._ecc(view_f, inside, t0_)
+            t_i, s_i, c_i = self._ecc(view_f, inside, t0_, lab_f)
             if not s_i == s_i:  # NaN: no overlap to correlate
                 if t is None:
                     t, cover = t_i, c_i
                 continue
-            k_i = self._surface_ncc(view_f, surf, t_i) if o.select_on_surface else s_i
+            k_i = self._surface_ncc(view_f, surf, t_i, lab_f) if o.select_on_surface else s_i
             if k_i > key:
                 t, score, cover, key = t_i, s_i, c_i, k_i
         kw.update(label_matches=n_good, score=score, label_cover=cover)
@@ -598,6 +643,11 @@ class CylinderDetector:
         s_c = (ucv + 0.5) / ppm / 1000 - half * r
         h_c = h_hi - (vcv + 0.5) / ppm / 1000
         ang = s_c / r
+        if src is not None:
+            ref = self._refine_source(src, a, c, r, e1, e2, ang, h_c)
+            if ref is not None:
+                ang, h_c, c = ref["ang"], ref["h_c"], ref["c"]
+                kw.update(axis_point_cam=c, refine_r2=ref["r2"])
         z = math.cos(ang) * e1 + math.sin(ang) * e2
         T = np.eye(4)
         T[:3, 1] = a
@@ -608,6 +658,141 @@ class CylinderDetector:
         conf = float(max(0.0, min(1.0, score)) * (1.0 - 0.5 * math.exp(-n_good / 10.0)))
         out.update(ok=True, T=T, confidence=conf, reason="")
         return out
+
+    def _refine_source(self, src, a, c, r, e1, e2, ang, h_c):
+        """Gauss-Newton alignment of the label on the full-resolution source image, started from
+        (ang, h_c): the label template (padded with a margin of bare body) is placed on the
+        cylinder (a, c, r) at angle ``ang`` about the axis and height ``h_c``, its points
+        projected into the frame and compared with the image there — photometric model
+        gain · label + level on the label, another level beside it, each with a slope along the
+        arc (shading), solved linearly at every step (variable projection). Parameters: the
+        angle, the height and (``refine_offset``) the axis' offset sideways to the camera, that
+        one held to the depth fit by a prior of ``refine_offset_sigma_m``. Points facing the
+        camera within ``refine_max_view_deg`` whose depth is the model's (not occluded), Huber
+        weights. → dict(ang, h_c, c, r2, n, iters) or None when it did not converge/improve."""
+        o = self.options
+        gray_f, gx, gy, depth = src
+        K = self.K
+        H, W = gray_f.shape
+        z0 = float((c + h_c * a + r * (math.cos(ang) * e1 + math.sin(ang) * e2))[2])
+        if not z0 > 0:
+            return None
+        px_m = z0 / K[0, 0]  # a source pixel on the label, metres
+        step = 0.5 * px_m  # template grid: two points per source pixel
+        aw, ah = self.label_size_m
+        pad = o.refine_margin_m
+        nx, ny = int(round((aw + 2 * pad) / step)), int(round((ah + 2 * pad) / step))
+        if nx * ny > 400_000 or nx < 8 or ny < 8:
+            return None
+        # the padded label and its footprint at the grid's resolution, blurred like the source
+        Lf = self.label_full
+        lh_, lw_ = Lf.shape
+        ppx = lw_ / aw  # label texels per metre
+        pw, ph = int(round(pad * ppx)), int(round(pad * lh_ / ah))
+        Lp = cv2.copyMakeBorder(Lf, ph, ph, pw, pw, cv2.BORDER_CONSTANT, value=0.0)
+        Fp = cv2.copyMakeBorder(np.ones_like(Lf), ph, ph, pw, pw, cv2.BORDER_CONSTANT, value=0.0)
+        Lg = cv2.resize(Lp, (nx, ny), interpolation=cv2.INTER_AREA)
+        Fg = cv2.resize(Fp, (nx, ny), interpolation=cv2.INTER_AREA)
+        sig = o.refine_blur_px / 0.5  # the source's blur in grid points
+        Lg = cv2.GaussianBlur(Lg, (0, 0), sig).ravel().astype(np.float64)
+        Fg = cv2.GaussianBlur(Fg, (0, 0), sig).ravel().astype(np.float64)
+        ss = ((np.arange(nx) + 0.5) / nx - 0.5) * (aw + 2 * pad)
+        yy = (0.5 - (np.arange(ny) + 0.5) / ny) * (ah + 2 * pad)
+        Sg, Yg = np.meshgrid(ss, yy)
+        Sg, Yg = Sg.ravel(), Yg.ravel()
+        use_off = bool(o.refine_offset)
+        eps = np.array([1e-4, 1e-5, 1e-5])
+        cos_v = math.cos(math.radians(o.refine_max_view_deg))
+
+        def points(p):
+            phi = p[0] + Sg / r
+            X = (c + p[2] * e2)[None] + (p[1] + Yg)[:, None] * a[None] + r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+            nrm = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+            return X, nrm
+
+        def proj(X):
+            z = X[:, 2]
+            return np.stack([K[0, 0] * X[:, 0] / z + K[0, 2], K[1, 1] * X[:, 1] / z + K[1, 2]], -1)
+
+        def sample(img, uv):
+            m = uv.astype(np.float32).reshape(-1, 1, 2)
+            return cv2.remap(img, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel().astype(np.float64)
+
+        def design(sel):
+            s_ = Sg[sel] / aw
+            L, F = Lg[sel], Fg[sel]
+            return np.column_stack([L, F, 1.0 - F, L * s_, F * s_, (1.0 - F) * s_])
+
+        p = np.array([ang, h_c, 0.0])
+        sel0 = None
+        cost0 = None
+        prior_w = 0.0
+        n_it = 0
+        for n_it in range(1, o.refine_iters + 1):  # noqa: B007 (reported)
+            X, nrm = points(p)
+            uv = proj(X)
+            view = -X / np.linalg.norm(X, axis=1, keepdims=True)
+            sel = (np.sum(nrm * view, 1) > cos_v) & (uv[:, 0] > 1) & (uv[:, 0] < W - 2) & (uv[:, 1] > 1) & (uv[:, 1] < H - 2)
+            if sel0 is None:
+                ui, vi = np.rint(uv[sel, 0]).astype(int), np.rint(uv[sel, 1]).astype(int)
+                dz = depth[vi, ui] - X[sel, 2]
+                ok = np.ones(int(sel.sum()), bool)
+                ok[np.isfinite(dz)] = np.abs(dz[np.isfinite(dz)]) < o.refine_depth_tol_m
+                idx = np.flatnonzero(sel)
+                sel = np.zeros(len(sel), bool)
+                sel[idx[ok]] = True
+                sel0 = sel
+                if int(sel0.sum()) < 200 or float(np.mean(Fg[sel0] > 0.5)) < 0.2:
+                    return None
+            sel = sel0 & sel  # the points chosen at the start, while still visible
+            if int(sel.sum()) < 200:
+                return None
+            I = sample(gray_f, uv[sel])
+            D = design(sel)
+            coef, *_ = np.linalg.lstsq(D, I, rcond=None)
+            res = I - D @ coef
+            sc = 1.4826 * float(np.median(np.abs(res))) + 1e-6
+            w = np.minimum(1.0, 1.5 * sc / np.maximum(np.abs(res), 1e-12))  # Huber
+            cost = float(np.sum(w * res * res)) / len(res)
+            if cost0 is None:
+                cost0 = cost
+                sst = float(np.var(I))
+                # the axis' offset prior in the units of the cost (σ² of the residual; four grid
+                # points per source pixel carry the information of one)
+                prior_w = 4.0 * sc * sc / o.refine_offset_sigma_m ** 2 if use_off else 0.0
+            Ix, Iy = sample(gx, uv[sel]), sample(gy, uv[sel])
+            J = np.empty((len(res), 3))
+            for k in range(3):
+                dp = np.zeros(3)
+                dp[k] = eps[k]
+                Xk, _ = points(p + dp)
+                duv = (proj(Xk[sel]) - uv[sel]) / eps[k]
+                J[:, k] = Ix * duv[:, 0] + Iy * duv[:, 1]
+            if not use_off:
+                J = J[:, :2]
+            # variable projection: the geometric Jacobian orthogonal to the photometric columns
+            Dw = D * np.sqrt(w)[:, None]
+            Jw = J * np.sqrt(w)[:, None]
+            Jw = Jw - Dw @ np.linalg.lstsq(Dw, Jw, rcond=None)[0]
+            A = Jw.T @ Jw
+            b = -Jw.T @ (res * np.sqrt(w))  # the step Δ minimizes |res + J Δ|² (+ the prior)
+            if use_off:
+                A[2, 2] += prior_w
+                b[2] -= prior_w * p[2]
+            try:
+                dx = np.linalg.solve(A + 1e-9 * np.trace(A) * np.eye(len(b)), b)
+            except np.linalg.LinAlgError:
+                return None
+            step_p = np.zeros(3)
+            step_p[:len(dx)] = dx
+            p = p + step_p
+            if abs(step_p[0]) * r < 1e-6 and abs(step_p[1]) < 1e-6 and abs(step_p[2]) < 1e-6:
+                break
+        if not (abs(p[0] - ang) * r < o.refine_max_shift_m and abs(p[1] - h_c) < o.refine_max_shift_m and abs(p[2]) < o.refine_max_shift_m):
+            return None
+        r2 = 1.0 - cost / sst if sst > 0 else 0.0
+        return dict(ang=float(p[0]), h_c=float(p[1]), c=c + p[2] * e2, r2=r2, r2_0=1.0 - cost0 / sst if sst > 0 else 0.0,
+                    n=int(sel.sum()), iters=n_it)
 
     def _ncc_offsets(self, view, k: int = 3) -> list[np.ndarray]:
         """The ``k`` best offsets (label px = view px + t) of the NCC map, at least a quarter of
@@ -627,7 +812,7 @@ class CylinderDetector:
             res[max(0, y0 - sup):y0 + sup + 1, max(0, x0 - sup):x0 + sup + 1] = -2.0
         return out
 
-    def _surface_ncc(self, view_f, surf, t) -> float:
+    def _surface_ncc(self, view_f, surf, t, label_f=None) -> float:
         """How well the label placed at offset t explains the whole visible surface (``surf``, view
         px): R² of the view ≈ gain · label + offset on the label's footprint and a constant (the
         bare body) beside it — the same pixels for every offset, unlike ECC's correlation, which
@@ -635,8 +820,9 @@ class CylinderDetector:
         quarter of the label correlated better over its smaller overlap)."""
         nh, nw = view_f.shape
         M = np.float32([[1, 0, -t[0]], [0, 1, -t[1]]])
-        lab = cv2.warpAffine(self.label_f, M, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        foot = cv2.warpAffine(np.ones_like(self.label_f), M, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        label_f = self.label_f if label_f is None else label_f
+        lab = cv2.warpAffine(label_f, M, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        foot = cv2.warpAffine(np.ones_like(label_f), M, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         y, x, f = view_f[surf].astype(np.float64), lab[surf].astype(np.float64), foot[surf].astype(np.float64)
         if len(y) < 200:
             return -math.inf
@@ -645,7 +831,7 @@ class CylinderDetector:
         ss = float(np.sum((y - y.mean()) ** 2))
         return 1.0 - float(np.sum((y - X @ coef) ** 2)) / ss if ss > 0 else -math.inf
 
-    def _ecc(self, view_f, inside, t):
+    def _ecc(self, view_f, inside, t, label_f=None):
         """Refine the label offset t (label px = view px + t) by ECC (translation) → (t, ρ, share of the label compared): the view
         is the template, the label the input, masked to the label pixels on the visible surface."""
         lw, lh = self.label_px
@@ -658,7 +844,7 @@ class CylinderDetector:
             return t, float("nan"), cover
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
         try:
-            rho, W = cv2.findTransformECC(view_f, self.label_f, M.copy(), cv2.MOTION_TRANSLATION, crit, vis, 3)
+            rho, W = cv2.findTransformECC(view_f, self.label_f if label_f is None else label_f, M.copy(), cv2.MOTION_TRANSLATION, crit, vis, 3)
         except cv2.error:
             return t, float("nan"), cover
         t2 = np.array([W[0, 2], W[1, 2]], np.float64)

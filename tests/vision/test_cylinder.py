@@ -66,6 +66,22 @@ def test_vial_pose_on_labsim_renders():
         assert axis_dot > math.cos(math.radians(1.5))
 
 
+def test_a_body_larger_than_declared_is_rejected(views):
+    """The 45 mm bottle seen by a detector declared for a 40 mm one (12.5 % over; in the labware
+    benchmark correct fits ran 12 % under to 1.2 % over the declared radius, the two wrong vial
+    detections 13 % and 21 % over): rejected with the reason; without the check it is found."""
+    checked = CylinderDetector(builtin_texture("reagent_label"), LABEL, views[0]["K"], radius_m=0.020)
+    unchecked = CylinderDetector(builtin_texture("reagent_label"), LABEL, views[0]["K"], radius_m=0.020, max_radius_excess=None)
+    seen = 0
+    for v in views:
+        if v["T_cam_obj"] is None or v["visible"] < 0.9:
+            continue
+        r = checked.estimate(v["rgb"], v["depth"])
+        assert not r.found and "larger than declared" in r.reason, r.reason
+        seen += unchecked.estimate(v["rgb"], v["depth"]).found
+    assert seen >= 6
+
+
 def test_bad_frames_give_reasons():
     det = CylinderDetector(builtin_texture("reagent_label"), LABEL, default_intrinsics(), radius_m=0.0225)
     rgb = np.full((480, 640, 3), 128, np.uint8)
