@@ -85,8 +85,8 @@ class CylinderOptions:
     pixels (:meth:`CylinderDetector._refine_source`, the ``refine_*`` options). Measured on the
     labware benchmark's vial it made the rotation worse (seed 0 p95 2.1 → 3.2° with the axis held,
     4.6° with the axis' sideways offset free: that offset and the angle are nearly one direction in
-    the photometric cost), because the photometric optimum itself lies 2–4° off the truth in views
-    beyond 0.5 m, on the same side as ECC's estimates (docs/labware.md).
+    the photometric cost); in two views at 0.56 and 0.70 m the photometric optimum itself lay 3°
+    and ≥ 4° off the truth, on the side ECC's estimates are biased to (docs/labware.md).
     """
 
     radius_range_m: tuple | None = None
