@@ -12,8 +12,9 @@ and the report.
 See docs/tasks.md for the file format and ``labarm run``.
 """
 
-from labarm.tasks.runner import CheckResult, StepResult, TaskContext, TaskResult, run_task
+from labarm.tasks.runner import StepResult, TaskContext, TaskResult, run_task
 from labarm.tasks.spec import CHECKS, SKILLS, Check, Step, Task, check_names, find_task, load_task, shipped_tasks, task_from_dict
+from labarm.tasks.verify import CheckResult
 
 __all__ = [
     "Task",

@@ -31,6 +31,7 @@ from labarm.control import interrupt_reason
 from labarm.errors import HardwareError, LabarmError
 from labarm.outcome import Outcome, Status
 from labarm.tasks.spec import SKILLS, Step, Task, check_names
+from labarm.tasks.verify import CheckResult, run_check
 
 __all__ = ["TaskContext", "StepResult", "CheckResult", "TaskResult", "run_task", "TaskStarted", "StepStarted", "StepEnded", "TruthSampled", "CheckEnded", "TaskEnded", "TRUTH_PERIOD_S"]
 
@@ -166,15 +167,6 @@ class StepResult(Outcome):
     def figures(self) -> dict:
         """The skill result's fields (JSON-able), without status and reason."""
         return _figures(self.result)
-
-
-@dataclass(frozen=True, eq=False)
-class CheckResult(Outcome):
-    """One verification: ``label``, ``check`` kind, ``figures`` (measured values and limits)."""
-
-    label: str = ""
-    check: str = ""
-    figures: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -356,7 +348,6 @@ def run_task(task: Task, cell, *, recorder: Callable[[dict], None] | None = None
         unverified: list[str] = []
         if interrupted:  # stop means stop: only the checks that need no motion, of the steps that ended
             try:
-                from labarm.tasks.verify import run_check
 
                 ended = {r.label for r in done + fin if r.ok}
                 for c in task.verify:
@@ -374,7 +365,6 @@ def run_task(task: Task, cell, *, recorder: Callable[[dict], None] | None = None
                         cell.hold(settle_s)
                     except HardwareError as exc:  # the robot is gone: the checks run on what was recorded
                         say("verify", f"could not hold the arm still before the checks: {exc}")
-                from labarm.tasks.verify import run_check
 
                 for c in task.verify:
                     res = run_check(cell, c, rec, n0)

@@ -34,15 +34,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from labarm import kinematics, lie, metrics
-from labarm.outcome import Status
+from labarm.outcome import Outcome, Status
 from labarm.skills.verify_place import placement_error
 from labarm.tasks.spec import Check
 
-__all__ = ["run_check", "pose_error"]
+__all__ = ["CheckResult", "run_check", "pose_error"]
 
 
 def pose_error(T_a, T_b) -> tuple[float, float]:
@@ -51,12 +54,19 @@ def pose_error(T_a, T_b) -> tuple[float, float]:
     return float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
 
 
+@dataclass(frozen=True, eq=False)
+class CheckResult(Outcome):
+    """One verification: ``label``, ``check`` kind, ``figures`` (measured values and limits)."""
+
+    label: str = ""
+    check: str = ""
+    figures: Mapping[str, Any] = field(default_factory=dict)
+
+
 def run_check(cell, check: Check, rec, since: int):
-    """The :class:`~labarm.tasks.CheckResult` of ``check`` on ``cell``, or None when it needs
+    """The :class:`CheckResult` of ``check`` on ``cell``, or None when it needs
     ground truth the cell has not. ``rec``: what the runner observed per step
     (:class:`labarm.tasks.runner.RunRecord`); ``since``: index of the task's first command."""
-    from labarm.tasks.runner import CheckResult
-
     a = check.args
     contacts = rec.contacts
     truth = getattr(cell, "truth", None)
