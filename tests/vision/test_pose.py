@@ -457,3 +457,35 @@ def test_pose_from_reference_points_names_the_bad_argument():
     # both scales, with the same frame
     R1, R1000 = (pose_from_reference_points([0, 0, 0], [s, 0, 0], [s, s * 1e-6, 0])[:3, :3] for s in (1.0, 1000.0))
     np.testing.assert_allclose(R1000, R1, atol=1e-9)
+
+
+@pytest.mark.parametrize("tilt_deg, distance_m", [(55.0, 0.35), (30.0, 0.9)])
+def test_rectified_rematch_corrects_a_rough_homography(template, tilt_deg, distance_m):
+    """The re-match in template pixels (``_rectified_rematch``) from a prior homography 6 px off
+    at the corners: the frame warped back with the prior, SIFT on it, matched against the
+    template's own features and composed — the result within a fraction of a pixel of the true
+    homography, every returned pair on it, the template side in template pixels. A near view
+    (rectified near full size) and a far one (the 0.25–1 resampling scale below 1); a blank
+    frame gives None."""
+    K = Intrinsics(800, 800, 399.5, 299.5, 800, 600)
+    T = look_at_pose([0.0, 0.0, distance_m], math.radians(tilt_deg), math.radians(20.0), 0.2)
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    img = cv2.warpPerspective(template, H, (800, 600), borderValue=(40, 40, 40))
+    img = np.clip(img + np.random.default_rng(5).normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    e = PlanarPoseEstimator(template, SIZE, K, pose_method="pnp")
+    shift = np.array([[1.0, 0.0, 6.0], [0.0, 1.0, -4.0], [0.0, 0.0, 1.0]])  # the prior 4–6 px off in the frame
+    H_prior = shift @ H
+    assert corner_error_px(H_prior, H, 360, 240) > 4.0
+    got = e._rectified_rematch(H_prior, gray)
+    assert got is not None
+    H2, src, dst = got
+    # measured: corner error 0.15 / 0.12 px (near / far), pairs ≤ 1.17 / 1.04 px off the true H,
+    # 198 / 106 pairs; asserted: 0.5 px, 2 px (the refit's 1.5 px bound plus noise), ≥ min_inliers
+    err = corner_error_px(H2, H, 360, 240)
+    assert err < 0.5, err
+    assert len(src) == len(dst) >= e.options.min_inliers
+    off = np.linalg.norm(apply_homography(H, src) - dst, axis=1)
+    assert off.max() < 2.0, off.max()
+    assert np.all((src >= -0.5) & (src <= [359.5, 239.5]))  # template pixels, not rectified-image pixels
+    assert e._rectified_rematch(H_prior, np.full_like(gray, 40)) is None
