@@ -330,7 +330,10 @@ def voxel_volume(points, voxel_m: float = DEFAULT_VOXEL_M) -> VoxelVolume:
     h = _check_positive("voxel_m", voxel_m)
     if h > MAX_VOXEL_M:  # a voxel no arm's workspace needs; its volume would overflow a float
         raise InputError(f"voxel_m: expected a voxel edge in (0, {MAX_VOXEL_M:g}] m, got {voxel_m!r}")
-    idx = np.floor(P / h).astype(np.int64)
+    cells = np.floor(P / h)
+    if float(np.abs(cells).max()) > 2.0**62:  # the voxel indices would not fit an int64
+        raise InputError(f"voxel_m: {h:g} m is too small for points up to {float(np.abs(P).max()):g} m from the origin; use a larger voxel")
+    idx = cells.astype(np.int64)
     idx -= idx.min(axis=0) - 1  # one empty layer all round
     shape = tuple(idx.max(axis=0) + 2)
     if np.prod(np.asarray(shape, dtype=float)) > 2e9:
@@ -552,6 +555,8 @@ def radial_profile(samples: WorkspaceSamples, bin_m: float = 0.05, singular_cond
     h = _check_positive("bin_m", bin_m)
     kth = _check_positive("singular_condition", singular_condition)
     r = np.linalg.norm(samples.positions - samples.shoulder_m, axis=1)
+    if r.size and float(r.max()) / h > 2.0**62:  # the shell indices would not fit an int64
+        raise InputError(f"bin_m: {h:g} m is too small for samples up to {float(r.max()):g} m from the shoulder; use a larger bin")
     k = np.floor(r / h).astype(np.int64)
     rows = []
     for b in np.unique(k):

@@ -383,3 +383,19 @@ def test_voxel_volume_refuses_an_edge_whose_volume_overflows():
     with pytest.raises(InputError, match=r"voxel_m: expected a voxel edge in \(0, 1000\] m"):
         voxel_volume(np.zeros((1, 3)), 5.643803094122362e102)  # found by tests/test_fuzz.py: h**3 overflowed
     assert voxel_volume(np.zeros((1, 3)), 1e3).occupied_m3 == pytest.approx(1e9)
+
+
+def test_an_edge_too_small_for_int64_voxel_indices_is_refused(iiwa, rng):
+    """Found by tests/test_fuzz.py: a 1e-300 m voxel put points 1 m out at index 1e300, which
+    np.int64 wraps to -2**63 (an IndexError deep in numpy). Now an InputError naming the
+    argument; the same for radial_profile's shell width."""
+    from labarm.errors import InputError
+    from labarm.workspace import radial_profile, sample_workspace, voxel_volume
+
+    with pytest.raises(InputError, match=r"voxel_m: 1e-300 m is too small for points up to 1 m from the origin"):
+        voxel_volume(np.array([[0.0, 1.0, 1.0], [1.0, 1.0, 1.0]]), 1e-300)
+    assert voxel_volume(np.array([[0.0, 1.0, 1.0], [1.0, 1.0, 1.0]]), 0.5).occupied_m3 == pytest.approx(2 * 0.125)
+    samples = sample_workspace(iiwa, 200, rng)
+    with pytest.raises(InputError, match=r"bin_m: 1e-300 m is too small"):
+        radial_profile(samples, 1e-300)
+    assert sum(row["samples"] for row in radial_profile(samples, 0.05)) == 200
