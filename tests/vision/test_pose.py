@@ -477,8 +477,18 @@ def test_rectified_rematch_corrects_a_rough_homography(template, tilt_deg, dista
     shift = np.array([[1.0, 0.0, 6.0], [0.0, 1.0, -4.0], [0.0, 0.0, 1.0]])  # the prior 4–6 px off in the frame
     H_prior = shift @ H
     assert corner_error_px(H_prior, H, 360, 240) > 4.0
+    shapes = []
+    detect = e.detector.detect
+    e.detector.detect = lambda img: shapes.append(img.shape) or detect(img)
     got = e._rectified_rematch(H_prior, gray)
+    e.detector.detect = detect
     assert got is not None
+    # resampled no finer than the frame sees the object (its projected area, 1.25× margin), never
+    # above the template's size: a near view at 360 × 240, the far one (0.9 m) about half that
+    quad = apply_homography(H_prior, np.array([[-0.5, -0.5], [359.5, -0.5], [359.5, 239.5], [-0.5, 239.5]]))
+    s = min(1.0, max(0.25, 1.25 * math.sqrt(cv2.contourArea(quad.astype(np.float32)) / (360 * 240))))
+    assert shapes and abs(shapes[0][1] - 360 * s) <= 1 and abs(shapes[0][0] - 240 * s) <= 1, (shapes, s)
+    assert (s == 1.0) == (distance_m < 0.5)
     H2, src, dst = got
     # measured: corner error 0.15 / 0.12 px (near / far), pairs ≤ 1.17 / 1.04 px off the true H,
     # 198 / 106 pairs; asserted: 0.5 px, 2 px (the refit's 1.5 px bound plus noise), ≥ min_inliers
