@@ -184,6 +184,26 @@ def _face_mesh(o: SceneObject, name: str) -> str:
     return _slab_mesh(name, P, Nrm, uv, LABEL_SKIN_M * 0.9)
 
 
+def _square_texels(img: np.ndarray, width_m: float, height_m: float) -> np.ndarray:
+    """The texture resampled so that its texels are square on the face it is printed on
+    (``width_m`` × ``height_m``), the sparser axis upsampled to the denser one's density; as
+    it is when the texels are square within 5 %. The renderer picks a texture's mipmap level
+    from the denser axis, so a label stretched 2.2 : 1 (the built-in reagent label, 720 × 300
+    px on 75 × 70 mm) was printed 2.2 times blurrier along its height than across, and the
+    more so the farther the camera: a blur no camera has (docs/labware.md)."""
+    import cv2
+
+    h, w = img.shape[:2]
+    du, dv = w / width_m, h / height_m  # texels per metre across and along the height
+    if abs(du / dv - 1.0) <= 0.05:
+        return img
+    if du > dv:
+        size = (w, int(round(height_m * du)))
+    else:
+        size = (int(round(width_m * dv)), h)
+    return cv2.resize(img, size, interpolation=cv2.INTER_CUBIC)
+
+
 def _png(img: np.ndarray) -> bytes:
     import cv2
 
@@ -326,7 +346,7 @@ def build_scene_xml(robot: RobotModel, scenario: Scenario, gains: ServoGains | N
         if o.texture is not None:
             img = o.texture.image()
             textures[o.name] = img
-            assets[f"tex_{o.name}.png"] = _png(img)
+            assets[f"tex_{o.name}.png"] = _png(_square_texels(img, *(o.size[:2] if o.shape == "box" else o.face_size)))
             asset_xml.append(f'<texture name="tex_{o.name}" type="2d" file="tex_{o.name}.png"/>')
             asset_xml.append(f'<material name="mat_{o.name}" texture="tex_{o.name}" texrepeat="1 1" specular="0.15" shininess="0.2"/>')
             asset_xml.append(_face_mesh(o, f"face_{o.name}"))

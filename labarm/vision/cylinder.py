@@ -81,12 +81,19 @@ class CylinderOptions:
     more than this share is rejected (another, bigger body; the fit on a small arc runs small, not
     large: in the labware benchmark the correct fits ran 12 % under to 1.2 % over, the two wrong
     vial detections 13 % and 21 % over). None: no check.
-    refine (off; experimental): after ECC, a Gauss-Newton alignment of the label on the source
-    pixels (:meth:`CylinderDetector._refine_source`, the ``refine_*`` options). Measured on the
-    labware benchmark's vial it made the rotation worse (seed 0 p95 2.1 → 3.2° with the axis held,
-    4.6° with the axis' sideways offset free: that offset and the angle are nearly one direction in
-    the photometric cost); in two views at 0.56 and 0.70 m the photometric optimum itself lay 3°
-    and ≥ 4° off the truth, on the side ECC's estimates are biased to (docs/labware.md).
+    label_thickness_m: the label's printed face stands this far proud of the body (paper and
+    adhesive; the simulator's 0.2 mm): the label is unwrapped on that radius, which is the
+    parallax of a point 0.2 mm out (on the 25 mm vial up to 0.9° of the label's angle 45° round,
+    and 0.2 mm · tan(elevation) of its height, measured in the labware benchmark).
+    full_res_refit: the centre is refitted on every depth pixel on the fitted surface, not the
+    ``stride_px`` grid (labware benchmark, vial seed 0: the axis' sideways error σ 0.066 → 0.037 mm).
+    edge_align / edge_shading / edge_robust: after ECC, the offset is refined against a model of
+    the label on its body across the label's edges, with the light's variation around the
+    cylinder and Huber weights (:meth:`CylinderDetector._align_edges`). ECC compares the label
+    blurred on its own against the view, where the label's dark top band is blurred with the
+    light body beside it, and takes no shading: its estimates ran low and to one side by an
+    amount growing with distance (vial seed 0: −0.5 mm in height, −0.85° about the axis beyond
+    0.6 m); with the edge model and the shading both biases are gone (docs/labware.md).
     """
 
     radius_range_m: tuple | None = None
@@ -113,15 +120,11 @@ class CylinderOptions:
     select_on_surface: bool = True
     match_blur: float = 0.5
     max_radius_excess: float | None = 0.06
-    refine: bool = False
-    refine_offset: bool = True
-    refine_offset_sigma_m: float = 0.0003
-    refine_iters: int = 10
-    refine_margin_m: float = 0.003
-    refine_blur_px: float = 0.8
-    refine_max_view_deg: float = 65.0
-    refine_depth_tol_m: float = 0.006
-    refine_max_shift_m: float = 0.003
+    label_thickness_m: float = 0.0002
+    full_res_refit: bool = True
+    edge_align: bool = True
+    edge_shading: bool = True
+    edge_robust: float = 2.0
 
     def __post_init__(self) -> None:
         if self.radius_range_m is not None and not (len(self.radius_range_m) == 2 and 0 < self.radius_range_m[0] < self.radius_range_m[1]):
@@ -159,7 +162,6 @@ class CylinderEstimate:
     angle_rad: float = float("nan")
     shell_points: int = 0
     label_cover: float = 0.0
-    refine_r2: float = float("nan")
     timings_s: dict = field(default_factory=dict)
 
 
@@ -213,6 +215,17 @@ def _support_planes(P, rng, min_above: int = 200, max_planes: int = 3, up=None, 
 def _support_plane(P, rng, min_above: int = 200, max_planes: int = 3, up=None, max_tilt_deg: float = 20.0):
     """The first of :func:`_support_planes` → (n, d, inliers) or None."""
     return next(_support_planes(P, rng, min_above, max_planes, up, max_tilt_deg), None)
+
+
+def _bilinear(img, x, y):
+    """``img`` (H, W, C) at the points (x, y), bilinear, the points clamped inside → (n, C)."""
+    H, W = img.shape[:2]
+    x = np.clip(x, 0.0, W - 1.000001)
+    y = np.clip(y, 0.0, H - 1.000001)
+    x0, y0 = x.astype(np.intp), y.astype(np.intp)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    return ((img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy)
+            + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy)
 
 
 def _cyl_residual(P, a, c, r):
@@ -464,7 +477,6 @@ class CylinderDetector:
         self.label = cv2.resize(g, self.label_px, interpolation=cv2.INTER_AREA)
         self.label_f = cv2.GaussianBlur(self.label, (0, 0), 0.8).astype(np.float32)  # as ECC compares it
         self._blurred: dict = {}
-        self.label_full = g.astype(np.float32)  # the source-pixel refinement resamples it per distance
         self.sift = cv2.SIFT_create()
         self.kp, self.des = self.sift.detectAndCompute(self.label, None)
         if self.des is None or len(self.kp) < o.min_matches:
@@ -506,10 +518,6 @@ class CylinderDetector:
         # largest may be a vertical face (a shelf's side, the bench's front) with the object not on
         # it, so a second plane is tried when the first leaves no candidate that passes
         planes = _support_planes(P, rng, up=up_hint)
-        src = None
-        if o.refine:  # the source image for the label's refinement: blurred a little, its gradients
-            gf = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 0.7)
-            src = (gf, cv2.Sobel(gf, cv2.CV_32F, 1, 0, ksize=3) / 8.0, cv2.Sobel(gf, cv2.CV_32F, 0, 1, ksize=3) / 8.0, depth)
         best = None
         for k in range(1 if up_hint is not None else o.support_planes):
             bench = next(planes, None)
@@ -529,7 +537,7 @@ class CylinderDetector:
             # each cylinder found is a candidate; the label decides (the best correlation of those
             # whose surface and label pass the checks)
             for fit in fits:
-                cand = self._candidate(gray, Pk, up, fit, src)
+                cand = self._candidate(gray, Pk, up, fit, depth)
                 if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
                     best = cand
             if best is not None and best["ok"]:
@@ -541,7 +549,7 @@ class CylinderDetector:
             return self._fail(best["reason"], t0, **kw)
         return CylinderEstimate(True, best["T"], best["confidence"], "", self.name, timings_s={"total": time.perf_counter() - t0}, **kw)
 
-    def _candidate(self, gray, P, up, fit, src=None) -> dict:
+    def _candidate(self, gray, P, up, fit, depth=None) -> dict:
         """The label on one fitted cylinder → dict(ok, score, reason, kw (estimate fields), T, confidence)."""
         o = self.options
         a, c, r, inl, rms, n_shell = fit
@@ -549,8 +557,11 @@ class CylinderDetector:
         if o.upright and o.axis_from_bench and up is not None and abs(a @ up) > math.cos(math.radians(3.0)):
             a, c, r, rms = _refit_fixed_axis(P[inl], up, c, r)
             r_fit = r
+        Q = P[inl]
+        if o.full_res_refit and depth is not None and o.stride_px > 1:
+            Q = self._full_res_points(depth, Q, a, c, r)
         if o.declared_radius and self.radius_m is not None:
-            c, rms = _refit_fixed_radius(P[inl], a, c, self.radius_m)
+            c, rms = _refit_fixed_radius(Q, a, c, self.radius_m)
             r = self.radius_m
         if up is not None:
             if a @ up < 0:
@@ -576,14 +587,15 @@ class CylinderDetector:
         e2 = np.cross(a, e1)
         ppm = o.px_per_mm
         half = math.radians(o.view_half_angle_deg)
+        rl = r + o.label_thickness_m  # the label's printed face stands proud of the body by its thickness
         h_lo, h_hi = float(hs.min() - np.median(hs)) - 0.005, float(hs.max() - np.median(hs)) + 0.005
-        nw = max(8, int(round(2 * half * r * 1000 * ppm)))
+        nw = max(8, int(round(2 * half * rl * 1000 * ppm)))
         nh = max(8, int(round((h_hi - h_lo) * 1000 * ppm)))
-        s = (np.arange(nw) + 0.5) / ppm / 1000 - half * r  # arc length, left → right
+        s = (np.arange(nw) + 0.5) / ppm / 1000 - half * rl  # arc length on the label's face, left → right
         hh = h_hi - (np.arange(nh) + 0.5) / ppm / 1000  # height, top → bottom
-        th = s / r
+        th = s / rl
         S = (c[None, None, :] + hh[:, None, None] * a[None, None, :]
-             + r * (np.cos(th)[None, :, None] * e1 + np.sin(th)[None, :, None] * e2))
+             + rl * (np.cos(th)[None, :, None] * e1 + np.sin(th)[None, :, None] * e2))
         uvm = project(self.K, S.reshape(-1, 3)).reshape(nh, nw, 2).astype(np.float32)
         view = cv2.remap(gray, uvm[..., 0], uvm[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         inside = ((uvm[..., 0] >= 0) & (uvm[..., 0] <= gray.shape[1] - 1) & (uvm[..., 1] >= 0) & (uvm[..., 1] <= gray.shape[0] - 1))
@@ -627,6 +639,10 @@ class CylinderDetector:
             k_i = self._surface_ncc(view_f, surf, t_i, lab_f) if o.select_on_surface else s_i
             if k_i > key:
                 t, score, cover, key = t_i, s_i, c_i, k_i
+        if o.edge_align and t is not None and score == score:
+            t_e = self._align_edges(view_f, surf, t, sig if o.match_blur else 0.8, theta=th)
+            if t_e is not None:
+                t = t_e
         kw.update(label_matches=n_good, score=score, label_cover=cover)
         out["score"] = score if score == score else -math.inf
         if not score >= o.min_score:
@@ -640,14 +656,9 @@ class CylinderDetector:
         # label centre in view px → arc length and height
         ucv = (lw - 1) / 2.0 - t[0]
         vcv = (lh - 1) / 2.0 - t[1]
-        s_c = (ucv + 0.5) / ppm / 1000 - half * r
+        s_c = (ucv + 0.5) / ppm / 1000 - half * rl
         h_c = h_hi - (vcv + 0.5) / ppm / 1000
-        ang = s_c / r
-        if src is not None:
-            ref = self._refine_source(src, a, c, r, e1, e2, ang, h_c)
-            if ref is not None:
-                ang, h_c, c = ref["ang"], ref["h_c"], ref["c"]
-                kw.update(axis_point_cam=c, refine_r2=ref["r2"])
+        ang = s_c / rl
         z = math.cos(ang) * e1 + math.sin(ang) * e2
         T = np.eye(4)
         T[:3, 1] = a
@@ -659,140 +670,105 @@ class CylinderDetector:
         out.update(ok=True, T=T, confidence=conf, reason="")
         return out
 
-    def _refine_source(self, src, a, c, r, e1, e2, ang, h_c):
-        """Gauss-Newton alignment of the label on the full-resolution source image, started from
-        (ang, h_c): the label template (padded with a margin of bare body) is placed on the
-        cylinder (a, c, r) at angle ``ang`` about the axis and height ``h_c``, its points
-        projected into the frame and compared with the image there — photometric model
-        gain · label + level on the label, another level beside it, each with a slope along the
-        arc (shading), solved linearly at every step (variable projection). Parameters: the
-        angle, the height and (``refine_offset``) the axis' offset sideways to the camera, that
-        one held to the depth fit by a prior of ``refine_offset_sigma_m``. Points facing the
-        camera within ``refine_max_view_deg`` whose depth is the model's (not occluded), Huber
-        weights. → dict(ang, h_c, c, r2, n, iters) or None when it did not converge/improve."""
+    def _full_res_points(self, depth, Q, a, c, r):
+        """Every depth pixel (not only the ``stride_px`` grid) on the fitted cylinder (a, c, r)
+        within ``fit_tol_m`` of its surface, over the image box and the heights of the inliers
+        ``Q``: four times the points at stride 2, for the centre's refit (the sideways position of
+        the axis turns the label's radial direction by offset / radius: 0.1 mm is 0.46° on the
+        25 mm vial). ``Q`` itself when fewer are found."""
         o = self.options
-        gray_f, gx, gy, depth = src
-        K = self.K
-        H, W = gray_f.shape
-        z0 = float((c + h_c * a + r * (math.cos(ang) * e1 + math.sin(ang) * e2))[2])
-        if not z0 > 0:
+        uv = project(self.K, Q)
+        H, W = depth.shape
+        u0, v0 = (max(0, int(math.floor(x)) - 2) for x in uv.min(0))
+        u1, v1 = (int(math.ceil(x)) + 3 for x in uv.max(0))
+        u1, v1 = min(W, u1), min(H, v1)
+        if u1 <= u0 or v1 <= v0:
+            return Q
+        d = depth[v0:v1, u0:u1].astype(np.float64)
+        vv, uu = np.mgrid[v0:v1, u0:u1]
+        lo, hi = o.depth_range_m
+        ok = np.isfinite(d) & (d > lo) & (d < hi)
+        d, uu, vv = d[ok], uu[ok], vv[ok]
+        X = np.column_stack([(uu - self.K[0, 2]) / self.K[0, 0] * d, (vv - self.K[1, 2]) / self.K[1, 1] * d, d])
+        h = (X - c) @ a
+        hq = (Q - c) @ a
+        keep = (np.abs(_cyl_residual(X, a, c, r)) < o.fit_tol_m) & (h >= hq.min()) & (h <= hq.max())
+        return X[keep] if int(keep.sum()) > len(Q) else Q
+
+    def _edge_templates(self, sig: float):
+        """The label on a bare body, blurred by ``sig`` (view px): ((H, W, 6) stack of A, B, ∂A/∂x,
+        ∂A/∂y, ∂B/∂x, ∂B/∂y; pad) — A the label's intensities inside its footprint and 0 outside,
+        B the footprint, both padded by ``pad`` px and then blurred, so that a combination of A, B
+        and 1 − B models the view across the label's edge as the source's blur mixes label and
+        body there."""
+        key = ("edge", sig)
+        got = self._blurred.get(key)
+        if got is not None:
+            return got
+        pad = int(math.ceil(3 * sig)) + 3
+        L = self.label.astype(np.float32)
+        A = cv2.GaussianBlur(cv2.copyMakeBorder(L, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0.0), (0, 0), sig)
+        B = cv2.GaussianBlur(cv2.copyMakeBorder(np.ones_like(L), pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0.0), (0, 0), sig)
+        Ay, Ax = np.gradient(A)
+        By, Bx = np.gradient(B)
+        got = self._blurred[key] = (np.dstack([A, B, Ax, Ay, Bx, By]).astype(np.float64), pad)
+        return got
+
+    def _align_edges(self, view_f, surf, t, sig, iters: int = 30, theta=None):
+        """Refine the label offset t (label px = view px + t) by Gauss-Newton on a model of the
+        view across the label's edges, over the visible surface within the label's blurred
+        footprint (:meth:`_edge_templates`): view ≈ g(θ) · A + level · B + b(θ) · (1 − B), the
+        label's gain g and the bare body's level b each ``c₀ + c₁ cos θ + c₂ sin θ`` of the
+        surface normal's angle θ about the axis (``theta`` per view column; exactly the diffuse
+        light of directional lights on an upright cylinder plus an ambient term;
+        ``edge_shading``), else constants. The photometric coefficients are solved linearly at
+        each step (variable projection); residuals beyond ``edge_robust`` robust σ are
+        down-weighted (Huber: a specular highlight). → t, or None when a step was not finite or
+        it walked more than 3 px from t."""
+        stack, pad = self._edge_templates(sig)
+        ys, xs = np.nonzero(surf)
+        u0, v0 = xs + t[0] + pad, ys + t[1] + pad
+        keep = (u0 >= 2) & (u0 <= stack.shape[1] - 3) & (v0 >= 2) & (v0 <= stack.shape[0] - 3)
+        if int(keep.sum()) < 200:
             return None
-        px_m = z0 / K[0, 0]  # a source pixel on the label, metres
-        step = 0.5 * px_m  # template grid: two points per source pixel
-        aw, ah = self.label_size_m
-        pad = o.refine_margin_m
-        nx, ny = int(round((aw + 2 * pad) / step)), int(round((ah + 2 * pad) / step))
-        if nx * ny > 400_000 or nx < 8 or ny < 8:
-            return None
-        # the padded label and its footprint at the grid's resolution, blurred like the source
-        Lf = self.label_full
-        lh_, lw_ = Lf.shape
-        ppx = lw_ / aw  # label texels per metre
-        pw, ph = int(round(pad * ppx)), int(round(pad * lh_ / ah))
-        Lp = cv2.copyMakeBorder(Lf, ph, ph, pw, pw, cv2.BORDER_CONSTANT, value=0.0)
-        Fp = cv2.copyMakeBorder(np.ones_like(Lf), ph, ph, pw, pw, cv2.BORDER_CONSTANT, value=0.0)
-        Lg = cv2.resize(Lp, (nx, ny), interpolation=cv2.INTER_AREA)
-        Fg = cv2.resize(Fp, (nx, ny), interpolation=cv2.INTER_AREA)
-        sig = o.refine_blur_px / 0.5  # the source's blur in grid points
-        Lg = cv2.GaussianBlur(Lg, (0, 0), sig).ravel().astype(np.float64)
-        Fg = cv2.GaussianBlur(Fg, (0, 0), sig).ravel().astype(np.float64)
-        ss = ((np.arange(nx) + 0.5) / nx - 0.5) * (aw + 2 * pad)
-        yy = (0.5 - (np.arange(ny) + 0.5) / ny) * (ah + 2 * pad)
-        Sg, Yg = np.meshgrid(ss, yy)
-        Sg, Yg = Sg.ravel(), Yg.ravel()
-        use_off = bool(o.refine_offset)
-        eps = np.array([1e-4, 1e-5, 1e-5])
-        cos_v = math.cos(math.radians(o.refine_max_view_deg))
-
-        def points(p):
-            phi = p[0] + Sg / r
-            X = (c + p[2] * e2)[None] + (p[1] + Yg)[:, None] * a[None] + r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-            nrm = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
-            return X, nrm
-
-        def proj(X):
-            z = X[:, 2]
-            return np.stack([K[0, 0] * X[:, 0] / z + K[0, 2], K[1, 1] * X[:, 1] / z + K[1, 2]], -1)
-
-        def sample(img, uv):
-            m = uv.astype(np.float32).reshape(-1, 1, 2)
-            return cv2.remap(img, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel().astype(np.float64)
-
-        def design(sel):
-            s_ = Sg[sel] / aw
-            L, F = Lg[sel], Fg[sel]
-            return np.column_stack([L, F, 1.0 - F, L * s_, F * s_, (1.0 - F) * s_])
-
-        p = np.array([ang, h_c, 0.0])
-        sel0 = None
-        cost0 = None
-        prior_w = 0.0
-        n_it = 0
-        for n_it in range(1, o.refine_iters + 1):  # noqa: B007 (reported)
-            X, nrm = points(p)
-            uv = proj(X)
-            view = -X / np.linalg.norm(X, axis=1, keepdims=True)
-            sel = (np.sum(nrm * view, 1) > cos_v) & (uv[:, 0] > 1) & (uv[:, 0] < W - 2) & (uv[:, 1] > 1) & (uv[:, 1] < H - 2)
-            if sel0 is None:
-                ui, vi = np.rint(uv[sel, 0]).astype(int), np.rint(uv[sel, 1]).astype(int)
-                dz = depth[vi, ui] - X[sel, 2]
-                ok = np.ones(int(sel.sum()), bool)
-                ok[np.isfinite(dz)] = np.abs(dz[np.isfinite(dz)]) < o.refine_depth_tol_m
-                idx = np.flatnonzero(sel)
-                sel = np.zeros(len(sel), bool)
-                sel[idx[ok]] = True
-                sel0 = sel
-                if int(sel0.sum()) < 200 or float(np.mean(Fg[sel0] > 0.5)) < 0.2:
-                    return None
-            sel = sel0 & sel  # the points chosen at the start, while still visible
-            if int(sel.sum()) < 200:
-                return None
-            I = sample(gray_f, uv[sel])
-            D = design(sel)
-            coef, *_ = np.linalg.lstsq(D, I, rcond=None)
-            res = I - D @ coef
-            sc = 1.4826 * float(np.median(np.abs(res))) + 1e-6
-            w = np.minimum(1.0, 1.5 * sc / np.maximum(np.abs(res), 1e-12))  # Huber
-            cost = float(np.sum(w * res * res)) / len(res)
-            if cost0 is None:
-                cost0 = cost
-                sst = float(np.var(I))
-                # the axis' offset prior in the units of the cost (σ² of the residual; four grid
-                # points per source pixel carry the information of one)
-                prior_w = 4.0 * sc * sc / o.refine_offset_sigma_m ** 2 if use_off else 0.0
-            Ix, Iy = sample(gx, uv[sel]), sample(gy, uv[sel])
-            J = np.empty((len(res), 3))
-            for k in range(3):
-                dp = np.zeros(3)
-                dp[k] = eps[k]
-                Xk, _ = points(p + dp)
-                duv = (proj(Xk[sel]) - uv[sel]) / eps[k]
-                J[:, k] = Ix * duv[:, 0] + Iy * duv[:, 1]
-            if not use_off:
-                J = J[:, :2]
-            # variable projection: the geometric Jacobian orthogonal to the photometric columns
-            Dw = D * np.sqrt(w)[:, None]
-            Jw = J * np.sqrt(w)[:, None]
+        y = view_f[ys[keep], xs[keep]].astype(np.float64)
+        shading = bool(self.options.edge_shading) and theta is not None
+        if shading:  # the surface normal's angle about the axis from the camera's side, per view column
+            cth, sth = np.cos(theta[xs[keep]]), np.sin(theta[xs[keep]])
+        xs, ys = xs[keep].astype(np.float64), ys[keep].astype(np.float64)
+        tt = np.asarray(t, np.float64).copy()
+        wq = np.ones(len(y))
+        for _ in range(iters):
+            a_, b_, ax_, ay_, bx_, by_ = _bilinear(stack, xs + (tt[0] + pad), ys + (tt[1] + pad)).T
+            if shading:
+                nb = 1.0 - b_
+                D = np.column_stack([a_, a_ * cth, a_ * sth, b_, nb, nb * cth, nb * sth])
+            else:
+                D = np.column_stack([a_, b_, np.ones_like(a_)])
+            coef, *_ = np.linalg.lstsq(D * wq[:, None], y * wq, rcond=None)
+            res = y - D @ coef
+            if self.options.edge_robust > 0:
+                sc = 1.4826 * float(np.median(np.abs(res))) + 1e-6
+                wq = np.sqrt(np.minimum(1.0, self.options.edge_robust * sc / np.maximum(np.abs(res), 1e-12)))
+                coef, *_ = np.linalg.lstsq(D * wq[:, None], y * wq, rcond=None)
+                res = y - D @ coef
+            if shading:
+                g = coef[0] + coef[1] * cth + coef[2] * sth
+                gb = coef[3] - (coef[4] + coef[5] * cth + coef[6] * sth)
+                J = np.column_stack([g * ax_ + gb * bx_, g * ay_ + gb * by_])
+            else:
+                J = np.column_stack([coef[0] * ax_ + coef[1] * bx_, coef[0] * ay_ + coef[1] * by_])
+            Dw, Jw = D * wq[:, None], J * wq[:, None]
             Jw = Jw - Dw @ np.linalg.lstsq(Dw, Jw, rcond=None)[0]
-            A = Jw.T @ Jw
-            b = -Jw.T @ (res * np.sqrt(w))  # the step Δ minimizes |res + J Δ|² (+ the prior)
-            if use_off:
-                A[2, 2] += prior_w
-                b[2] -= prior_w * p[2]
-            try:
-                dx = np.linalg.solve(A + 1e-9 * np.trace(A) * np.eye(len(b)), b)
-            except np.linalg.LinAlgError:
+            dt, *_ = np.linalg.lstsq(Jw, res * wq, rcond=None)
+            if not np.all(np.isfinite(dt)):
                 return None
-            step_p = np.zeros(3)
-            step_p[:len(dx)] = dx
-            p = p + step_p
-            if abs(step_p[0]) * r < 1e-6 and abs(step_p[1]) < 1e-6 and abs(step_p[2]) < 1e-6:
+            tt = tt + dt
+            if np.linalg.norm(tt - t) > 3.0:
+                return None
+            if np.linalg.norm(dt) < 1e-3:
                 break
-        if not (abs(p[0] - ang) * r < o.refine_max_shift_m and abs(p[1] - h_c) < o.refine_max_shift_m and abs(p[2]) < o.refine_max_shift_m):
-            return None
-        r2 = 1.0 - cost / sst if sst > 0 else 0.0
-        return dict(ang=float(p[0]), h_c=float(p[1]), c=c + p[2] * e2, r2=r2, r2_0=1.0 - cost0 / sst if sst > 0 else 0.0,
-                    n=int(sel.sum()), iters=n_it)
+        return tt
 
     def _ncc_offsets(self, view, k: int = 3) -> list[np.ndarray]:
         """The ``k`` best offsets (label px = view px + t) of the NCC map, at least a quarter of
