@@ -310,11 +310,14 @@ def fit_cylinder(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior
     ok &= (t0 > 0) & (t1 > 0) & (R >= rlo) & (R <= rhi)
     I, A, R, ni, t0 = I[ok], A[ok], R[ok], ni[ok], t0[ok]
     C = P[I] - t0[:, None] * ni
-    if not len(I):
+    if axis_prior is not None:  # hypotheses along the prior too: the circle through three points
+        A2, C2, R2 = _prior_hypotheses(P, S, tree, rng, n_iter, axis_prior, rlo, rhi)
+        A, C, R = np.concatenate([A, A2]), np.concatenate([C, C2]), np.concatenate([R, R2])
+    if not len(R):
         return None
     Ps, Ns = P[S], N[S]
-    scores = np.zeros(len(I))
-    for k0 in range(0, len(I), 64):
+    scores = np.zeros(len(R))
+    for k0 in range(0, len(R), 64):
         sl = slice(k0, k0 + 64)
         a_, c_, r_ = A[sl, None, :], C[sl, None, :], R[sl, None]
         q = Ps[None] - c_
@@ -373,6 +376,39 @@ def fit_cylinder(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior
     return a, c, float(r), inl, rms
 
 
+def _prior_hypotheses(P, S, tree, rng, n_iter, axis, rlo, rhi):
+    """Cylinder hypotheses with the axis along ``axis`` (the bench normal for an upright object):
+    the circle through three points within two radii of each other, projected across the axis,
+    its radius within [rlo, rhi] and its centre behind the points as the camera (at the origin)
+    sees them. Needs no normals: at 0.8 m the depth noise (σ ≈ 1 mm) turns the normals of
+    neighbouring points by tens of degrees, and the pair hypotheses (axis = n₁ × n₂) of a small
+    vial came out wrong in most draws. → (axes (k, 3), centres (k, 3), radii (k,))."""
+    e1, e2 = _basis(axis)
+    I = rng.integers(0, len(P), n_iter)
+    J = np.full(n_iter, -1)
+    K = np.full(n_iter, -1)
+    for k, js in enumerate(tree.query_ball_point(P[I], 2.0 * rhi)):
+        if len(js) >= 3:
+            u = rng.choice(len(js), 2, replace=False)
+            J[k], K[k] = S[js[u[0]]], S[js[u[1]]]
+    ok = J >= 0
+    I, J, K = I[ok], J[ok], K[ok]
+    B = np.stack([e1, e2])
+    a2, b2, c2 = P[I] @ B.T, P[J] @ B.T, P[K] @ B.T  # (k, 2) in the plane across the axis
+    b2, c2 = b2 - a2, c2 - a2
+    d = 2.0 * (b2[:, 0] * c2[:, 1] - b2[:, 1] * c2[:, 0])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bb, cc = np.sum(b2 * b2, 1), np.sum(c2 * c2, 1)
+        ux = (c2[:, 1] * bb - b2[:, 1] * cc) / d
+        uy = (b2[:, 0] * cc - c2[:, 0] * bb) / d
+    R = np.hypot(ux, uy)
+    ok = np.isfinite(R) & (R >= rlo) & (R <= rhi)
+    I, ux, uy, R = I[ok], ux[ok], uy[ok], R[ok]
+    C = P[I] + (ux[:, None] * e1 + uy[:, None] * e2)
+    ok = np.sum((C - P[I]) * P[I], 1) > 0  # the axis behind the surface point
+    return np.repeat(axis[None], int(ok.sum()), 0), C[ok], R[ok]
+
+
 def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prior=None, max_tilt_deg=20.0, min_inliers=60,
                   shell=0.5, max_models=3):
     """Up to ``max_models`` cylinders (:func:`fit_cylinder` with the shell score), each found among
@@ -382,22 +418,33 @@ def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prio
     → list of (axis, point on axis, radius, inlier mask over P, rms, shell points)."""
     out = []
     idx = np.arange(len(P))
-    for _ in range(max_models):
-        if len(idx) < max(10, min_inliers):
+    for _ in range(2 * max_models):
+        if len(idx) < max(10, min_inliers) or len(out) >= max_models:
             break
         Pi, Ni = P[idx], N[idx]
         fit = fit_cylinder(Pi, Ni, rng, radius_range_m, tol_m, n_iter, axis_prior, max_tilt_deg, min_inliers, shell)
         if fit is None:
             break
         a, c, r, inl, rms = fit
-        full = np.zeros(len(P), bool)
-        full[idx[inl]] = True
-        _, band = _model_masks(P, N, a, c, r, tol_m, shell)  # the shell among all points
-        out.append((a, c, r, full, rms, int(band.sum())))
-        q = Pi - c
-        h = q @ a
-        rad = np.linalg.norm(q - np.outer(h, a), axis=1)
-        taken = (rad < r + 2 * tol_m) & (h > h[inl].min() - 0.01) & (h < h[inl].max() + 0.01)
+        # a patch of a bigger body (a bottle beside a vial) holds a smaller cylinder within the
+        # tolerance; with its radius free, the patch shows its true size: that body is taken out
+        # whole and is no model (with the declared radius, rhi is where a fit is rejected anyway)
+        _, cb, rb, _ = _refit_fixed_axis(Pi[inl], a, c, r)
+        if rb > radius_range_m[1]:  # its surface (not what its radius encloses: a plane's is huge)
+            q = Pi - cb
+            h = q @ a
+            rad = np.linalg.norm(q - np.outer(h, a), axis=1)
+            taken = (np.abs(rad - rb) < 2 * tol_m) | inl
+        else:
+            full = np.zeros(len(P), bool)
+            full[idx[inl]] = True
+            _, band = _model_masks(P, N, a, c, r, tol_m, shell)  # the shell among all points
+            out.append((a, c, r, full, rms, int(band.sum())))
+            q = Pi - c
+            h = q @ a
+            rad = np.linalg.norm(q - np.outer(h, a), axis=1)
+            taken = rad < r + 2 * tol_m
+        taken &= (h > h[inl].min() - 0.01) & (h < h[inl].max() + 0.01)
         idx = idx[~taken]
     return out
 
@@ -465,8 +512,8 @@ class CylinderDetector:
         self.radius_m = radius_m
         if o.radius_range_m is not None:
             self.radius_range_m = tuple(float(v) for v in o.radius_range_m)
-        elif radius_m is not None:
-            self.radius_range_m = (0.75 * radius_m, 1.25 * radius_m)
+        elif radius_m is not None:  # a fit over more than max_radius_excess is rejected: none is sought
+            self.radius_range_m = (0.75 * radius_m, (1.25 if o.max_radius_excess is None else 1 + o.max_radius_excess) * radius_m)
         else:
             self.radius_range_m = (0.005, 0.06)
         g = to_gray(label_rgb, "label_rgb")
