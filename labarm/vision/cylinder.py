@@ -414,9 +414,12 @@ def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prio
     """Up to ``max_models`` cylinders (:func:`fit_cylinder` with the shell score), each found among
     the points the previous ones left (its surface and what lies inside it over its height are
     taken out; its shell points stay, as evidence against a neighbouring patch of the same body):
-    a bigger cylindrical body or a plane in view must not hide the object.
+    a bigger cylindrical body or a plane in view must not hide the object. A fit whose radius,
+    refitted free, exceeds ``radius_range_m`` is a patch of a bigger body: its surface is taken
+    out, it fills no slot, and the first such body comes last in the list with its own radius
+    (a caller can say the body it saw was too big).
     → list of (axis, point on axis, radius, inlier mask over P, rms, shell points)."""
-    out = []
+    out, bigger = [], []
     idx = np.arange(len(P))
     for _ in range(2 * max_models):
         if len(idx) < max(10, min_inliers) or len(out) >= max_models:
@@ -431,6 +434,9 @@ def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prio
         # whole and is no model (with the declared radius, rhi is where a fit is rejected anyway)
         _, cb, rb, _ = _refit_fixed_axis(Pi[inl], a, c, r)
         if rb > radius_range_m[1]:  # its surface (not what its radius encloses: a plane's is huge)
+            full = np.zeros(len(P), bool)
+            full[idx[inl]] = True
+            bigger.append((a, cb, rb, full, rms, 0))
             q = Pi - cb
             h = q @ a
             rad = np.linalg.norm(q - np.outer(h, a), axis=1)
@@ -446,7 +452,7 @@ def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prio
             taken = rad < r + 2 * tol_m
         taken &= (h > h[inl].min() - 0.01) & (h < h[inl].max() + 0.01)
         idx = idx[~taken]
-    return out
+    return out + bigger[:1]
 
 
 def _refit_fixed_radius(Q, a, c, r):
@@ -565,7 +571,7 @@ class CylinderDetector:
         # largest may be a vertical face (a shelf's side, the bench's front) with the object not on
         # it, so a second plane is tried when the first leaves no candidate that passes
         planes = _support_planes(P, rng, up=up_hint)
-        best = None
+        best, too_big = None, None
         for k in range(1 if up_hint is not None else o.support_planes):
             bench = next(planes, None)
             if bench is None and k > 0:
@@ -585,6 +591,8 @@ class CylinderDetector:
             # whose surface and label pass the checks)
             for fit in fits:
                 cand = self._candidate(gray, Pk, up, fit, depth)
+                if not cand["ok"] and "larger than declared" in cand.get("reason", "") and too_big is None:
+                    too_big = cand["reason"]
                 if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
                     best = cand
             if best is not None and best["ok"]:
@@ -593,7 +601,8 @@ class CylinderDetector:
             return self._fail(f"no cylinder of radius {1000 * self.radius_range_m[0]:.0f}–{1000 * self.radius_range_m[1]:.0f} mm in the depth image", t0)
         kw = best["kw"]
         if not best["ok"]:
-            return self._fail(best["reason"], t0, **kw)
+            also = f"; also in view: {too_big}" if too_big is not None and too_big != best["reason"] else ""
+            return self._fail(best["reason"] + also, t0, **kw)
         return CylinderEstimate(True, best["T"], best["confidence"], "", self.name, timings_s={"total": time.perf_counter() - t0}, **kw)
 
     def _candidate(self, gray, P, up, fit, depth=None) -> dict:

@@ -124,8 +124,8 @@ def _visible_cylinder(rng, centre, radius, height, step=0.001, noise=0.0005):
 
 def test_fit_cylinders_finds_a_vial_beside_a_bottle():
     """A 25 mm vial beside a bigger, nearer 45 mm bottle: the bottle's surface holds a 12.5 mm
-    cylinder patch within the fit tolerance (the one model of the single fit); the shell score and
-    the second search find the vial."""
+    cylinder patch within the fit tolerance (the one model of the single fit); its free-radius refit
+    shows the bigger body, and the second search finds the vial."""
     from labarm.vision.cylinder import fit_cylinders
 
     rng = np.random.default_rng(0)
@@ -140,8 +140,10 @@ def test_fit_cylinders_finds_a_vial_beside_a_bottle():
     a, c, r, inl, rms, shell = vial[0]
     # measured: radius within 0.05 mm, no shell points; asserted 1 mm and < 5 % of the inliers
     assert abs(r - 0.0125) < 1e-3 and shell < 0.05 * inl.sum()
-    # the first model is a 15.5 mm patch of the bottle (6973 inliers, 4153 shell points), then the
-    # vial: a patch of the bigger body has shell points (measured ≥ 54 % of its inliers; the
-    # detector's max_shell is 25 %)
+    # the first fit is a 15.5 mm patch of the bottle; refitted with its radius free it is the
+    # bottle (measured 21.3 mm on its patch): taken out whole, no model, and listed last with that
+    # radius so that a caller can say a bigger body was seen
+    assert fits[0] is vial[0]
     bottle = [f for f in fits if f is not vial[0]]
-    assert bottle and all(f[5] > 0.4 * f[3].sum() for f in bottle)
+    assert len(bottle) == 1 and bottle[0] is fits[-1]
+    assert 0.020 < bottle[0][2] < 0.0235 and np.linalg.norm(np.cross(bottle[0][1] - np.array([-0.06, 0.0, 0.35]), up)) < 0.002
