@@ -162,6 +162,7 @@ class CylinderEstimate:
     angle_rad: float = float("nan")
     shell_points: int = 0
     label_cover: float = 0.0
+    edge_score: float = float("nan")
     timings_s: dict = field(default_factory=dict)
 
 
@@ -692,13 +693,14 @@ class CylinderDetector:
                 if t is None:
                     t, cover = t_i, c_i
                 continue
-            k_i = self._surface_ncc(view_f, surf, t_i, lab_f) if o.select_on_surface else s_i
+            k_i = self._surface_ncc(view_f, surf, t_i, lab_f, th) if o.select_on_surface else s_i
             if k_i > key:
                 t, score, cover, key = t_i, s_i, c_i, k_i
         if o.edge_align and t is not None and score == score:
-            t_e = self._align_edges(view_f, surf, t, sig if o.match_blur else 0.8, theta=th)
+            t_e, e_score = self._align_edges(view_f, surf, t, sig if o.match_blur else 0.8, theta=th)
             if t_e is not None:
                 t = t_e
+                kw.update(edge_score=e_score)
         kw.update(label_matches=n_good, score=score, label_cover=cover)
         out["score"] = score if score == score else -math.inf
         if not score >= o.min_score:
@@ -786,7 +788,7 @@ class CylinderDetector:
         u0, v0 = xs + t[0] + pad, ys + t[1] + pad
         keep = (u0 >= 2) & (u0 <= stack.shape[1] - 3) & (v0 >= 2) & (v0 <= stack.shape[0] - 3)
         if int(keep.sum()) < 200:
-            return None
+            return None, math.nan
         y = view_f[ys[keep], xs[keep]].astype(np.float64)
         shading = bool(self.options.edge_shading) and theta is not None
         if shading:  # the surface normal's angle about the axis from the camera's side, per view column
@@ -818,13 +820,20 @@ class CylinderDetector:
             Jw = Jw - Dw @ np.linalg.lstsq(Dw, Jw, rcond=None)[0]
             dt, *_ = np.linalg.lstsq(Jw, res * wq, rcond=None)
             if not np.all(np.isfinite(dt)):
-                return None
+                return None, math.nan
             tt = tt + dt
             if np.linalg.norm(tt - t) > 3.0:
-                return None
+                return None, math.nan
             if np.linalg.norm(dt) < 1e-3:
                 break
-        return tt
+        # how well the model explains the view on the label: correlation over its footprint
+        on = b_ > 0.5
+        if int(on.sum()) < 50:
+            return None, math.nan
+        m_, y_, w_ = (D @ coef)[on], y[on], wq[on] ** 2
+        mc, yc = m_ - np.average(m_, weights=w_), y_ - np.average(y_, weights=w_)
+        den = math.sqrt(float(np.sum(w_ * mc * mc)) * float(np.sum(w_ * yc * yc)))
+        return tt, (float(np.sum(w_ * mc * yc)) / den if den > 0 else math.nan)
 
     def _ncc_offsets(self, view, k: int = 3) -> list[np.ndarray]:
         """The ``k`` best offsets (label px = view px + t) of the NCC map, at least a quarter of
@@ -844,12 +853,15 @@ class CylinderDetector:
             res[max(0, y0 - sup):y0 + sup + 1, max(0, x0 - sup):x0 + sup + 1] = -2.0
         return out
 
-    def _surface_ncc(self, view_f, surf, t, label_f=None) -> float:
+    def _surface_ncc(self, view_f, surf, t, label_f=None, theta=None) -> float:
         """How well the label placed at offset t explains the whole visible surface (``surf``, view
         px): R² of the view ≈ gain · label + offset on the label's footprint and a constant (the
         bare body) beside it — the same pixels for every offset, unlike ECC's correlation, which
         covers only the label's overlap with the visible surface (on the 25 mm vial a shift of a
-        quarter of the label correlated better over its smaller overlap)."""
+        quarter of the label correlated better over its smaller overlap). With ``theta`` (the
+        surface normal's angle per view column) and ``edge_shading``, gain and body level vary
+        as ``c₀ + c₁ cos θ + c₂ sin θ`` (as :meth:`_align_edges`): under a light from one side the
+        shading alone held R² to 0.31 and a wrong offset ranked 0.0008 above the right one."""
         nh, nw = view_f.shape
         M = np.float32([[1, 0, -t[0]], [0, 1, -t[1]]])
         label_f = self.label_f if label_f is None else label_f
@@ -858,7 +870,11 @@ class CylinderDetector:
         y, x, f = view_f[surf].astype(np.float64), lab[surf].astype(np.float64), foot[surf].astype(np.float64)
         if len(y) < 200:
             return -math.inf
-        X = np.column_stack([x, f, 1.0 - f])
+        if theta is not None and self.options.edge_shading:  # the light's variation about the axis, as _align_edges
+            cth, sth = (np.broadcast_to(fn(theta)[None, :], surf.shape)[surf] for fn in (np.cos, np.sin))
+            X = np.column_stack([x, x * cth, x * sth, f, 1.0 - f, (1.0 - f) * cth, (1.0 - f) * sth])
+        else:
+            X = np.column_stack([x, f, 1.0 - f])
         coef, *_ = np.linalg.lstsq(X, y, rcond=None)
         ss = float(np.sum((y - y.mean()) ** 2))
         return 1.0 - float(np.sum((y - X @ coef) ** 2)) / ss if ss > 0 else -math.inf
