@@ -229,6 +229,14 @@ def _bilinear(img, x, y):
             + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy)
 
 
+def _shading_basis(theta):
+    """(n, 5) functions of the surface normal's angle θ about an upright axis that span its
+    diffuse light: 1, cos θ, sin θ (a directional light and the ambient, exactly) and cos 2θ,
+    sin 2θ (most of a light's terminator on the visible side: max(0, cos(θ − φ)) = 1/π +
+    cos(θ − φ)/2 + 2/(3π)·cos 2(θ − φ) − …)."""
+    return np.column_stack([np.ones_like(theta), np.cos(theta), np.sin(theta), np.cos(2 * theta), np.sin(2 * theta)])
+
+
 def _cyl_residual(P, a, c, r):
     q = P - c
     q = q - np.outer(q @ a, a)
@@ -792,15 +800,14 @@ class CylinderDetector:
         y = view_f[ys[keep], xs[keep]].astype(np.float64)
         shading = bool(self.options.edge_shading) and theta is not None
         if shading:  # the surface normal's angle about the axis from the camera's side, per view column
-            cth, sth = np.cos(theta[xs[keep]]), np.sin(theta[xs[keep]])
+            Fs = _shading_basis(theta[xs[keep]])
         xs, ys = xs[keep].astype(np.float64), ys[keep].astype(np.float64)
         tt = np.asarray(t, np.float64).copy()
         wq = np.ones(len(y))
         for _ in range(iters):
             a_, b_, ax_, ay_, bx_, by_ = _bilinear(stack, xs + (tt[0] + pad), ys + (tt[1] + pad)).T
             if shading:
-                nb = 1.0 - b_
-                D = np.column_stack([a_, a_ * cth, a_ * sth, b_, nb, nb * cth, nb * sth])
+                D = np.column_stack([a_[:, None] * Fs, b_, (1.0 - b_)[:, None] * Fs])
             else:
                 D = np.column_stack([a_, b_, np.ones_like(a_)])
             coef, *_ = np.linalg.lstsq(D * wq[:, None], y * wq, rcond=None)
@@ -811,8 +818,9 @@ class CylinderDetector:
                 coef, *_ = np.linalg.lstsq(D * wq[:, None], y * wq, rcond=None)
                 res = y - D @ coef
             if shading:
-                g = coef[0] + coef[1] * cth + coef[2] * sth
-                gb = coef[3] - (coef[4] + coef[5] * cth + coef[6] * sth)
+                nf = Fs.shape[1]
+                g = Fs @ coef[:nf]
+                gb = coef[nf] - Fs @ coef[nf + 1:]
                 J = np.column_stack([g * ax_ + gb * bx_, g * ay_ + gb * by_])
             else:
                 J = np.column_stack([coef[0] * ax_ + coef[1] * bx_, coef[0] * ay_ + coef[1] * by_])
@@ -871,8 +879,8 @@ class CylinderDetector:
         if len(y) < 200:
             return -math.inf
         if theta is not None and self.options.edge_shading:  # the light's variation about the axis, as _align_edges
-            cth, sth = (np.broadcast_to(fn(theta)[None, :], surf.shape)[surf] for fn in (np.cos, np.sin))
-            X = np.column_stack([x, x * cth, x * sth, f, 1.0 - f, (1.0 - f) * cth, (1.0 - f) * sth])
+            Fs = _shading_basis(np.broadcast_to(theta[None, :], surf.shape)[surf])
+            X = np.column_stack([x[:, None] * Fs, f, (1.0 - f)[:, None] * Fs])
         else:
             X = np.column_stack([x, f, 1.0 - f])
         coef, *_ = np.linalg.lstsq(X, y, rcond=None)

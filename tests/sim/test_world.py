@@ -625,3 +625,26 @@ def test_camera_the_renderer_cannot_take_is_an_input_error():
     with pytest.raises(InputError, match=r"render 100000 × 480 px: MuJoCo's renderer cannot take it \(.*\); image sizes up to 8192 px"):
         s.render("scene")
     s.close()
+
+
+def test_textures_are_printed_with_square_texels():
+    """A texture whose texels are not square on its face (the built-in reagent label: 720 × 300 px
+    on 75 × 70 mm, 9.6 and 4.3 texels/mm) is resampled so that they are: the renderer's mipmap
+    level follows the denser axis and would blur the sparser one 2.2× more. Square ones within 5 %
+    are left as they are, the same array."""
+    from labarm.data import builtin_texture
+    from labarm.sim.mjcf import _square_texels
+
+    lab = builtin_texture("reagent_label")
+    out = _square_texels(lab, 0.075, 0.07)
+    assert out.shape == (672, 720, 3) and out.dtype == np.uint8
+    assert abs(out.shape[1] / 0.075 - out.shape[0] / 0.07) / (out.shape[1] / 0.075) < 0.005
+    # the content is the label's, stretched: its rows' mean profile resampled back matches
+    import cv2
+
+    back = cv2.resize(out, (720, 300), interpolation=cv2.INTER_AREA)
+    assert np.abs(back.astype(float) - lab.astype(float)).mean() < 4.0
+    wide = _square_texels(lab, 0.30, 0.07)  # across sparser than along the height: columns are added
+    assert wide.shape == (300, round(0.30 * 300 / 0.07), 3)
+    same = np.zeros((500, 700, 3), np.uint8)
+    assert _square_texels(same, 0.21, 0.15) is same and _square_texels(same, 0.21 * 1.04, 0.15) is same

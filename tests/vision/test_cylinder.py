@@ -46,9 +46,9 @@ def _errors_on_renders(views, det, what):
 def test_bottle_pose_on_labsim_renders(views):
     det = CylinderDetector(builtin_texture("reagent_label"), LABEL, views[0]["K"], radius_m=0.0225)
     for pe, re, radius, axis_dot, z in _errors_on_renders(views, det, "bottle"):
-        # measured at 0.3–0.55 m: ≤ 0.8 mm, ≤ 1.3° (the rotation about the axis: the label's angle
-        # is arc offset / 22.5 mm radius); margins ×1.5–2 (the issue's 1° goal is not met everywhere)
-        assert pe < 1.5e-3 and re < 2.0, (pe, re, z)
+        # measured at 0.3–0.55 m (8 views): ≤ 0.13 mm, ≤ 0.42° (the rotation about the axis: the
+        # label's angle is arc offset / 22.5 mm radius); asserted ×2–3
+        assert pe < 0.4e-3 and re < 1.0, (pe, re, z)
         assert abs(radius - 0.0225) < 1.5e-3  # fitted radius
         assert axis_dot > math.cos(math.radians(1.0))
 
@@ -59,9 +59,9 @@ def test_vial_pose_on_labsim_renders():
     views = labware_views("vial", (0.3, 0.55), 3)
     det = CylinderDetector(builtin_texture("reagent_label"), (0.032, 0.03), views[0]["K"], radius_m=0.0125)
     for pe, re, radius, axis_dot, z in _errors_on_renders(views, det, "vial"):
-        # measured at 0.3–0.55 m (8 views): ≤ 0.46 mm, ≤ 1.11° (0.1 mm of label offset along the
-        # arc is 0.5° on a 12.5 mm radius), radius within 0.32 mm, axis ≤ 0.62°; asserted ×2–3
-        assert pe < 1.0e-3 and re < 2.5, (pe, re, z)
+        # measured at 0.3–0.55 m (8 views): ≤ 0.13 mm, ≤ 0.72° (0.1 mm of label offset along the
+        # arc is 0.45° on the label's 12.7 mm radius), radius within 0.31 mm, axis ≤ 0.62°; asserted ×1.7–3
+        assert pe < 0.4e-3 and re < 1.25, (pe, re, z)
         assert abs(radius - 0.0125) < 1.0e-3
         assert axis_dot > math.cos(math.radians(1.5))
 
@@ -147,3 +147,81 @@ def test_fit_cylinders_finds_a_vial_beside_a_bottle():
     bottle = [f for f in fits if f is not vial[0]]
     assert len(bottle) == 1 and bottle[0] is fits[-1]
     assert 0.020 < bottle[0][2] < 0.0235 and np.linalg.norm(np.cross(bottle[0][1] - np.array([-0.06, 0.0, 0.35]), up)) < 0.002
+
+
+def test_upright_hypotheses_need_no_normals():
+    """A 25 mm vial 0.8 m away whose normals are noise (as at 0.8 m, where the depth noise turns
+    neighbouring points' normals by tens of degrees): with the bench normal as the axis prior the
+    three-point hypotheses find it; the normal-pair hypotheses alone do not."""
+    from labarm.vision.cylinder import _prior_hypotheses, fit_cylinders
+
+    rng = np.random.default_rng(1)
+    centre = np.array([0.05, 0.02, 0.80])
+    P, _ = _visible_cylinder(rng, centre, 0.0125, 0.08, step=0.0013, noise=0.0004)
+    N = rng.standard_normal(P.shape)
+    N[:, 2] = -np.abs(N[:, 2]) - 0.5  # toward the camera, any direction
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    up = np.array([0.0, -1.0, 0.0])
+    # the hypotheses themselves: circles through three points, along the prior, within the radius range
+    from scipy.spatial import cKDTree
+    A, C, R = _prior_hypotheses(P, np.arange(len(P)), cKDTree(P), rng, 400, up, 0.0094, 0.0133)
+    assert len(R) > 20 and np.all((R >= 0.0094) & (R <= 0.0133)) and np.allclose(A, up)
+    off = np.linalg.norm(np.cross(C - centre, up), axis=1)
+    assert np.median(off) < 0.004  # most are near the axis (measured median 1.4 mm)
+    fits = fit_cylinders(P, N, np.random.default_rng(2), (0.0094, 0.0133), axis_prior=up, shell=0.0)
+    assert fits and np.linalg.norm(np.cross(fits[0][1] - centre, up)) < 0.0015, [f[1] for f in fits]
+    # the pair hypotheses need the normals: with these, nothing near the vial
+    from labarm.vision.cylinder import fit_cylinder
+    pair_only = fit_cylinder(P, N, np.random.default_rng(2), (0.0094, 0.0133), axis_prior=None)
+    assert pair_only is None or np.linalg.norm(np.cross(pair_only[1] - centre, pair_only[0])) > 0.003
+
+
+def _shaded_label_view(label, t, pad, theta, light, body=200.0, sigma_px=2.0, up=4):
+    """An unwrapped view rendered independently of the detector's model: the sharp label (uint8)
+    on a bare body of level ``body``, at offset t (label px = view px + t, in steps of 1/up px),
+    under Lambert light ``0.35 + 0.65·max(0, cos(θ − light))``, blurred by ``sigma_px`` view px,
+    all at ``up``× resolution and then area-averaged to view pixels."""
+    import cv2
+
+    lh, lw = label.shape
+    nh, nw = lh + 2 * pad, lw + 2 * pad
+    big = np.full((nh * up, nw * up), body, np.float64)
+    L = cv2.resize(label.astype(np.float64), (lw * up, lh * up), interpolation=cv2.INTER_NEAREST)
+    x0, y0 = int(round(-t[0] * up)), int(round(-t[1] * up))  # label px 0 at view px −t
+    big[y0:y0 + lh * up, x0:x0 + lw * up] = L
+    th = np.interp((np.arange(nw * up) + 0.5) / up - 0.5, np.arange(nw), theta)
+    big *= (0.35 + 0.65 * np.maximum(0.0, np.cos(th - light)))[None, :]
+    big = cv2.GaussianBlur(big, (0, 0), sigma_px * up)
+    return cv2.resize(big, (nw, nh), interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def test_edge_alignment_is_unbiased_where_ecc_is_not():
+    """The label's offset on an unwrapped view with a side light and a blur that mixes the label's
+    dark top band with the light body (a far vial), one light's terminator (−1.2 rad) on the
+    visible side: the edge model with its shading basis finds the offset within 0.06 px, without a
+    common bias; ECC alone is off by more (measured: edge ≤ 0.03 px, ECC 0.2–0.7 px; with only the
+    first harmonics of θ the terminator's case was 0.20 px off). The view comes from an
+    independent renderer (area sampling at 4×)."""
+    det = CylinderDetector(builtin_texture("reagent_label"), (0.032, 0.03), default_intrinsics(), radius_m=0.0125)
+    lw, lh = det.label_px
+    pad = 20
+    nw = lw + 2 * pad
+    theta = ((np.arange(nw) + 0.5) / nw - 0.5) * math.radians(140.0)
+    sig = 2.0
+    import cv2
+
+    errs, ecc_errs = [], []
+    for t_true, light in (((1.25, -0.5), 0.9), ((-2.0, 1.75), -0.8), ((0.5, 0.25), 0.4), ((-0.75, -1.25), -1.2)):
+        view = _shaded_label_view(det.label, np.array(t_true) - pad, pad, theta, light, sigma_px=sig)
+        surf = np.ones(view.shape, bool)
+        start = np.array(t_true) - pad + 0.6  # a start as the ECC stage leaves it (within a px)
+        t_e, score = det._align_edges(cv2.GaussianBlur(view, (0, 0), 0.8), surf, start, math.hypot(0.8, sig), theta=theta)
+        assert t_e is not None and score > 0.9, score
+        errs.append(t_e - (np.array(t_true) - pad))
+        lab_f = cv2.GaussianBlur(det.label, (0, 0), math.hypot(0.8, sig)).astype(np.float32)
+        t_c, rho, _ = det._ecc(cv2.GaussianBlur(view, (0, 0), 0.8), surf, start, lab_f)
+        ecc_errs.append(t_c - (np.array(t_true) - pad))
+    errs, ecc_errs = np.array(errs), np.array(ecc_errs)
+    assert np.abs(errs).max() < 0.06, errs
+    assert np.abs(errs.mean(0)).max() < 0.03
+    assert np.abs(ecc_errs).max() > 2 * np.abs(errs).max(), (ecc_errs, errs)
