@@ -220,6 +220,39 @@ def make_detectors(kind: str, K):
     return {"labarm": CylinderDetector(builtin_texture("reagent_label"), label, K, radius_m=radius, name=name)}
 
 
+def cylinder_error_parts(T_est, T_true, radius_m: float) -> dict:
+    """A cylinder pose's error in the parts that have different causes (frames of
+    :mod:`labarm.vision.cylinder`: y along the axis, z radial out of the label's centre, the origin
+    on the body's radius), all signed, about the true axis and its direction to the camera:
+    tilt_deg (axis direction), axis_offset_mm (the estimated axis' offset sideways to the camera,
+    + toward the label's right), axis_depth_mm (toward the camera), height_mm (the label's
+    centre along the axis), spin_deg (the label's radial direction about the axis, + toward the
+    right as seen), spin_true_axis_deg (the estimated label centre's angle about the *true* axis:
+    the label's own part of the spin, without the axis offset's), psi_deg (the label's true angle
+    from the direction to the camera) and elev_deg (the camera's elevation over the axis' normal
+    plane). The camera is at the origin of both poses' frame."""
+    a, z = T_true[:3, 1], T_true[:3, 2]
+    c = T_true[:3, 3] - radius_m * z
+    tocam = -c - (-c @ a) * a
+    e1 = tocam / np.linalg.norm(tocam)
+    e2 = np.cross(a, e1)
+    ae, ze = T_est[:3, 1], T_est[:3, 2]
+    ce = T_est[:3, 3] - radius_m * ze
+    d = ce - c
+    d = d - (d @ a) * a
+
+    def about_axis(u):
+        u = u - (u @ a) * a
+        n = np.linalg.norm(u)
+        return math.degrees(math.atan2(float(np.cross(z, u / n) @ a), float(z @ (u / n)))) if n > 0 else float("nan")
+
+    return dict(tilt_deg=math.degrees(math.acos(float(np.clip(ae @ a, -1.0, 1.0)))), axis_offset_mm=1000 * float(d @ e2),
+                axis_depth_mm=1000 * float(d @ e1), height_mm=1000 * float((T_est[:3, 3] - T_true[:3, 3]) @ a),
+                spin_deg=about_axis(ze), spin_true_axis_deg=about_axis(T_est[:3, 3] - c),
+                psi_deg=math.degrees(math.atan2(float(z @ e2), float(z @ e1))),
+                elev_deg=math.degrees(math.asin(float(np.clip(-(c / np.linalg.norm(c)) @ a, -1.0, 1.0)))))
+
+
 def _summarize(rows):
     det = [r for r in rows if r["found"]]
     tp = [r for r in det if r["correct"]]
@@ -263,6 +296,10 @@ def run_kind(kind: str, args, rng, progress, rows_out=None) -> dict:
                 pe = float(np.linalg.norm(r.T_cam_obj[:3, 3] - T_true[:3, 3]))
                 re = math.degrees(float(rotation_distance(r.T_cam_obj[:3, :3], T_true[:3, :3])))
                 row.update(pos_err=pe, rot_err=re, correct=pe < CORRECT_POS_M and re < CORRECT_ROT_DEG)
+                if kind in CYLINDERS:
+                    row.update(cylinder_error_parts(r.T_cam_obj, T_true, CYLINDERS[kind][1]))
+            elif T_true is not None and kind in CYLINDERS:
+                row.update({k: v for k, v in cylinder_error_parts(T_true, T_true, CYLINDERS[kind][1]).items() if k in ("psi_deg", "elev_deg")})
             rows.setdefault(meth, []).append(row)
     if rows_out is not None:
         for m, rs in rows.items():

@@ -31,3 +31,48 @@ def test_other_kinds_keep_their_scenes():
     for kind in ("fiducial", "microplate", "bottle"):
         entries, *_ = _object_entries(np.random.default_rng(0), kind, False)
         assert sorted(e["kind"] for e in entries) == sorted(k for k in DISTRACTORS if k != kind)
+
+
+def test_cylinder_error_parts_split_a_known_error():
+    """A vial pose turned 1.5° about its true axis, its axis moved 0.2 mm sideways (to the camera's
+    right) and 0.1 mm toward the camera, and raised 0.3 mm: each part comes back with its sign;
+    the spin about the true axis is the turn plus the offset's own part (the label centre seen
+    from the true axis); the truth against itself is all zeros."""
+    from scipy.spatial.transform import Rotation
+
+    from labarm.bench.labware import cylinder_error_parts
+
+    r = 0.0125
+    # the camera at the origin looking along +z at an upright vial 0.6 m away (up = camera −y), label 20° round
+    a = np.array([0.0, -1.0, 0.0])
+    c = np.array([0.0, 0.01, 0.6])  # on the optical axis: across the axis, the camera is straight along −z
+    e1 = np.array([0.0, 0.0, -1.0])  # toward the camera, across the axis
+    e2 = np.cross(a, e1)  # the camera's right (+x)
+    assert np.allclose(e2, [1.0, 0.0, 0.0])
+
+    def pose(axis_point, psi):
+        z = math.cos(psi) * e1 + math.sin(psi) * e2
+        T = np.eye(4)
+        T[:3, 1], T[:3, 2], T[:3, 0] = a, z, np.cross(a, z)
+        T[:3, 3] = axis_point + r * z
+        return T
+
+    T = pose(c, math.radians(20.0))
+    zero = cylinder_error_parts(T, T, r)
+    assert abs(zero["psi_deg"] - 20.0) < 1e-9
+    assert all(abs(zero[k]) < 1e-9 for k in ("tilt_deg", "axis_offset_mm", "axis_depth_mm", "height_mm", "spin_deg", "spin_true_axis_deg"))
+    ce = c + 0.0002 * e2 + 0.0001 * e1 + 0.0003 * a
+    Te = pose(ce, math.radians(21.5))
+    p = cylinder_error_parts(Te, T, r)
+    assert abs(p["axis_offset_mm"] - 0.2) < 1e-9 and abs(p["axis_depth_mm"] - 0.1) < 1e-9 and abs(p["height_mm"] - 0.3) < 1e-9
+    assert abs(p["spin_deg"] - 1.5) < 1e-9 and p["tilt_deg"] < 1e-6
+    # the label centre about the true axis: independently, the angle of (Te's origin − c) across the axis
+    q = Te[:3, 3] - c
+    q = q - (q @ a) * a
+    expect = math.degrees(math.atan2(q @ e2, q @ e1)) - 20.0
+    assert abs(p["spin_true_axis_deg"] - expect) < 1e-9 and abs(p["spin_true_axis_deg"] - 1.5) > 0.3
+    # a tilt: the estimate's axis turned 0.7° about the camera's view direction
+    Rt = Rotation.from_rotvec(np.radians(0.7) * np.array([0.0, 0.0, 1.0])).as_matrix()
+    Tt = T.copy()
+    Tt[:3, :3] = Rt @ T[:3, :3]
+    assert abs(cylinder_error_parts(Tt, T, r)["tilt_deg"] - 0.7) < 1e-9
