@@ -74,7 +74,11 @@ def prepare(name: str) -> Path:
 
 
 def run(name: str, max_children: int, survivors: bool = False, only: list[str] | None = None) -> int:
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    # no template-feature cache: mutmut forks its test runs from one process, which would share
+    # one cache folder (tests/conftest.py makes it per process), and a template built once by the
+    # unmutated code is then loaded by every mutant: the mutants of the extraction never ran
+    # (vision_pose's _extract: 80 of 83 "survived" that way)
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), LABARM_CACHE_DIR="off")
     if MODULES[name][2]:
         env["NUMBA_DISABLE_JIT"] = "1"
     mutmut = str(Path(sys.executable).with_name("mutmut"))
