@@ -229,6 +229,23 @@ def _bilinear(img, x, y):
             + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy)
 
 
+def _wls(D, y, w=None):
+    """Least squares D·x ≈ y with row weights w² (w as applied to the residuals), by the normal
+    equations — D has a handful of well-scaled columns and thousands of rows, where an SVD per
+    call cost 30 ms; a (near-)singular system falls back to lstsq."""
+    Dw = D if w is None else D * w[:, None]
+    yw = y if w is None else (y * w[:, None] if y.ndim == 2 else y * w)
+    A = Dw.T @ Dw
+    b = Dw.T @ yw
+    try:
+        x = np.linalg.solve(A + 1e-12 * np.trace(A) / len(A) * np.eye(len(A)), b)
+        if np.all(np.isfinite(x)):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(Dw, yw, rcond=None)[0]
+
+
 def _shading_basis(theta):
     """(n, 5) functions of the surface normal's angle θ about an upright axis that span its
     diffuse light: 1, cos θ, sin θ (a directional light and the ambient, exactly) and cos 2θ,
@@ -394,13 +411,14 @@ def _prior_hypotheses(P, S, tree, rng, n_iter, axis, rlo, rhi):
     vial came out wrong in most draws. → (axes (k, 3), centres (k, 3), radii (k,))."""
     e1, e2 = _basis(axis)
     I = rng.integers(0, len(P), n_iter)
-    J = np.full(n_iter, -1)
-    K = np.full(n_iter, -1)
-    for k, js in enumerate(tree.query_ball_point(P[I], 2.0 * rhi)):
-        if len(js) >= 3:
-            u = rng.choice(len(js), 2, replace=False)
-            J[k], K[k] = S[js[u[0]]], S[js[u[1]]]
-    ok = J >= 0
+    near = tree.query_ball_point(P[I], 2.0 * rhi)
+    n = np.array([len(js) for js in near])
+    ok = n >= 3
+    # two distinct neighbours of each: u0 uniform, u1 uniform among the others
+    u0 = (rng.random(n_iter) * n).astype(np.intp)
+    u1 = (u0 + 1 + (rng.random(n_iter) * np.maximum(n - 1, 1)).astype(np.intp)) % np.maximum(n, 1)
+    J = np.array([S[js[a]] if m else -1 for js, a, m in zip(near, u0, ok)], np.intp)
+    K = np.array([S[js[b]] if m else -1 for js, b, m in zip(near, u1, ok)], np.intp)
     I, J, K = I[ok], J[ok], K[ok]
     B = np.stack([e1, e2])
     a2, b2, c2 = P[I] @ B.T, P[J] @ B.T, P[K] @ B.T  # (k, 2) in the plane across the axis
@@ -464,38 +482,53 @@ def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prio
     return out + bigger[:1]
 
 
+def _circle_irls(Q, a, c, r, free_radius: bool, f_scale: float = 0.0007, iters: int = 30):
+    """Centre (and with ``free_radius`` the radius) of points Q (n, 3) on a cylinder about the
+    fixed axis direction a, started at (c, r): Gauss-Newton with soft-L1 weights (the IRLS of
+    scipy's ``least_squares(loss="soft_l1", f_scale=…)``, the same optimum, vectorised: the scipy
+    call with its numerical Jacobian was 15–20 ms on the thousands of full-resolution points)
+    → (centre (3,), radius, rms residual)."""
+    e1, e2 = _basis(a)
+    B = np.stack([e1, e2])
+    q = (Q - c) @ B.T  # (n, 2) across the axis, relative to the start
+    x = np.zeros(2)
+    rr = float(r)
+    for _ in range(iters):
+        d = q - x
+        rho = np.linalg.norm(d, axis=1)
+        ok = rho > 1e-12
+        res = rho - rr
+        w = 1.0 / np.sqrt(1.0 + (res / f_scale) ** 2)
+        u = np.zeros_like(d)
+        u[ok] = d[ok] / rho[ok, None]
+        J = -u if not free_radius else np.column_stack([-u, -np.ones(len(u))])  # ∂res/∂(x, [r])
+        Jw = J * w[:, None]
+        A = J.T @ Jw
+        try:
+            step = np.linalg.solve(A + 1e-15 * np.eye(len(A)), -(Jw.T @ res))
+        except np.linalg.LinAlgError:
+            break
+        x = x + step[:2]
+        if free_radius:
+            rr += float(step[2])
+        if np.linalg.norm(step) < 1e-9:
+            break
+    res = np.linalg.norm(q - x, axis=1) - rr
+    return c + x[0] * e1 + x[1] * e2, rr, float(np.sqrt(np.mean(res ** 2)))
+
+
 def _refit_fixed_radius(Q, a, c, r):
     """Centre of points Q about a fixed axis direction a with a fixed radius r (least squares,
     soft-L1): a surface seen over a small arc pins the radius poorly, and a wrong radius moves
     the centre and scales the label's angle about the axis."""
-    from scipy.optimize import least_squares
-
-    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-
-    def f(x):
-        return _cyl_residual(Q, a, c + x[0] * e1 + x[1] * e2, r)
-
-    sol = least_squares(f, np.zeros(2), loss="soft_l1", f_scale=0.0007, max_nfev=60)
-    return c + sol.x[0] * e1 + sol.x[1] * e2, float(np.sqrt(np.mean(f(sol.x) ** 2)))
+    c2, _, rms = _circle_irls(Q, a, c, r, False)
+    return c2, rms
 
 
 def _refit_fixed_axis(Q, a, c, r):
     """Centre and radius of points Q about a fixed axis direction a (least squares, soft-L1)."""
-    from scipy.optimize import least_squares
-
-    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-
-    def f(x):
-        return _cyl_residual(Q, a, c + x[0] * e1 + x[1] * e2, x[2])
-
-    sol = least_squares(f, np.array([0.0, 0.0, r]), loss="soft_l1", f_scale=0.0007, max_nfev=60)
-    c2 = c + sol.x[0] * e1 + sol.x[1] * e2
-    rms = float(np.sqrt(np.mean(f(sol.x) ** 2)))
-    return a, c2, float(sol.x[2]), rms
+    c2, r2, rms = _circle_irls(Q, a, c, r, True)
+    return a, c2, r2, rms
 
 
 class CylinderDetector:
@@ -810,12 +843,12 @@ class CylinderDetector:
                 D = np.column_stack([a_[:, None] * Fs, b_, (1.0 - b_)[:, None] * Fs])
             else:
                 D = np.column_stack([a_, b_, np.ones_like(a_)])
-            coef, *_ = np.linalg.lstsq(D * wq[:, None], y * wq, rcond=None)
+            coef = _wls(D, y, wq)
             res = y - D @ coef
             if self.options.edge_robust > 0:
                 sc = 1.4826 * float(np.median(np.abs(res))) + 1e-6
                 wq = np.sqrt(np.minimum(1.0, self.options.edge_robust * sc / np.maximum(np.abs(res), 1e-12)))
-                coef, *_ = np.linalg.lstsq(D * wq[:, None], y * wq, rcond=None)
+                coef = _wls(D, y, wq)
                 res = y - D @ coef
             if shading:
                 nf = Fs.shape[1]
@@ -824,9 +857,8 @@ class CylinderDetector:
                 J = np.column_stack([g * ax_ + gb * bx_, g * ay_ + gb * by_])
             else:
                 J = np.column_stack([coef[0] * ax_ + coef[1] * bx_, coef[0] * ay_ + coef[1] * by_])
-            Dw, Jw = D * wq[:, None], J * wq[:, None]
-            Jw = Jw - Dw @ np.linalg.lstsq(Dw, Jw, rcond=None)[0]
-            dt, *_ = np.linalg.lstsq(Jw, res * wq, rcond=None)
+            Jp = J - D @ _wls(D, J, wq)  # J orthogonal to the photometric columns (weighted)
+            dt = _wls(Jp, res, wq)
             if not np.all(np.isfinite(dt)):
                 return None, math.nan
             tt = tt + dt
@@ -883,7 +915,7 @@ class CylinderDetector:
             X = np.column_stack([x[:, None] * Fs, f, (1.0 - f)[:, None] * Fs])
         else:
             X = np.column_stack([x, f, 1.0 - f])
-        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+        coef = _wls(X, y)
         ss = float(np.sum((y - y.mean()) ** 2))
         return 1.0 - float(np.sum((y - X @ coef) ** 2)) / ss if ss > 0 else -math.inf
 

@@ -225,3 +225,38 @@ def test_edge_alignment_is_unbiased_where_ecc_is_not():
     assert np.abs(errs).max() < 0.06, errs
     assert np.abs(errs.mean(0)).max() < 0.03
     assert np.abs(ecc_errs).max() > 2 * np.abs(errs).max(), (ecc_errs, errs)
+
+
+def test_circle_refits_match_scipy_soft_l1():
+    """The centre (fixed radius) and centre + radius (free) refits are Gauss-Newton with soft-L1
+    weights; scipy's ``least_squares(loss="soft_l1", f_scale=0.7 mm)`` on the same residuals is
+    the oracle: the same optimum on 30 noisy half-cylinders with 5 % outliers (measured ≤ 2e-8 m)."""
+    from scipy.optimize import least_squares
+
+    from labarm.vision.cylinder import _basis, _cyl_residual, _refit_fixed_axis, _refit_fixed_radius
+
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        a = np.array([0.0, -1.0, 0.0]) + rng.normal(0, 0.02, 3)
+        a /= np.linalg.norm(a)
+        c = np.array([rng.uniform(-0.1, 0.1), 0.0, rng.uniform(0.3, 0.8)])
+        r = rng.uniform(0.01, 0.03)
+        e1, e2 = _basis(a)
+        ph = rng.uniform(0.5 * math.pi, 1.5 * math.pi, 600)
+        P = c + r * (np.cos(ph)[:, None] * e1 + np.sin(ph)[:, None] * e2) + rng.uniform(-0.04, 0.04, (600, 1)) * a
+        P += rng.normal(0, 0.0008, P.shape)
+        P[:30] += rng.normal(0, 0.01, (30, 3))
+        c0 = c + rng.normal(0, 0.001, 3)
+        def fixed(x, P=P, a=a, c0=c0, e1=e1, e2=e2, r=r):
+            return _cyl_residual(P, a, c0 + x[0] * e1 + x[1] * e2, r)
+
+        def free(x, P=P, a=a, c0=c0, e1=e1, e2=e2):
+            return _cyl_residual(P, a, c0 + x[0] * e1 + x[1] * e2, x[2])
+
+        tight = dict(loss="soft_l1", f_scale=0.0007, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        ref1 = least_squares(fixed, np.zeros(2), **tight).x
+        got1, _ = _refit_fixed_radius(P, a, c0, r)
+        assert np.linalg.norm(np.cross(got1 - (c0 + ref1[0] * e1 + ref1[1] * e2), a)) < 2e-8
+        ref2 = least_squares(free, np.array([0.0, 0.0, r]), **tight).x
+        _, got2, r2, _ = _refit_fixed_axis(P, a, c0, r)
+        assert np.linalg.norm(np.cross(got2 - (c0 + ref2[0] * e1 + ref2[1] * e2), a)) < 2e-8 and abs(r2 - ref2[2]) < 2e-8
