@@ -813,7 +813,7 @@ class CylinderDetector:
         got = self._blurred[key] = (np.dstack([A, B, Ax, Ay, Bx, By]).astype(np.float64), pad)
         return got
 
-    def _align_edges(self, view_f, surf, t, sig, iters: int = 30, theta=None):
+    def _align_edges(self, view_f, surf, t, sig, iters: int = 30, theta=None, max_points: int = 8000):
         """Refine the label offset t (label px = view px + t) by Gauss-Newton on a model of the
         view across the label's edges, over the visible surface within the label's blurred
         footprint (:meth:`_edge_templates`): view ≈ g(θ) · A + level · B + b(θ) · (1 − B), the
@@ -830,6 +830,10 @@ class CylinderDetector:
         keep = (u0 >= 2) & (u0 <= stack.shape[1] - 3) & (v0 >= 2) & (v0 <= stack.shape[0] - 3)
         if int(keep.sum()) < 200:
             return None, math.nan
+        idx = np.flatnonzero(keep)
+        if len(idx) > max_points:  # an even subsample (the bottle's label near by has 50 000)
+            keep = np.zeros_like(keep)
+            keep[idx[np.linspace(0, len(idx) - 1, max_points).astype(np.intp)]] = True
         y = view_f[ys[keep], xs[keep]].astype(np.float64)
         shading = bool(self.options.edge_shading) and theta is not None
         if shading:  # the surface normal's angle about the axis from the camera's side, per view column
