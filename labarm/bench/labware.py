@@ -54,6 +54,8 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     p.add_argument("--rows", metavar="FILE", help="write one JSON line per frame and method (scene, view, truth, result) to FILE")
+    p.add_argument("--against", metavar="REV", help="bottle, vial: also run labarm/vision/cylinder.py as of git revision REV on the same "
+                                                    "frames, interleaved with this code (a before/after on one set of frames, latency in one process)")
 
 
 # -- scenes ---------------------------------------------------------------------------------------
@@ -202,7 +204,33 @@ def board_markers():
             for i, x, y in APRILTAG_BOARD_LAYOUT]
 
 
-def make_detectors(kind: str, K):
+def cylinder_module_at(rev: str):
+    """``labarm/vision/cylinder.py`` as of git revision ``rev`` of the checkout this package runs
+    from, imported as a module of its own (it imports the rest of labarm as it is now)."""
+    import importlib.util
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from labarm.errors import InputError
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        src = subprocess.run(["git", "show", f"{rev}:labarm/vision/cylinder.py"], cwd=root, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        why = getattr(exc, "stderr", "") or str(exc)
+        raise InputError(f"--against {rev!r}: no labarm/vision/cylinder.py at that revision of {root} ({why.strip()})") from None
+    name = f"_labarm_cylinder_at_{''.join(c if c.isalnum() else '_' for c in rev)}"
+    path = Path(tempfile.mkdtemp(prefix="labarm-against-")) / f"{name}.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def make_detectors(kind: str, K, against: str | None = None):
     """{method name: object with .estimate(rgb, depth)} for ``kind`` on camera ``K``."""
     from labarm.data import builtin_texture
     from labarm.vision.cylinder import CylinderDetector
@@ -217,7 +245,10 @@ def make_detectors(kind: str, K):
         return {"labarm": MicroplateDetector(K, template_rgb=builtin_texture("microplate"), name="microplate"),
                 "well grid template": MicroplateDetector(K, name="microplate")}
     name, radius, _, label, _ = CYLINDERS[kind]
-    return {"labarm": CylinderDetector(builtin_texture("reagent_label"), label, K, radius_m=radius, name=name)}
+    dets = {"labarm": CylinderDetector(builtin_texture("reagent_label"), label, K, radius_m=radius, name=name)}
+    if against:
+        dets[f"labarm @ {against}"] = cylinder_module_at(against).CylinderDetector(builtin_texture("reagent_label"), label, K, radius_m=radius, name=name)
+    return dets
 
 
 def cylinder_error_parts(T_est, T_true, radius_m: float) -> dict:
@@ -277,10 +308,11 @@ def run_kind(kind: str, args, rng, progress, rows_out=None) -> dict:
 
     rows: dict[str, list] = {}
     dets = None
-    for v in render_views(kind, args.scenes, args.views_per_scene, args.negatives, tuple(args.dist), rng, progress):
+    for i, v in enumerate(render_views(kind, args.scenes, args.views_per_scene, args.negatives, tuple(args.dist), rng, progress)):
         if dets is None:
-            dets = make_detectors(kind, v["K"])
-        for meth, det in dets.items():
+            dets = make_detectors(kind, v["K"], getattr(args, "against", None) if kind in CYLINDERS else None)
+        order = list(dets.items())
+        for meth, det in (order if i % 2 == 0 else order[::-1]):  # interleaved: neither code always runs first
             t = time.perf_counter()
             r = det.estimate(v["rgb"], v["depth"])
             lat = time.perf_counter() - t
@@ -349,4 +381,7 @@ def run(args) -> int:
                   f"{_fmt(s['rot_p95']):>6}{_fmt(s['rot_max']):>6}{_fmt(s['latency_ms_median'], 0):>6}")
             if s["miss_reasons"]:
                 print(f"{'':<11}  misses: " + "; ".join(s["miss_reasons"]))
+        ref = f"labarm @ {args.against}" if getattr(args, "against", None) else None
+        if ref in result[k]:
+            print(f"{'':<11}  latency median, this code / {args.against}: {result[k]['labarm']['latency_ms_median'] / result[k][ref]['latency_ms_median']:.2f}×")
     return 0

@@ -76,3 +76,27 @@ def test_cylinder_error_parts_split_a_known_error():
     Tt = T.copy()
     Tt[:3, :3] = Rt @ T[:3, :3]
     assert abs(cylinder_error_parts(Tt, T, r)["tilt_deg"] - 0.7) < 1e-9
+
+
+def test_against_loads_the_detector_of_a_revision():
+    """``--against REV`` imports labarm/vision/cylinder.py as of a git revision beside this one;
+    a revision that does not exist is an InputError naming it (exit 2 on the CLI)."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    import pytest
+
+    from labarm.bench.labware import cylinder_module_at
+    from labarm.errors import InputError
+
+    root = Path(__file__).resolve().parents[2]
+    if shutil.which("git") is None or subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True).returncode != 0:
+        pytest.skip("not a git checkout")
+    mod = cylinder_module_at("HEAD")
+    assert mod.__name__ == "_labarm_cylinder_at_HEAD" and hasattr(mod, "CylinderDetector")
+    import labarm.vision.cylinder as now
+
+    assert mod.CylinderDetector is not now.CylinderDetector
+    with pytest.raises(InputError, match="no-such-rev"):
+        cylinder_module_at("no-such-rev")
