@@ -65,6 +65,13 @@ __all__ = ["PoseEstimate", "EstimatorOptions", "PlanarPoseEstimator", "detect_al
            "pose_from_reference_points", "fit_plane", "to_base"]
 
 
+# OpenCV's SIFT (its default enable_precise_upscale=False) finds keypoints on the image upsampled
+# 2× and reports half their coordinates, without the half-pixel shift that maps pixel centres
+# ((x + ½)/2 − ½): every keypoint is reported 0.25 px right of and below the pixel-centre
+# convention. Measured (tests/vision/test_pose.py): the template's 0.5× copy's keypoints,
+# mapped back by pixel centres alone, lay 0.25 / 0.25 px (x / y) from the full-size ones.
+SIFT_OFFSET_PX = 0.25
+
 @dataclass(frozen=True, eq=False)
 class PoseEstimate:
     """Result of one estimate. When ``found`` is False, ``reason`` says why and the pose fields
@@ -467,7 +474,11 @@ class PlanarPoseEstimator:
             for f in ([self.detector.detect(small)] +
                       ([detect_affine(self.detector, small, o.affine_tilts, o.affine_phi_step_deg)] if o.affine_tilts else [])):
                 if len(f):
-                    xy = np.stack([(f.xy[:, 0] + 0.5) / sx - 0.5, (f.xy[:, 1] + 0.5) / sy - 0.5], -1).astype(np.float32)
+                    # pixel centres map as (q + ½)/s − ½, but OpenCV's SIFT reports keypoints
+                    # SIFT_OFFSET_PX off that convention (in every image alike), so the copy's
+                    # keypoints land where the full-size template's own would be reported
+                    o_ = SIFT_OFFSET_PX
+                    xy = np.stack([(f.xy[:, 0] + 0.5 - o_) / sx - 0.5 + o_, (f.xy[:, 1] + 0.5 - o_) / sy - 0.5 + o_], -1).astype(np.float32)
                     parts.append(Features(xy, f.desc, (f.size / sx).astype(np.float32), f.response))
         return base, Features.concat(parts)
 

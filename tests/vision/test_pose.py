@@ -24,7 +24,15 @@ from labarm.vision import (
     project,
     to_base,
 )
-from labarm.vision.synthetic import SceneGenerator, SceneOptions, look_at_pose, object_homography, photo, procedural_texture
+from labarm.vision.synthetic import (
+    SceneGenerator,
+    SceneOptions,
+    default_intrinsics,
+    look_at_pose,
+    object_homography,
+    photo,
+    procedural_texture,
+)
 
 SIZE = (0.18, 0.12)
 
@@ -499,3 +507,31 @@ def test_rectified_rematch_corrects_a_rough_homography(template, tilt_deg, dista
     assert off.max() < 2.0, off.max()
     assert np.all((src >= -0.5) & (src <= [359.5, 239.5]))  # template pixels, not rectified-image pixels
     assert e._rectified_rematch(H_prior, np.full_like(gray, 40)) is None
+
+
+@pytest.mark.parametrize("scale", [0.5, 0.7])
+def test_template_scale_copies_land_on_the_full_size_features(template, scale):
+    """``template_scales``: SIFT on a downscaled copy of the template, its keypoints mapped back to
+    the full-size template's pixels. A structure SIFT finds in both must come back where the
+    full-size template's own keypoint is, at its size: over the pairs that match by descriptor
+    (ratio 0.7, within 3 px), the median offset ≤ 0.06 px in x and y and the size ratio within
+    5 % (measured: 0.00–0.02 px, 1.00–1.01; mapped by pixel centres alone, without OpenCV's SIFT
+    offset, 0.25 px at 0.5×, 0.11 px at 0.7×)."""
+    est = PlanarPoseEstimator(template, SIZE, default_intrinsics(), template_scales=(scale,), affine_tilts=(), template_cache=False)
+    base, feats = est.base_features, est.features
+    xy, desc, size = feats.xy[len(base):], feats.desc[len(base):], feats.size[len(base):]
+    assert len(xy) > 50
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(desc.astype(np.float32), base.desc.astype(np.float32), k=2)
+    d, ratio = [], []
+    for p in pairs:
+        if len(p) < 2 or p[0].distance > 0.7 * p[1].distance:
+            continue
+        i, j = p[0].queryIdx, p[0].trainIdx
+        off = xy[i] - base.xy[j]
+        if np.linalg.norm(off) < 3.0 and 0.7 < size[i] / base.size[j] < 1.4:
+            d.append(off)
+            ratio.append(size[i] / base.size[j])
+    assert len(d) >= 100, len(d)
+    med = np.median(np.array(d), 0)
+    assert np.all(np.abs(med) <= 0.06), med
+    assert abs(float(np.median(ratio)) - 1.0) < 0.05
