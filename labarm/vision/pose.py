@@ -1196,6 +1196,11 @@ def _refine_joint(T, obj, img, P_depth, K, dist, sigma_px: float, sigma_m: float
 
 
 def _confidence(n_inl, n_matches, err_px, thresh_px, depth_rms, ambiguity) -> float:
+    """A pose's confidence in [0, 1], the product of: the inlier count's saturation
+    1 − exp(−n/15) (0.63 at 15 inliers); the inlier share n/matches, full from 30 % and as its
+    square root below; the reprojection error's Gaussian exp(−(err / 2·thresh)²) (0 when the error
+    is not finite); the depth plane's RMS Gaussian exp(−(rms / 1 cm)²) when depth was used; 0.75
+    when the IPPE ambiguity ratio exceeds 0.8 (the two tilts nearly as good)."""
     c = 1.0 - math.exp(-n_inl / 15.0)
     ratio = n_inl / max(n_matches, 1)
     c *= min(1.0, math.sqrt(ratio / 0.3))

@@ -535,3 +535,42 @@ def test_template_scale_copies_land_on_the_full_size_features(template, scale):
     med = np.median(np.array(d), 0)
     assert np.all(np.abs(med) <= 0.06), med
     assert abs(float(np.median(ratio)) - 1.0) < 0.05
+
+
+@given(n=st.integers(0, 400), extra=st.integers(0, 2000), err=st.floats(0, 20), rms=st.floats(0, 0.05), amb=st.floats(0, 1))
+def test_confidence_is_a_bounded_product_of_its_factors(n, extra, err, rms, amb):
+    """The pose confidence (its docstring): in [0, 1]; each factor checked on its own against the
+    formula's meaning — more inliers at the same share never lower it, a larger reprojection error
+    or depth RMS never raises it, a non-finite error gives 0, no depth equals a perfect plane, and
+    an ambiguous IPPE (ratio > 0.8) costs exactly a quarter."""
+    from labarm.vision.pose import _confidence
+
+    m = n + extra
+    c = _confidence(n, m, err, 3.0, rms, amb)
+    assert 0.0 <= c <= 1.0
+    # the share is full from 30 %: n of ⌊n/0.3⌋ matches (a share ≥ 30 %) and n of n the same
+    if n:
+        assert math.isclose(_confidence(n, n, err, 3.0, rms, 0.5), _confidence(n, int(n / 0.3), err, 3.0, rms, 0.5), rel_tol=1e-12, abs_tol=1e-15)
+    assert _confidence(n + 5, m + 5, err, 3.0, rms, amb) >= c - 1e-12
+    assert _confidence(n, m, err + 1.0, 3.0, rms, amb) <= c + 1e-12
+    assert _confidence(n, m, err, 3.0, rms + 0.002, amb) <= c + 1e-12
+    assert _confidence(n, m, float("nan"), 3.0, rms, amb) == 0.0
+    assert _confidence(n, m, err, 3.0, None, amb) == _confidence(n, m, err, 3.0, 0.0, amb)
+    assert _confidence(n, m, err, 3.0, float("nan"), amb) == _confidence(n, m, err, 3.0, None, amb)
+    plain = _confidence(n, m, err, 3.0, rms, 0.5)
+    assert math.isclose(_confidence(n, m, err, 3.0, rms, 0.9), 0.75 * plain, rel_tol=1e-12, abs_tol=1e-15)
+    assert _confidence(n, m, err, 3.0, rms, 0.8) == plain  # 0.8 itself is not ambiguous
+
+
+def test_confidence_anchor_values():
+    """Values the docstring names: 15 inliers of 15 matches, no error, no depth → 1 − e⁻¹; a tenth
+    of the matches inliers → √(0.1/0.3) of that; the error at twice the threshold → e⁻¹ of it; a
+    1 cm depth RMS → e⁻¹ of it; zero inliers → 0."""
+    from labarm.vision.pose import _confidence
+
+    full = 1.0 - math.exp(-1.0)
+    assert math.isclose(_confidence(15, 15, 0.0, 3.0, None, 0.0), full, rel_tol=1e-12)
+    assert math.isclose(_confidence(15, 150, 0.0, 3.0, None, 0.0), full * math.sqrt(0.1 / 0.3), rel_tol=1e-12)
+    assert math.isclose(_confidence(15, 15, 6.0, 3.0, None, 0.0), full * math.exp(-1.0), rel_tol=1e-12)
+    assert math.isclose(_confidence(15, 15, 0.0, 3.0, 0.01, 0.0), full * math.exp(-1.0), rel_tol=1e-12)
+    assert _confidence(0, 0, 0.0, 3.0, None, 0.0) == 0.0
