@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from labarm.errors import InputError
-from labarm.vision.camera import Intrinsics, as_camera_matrix, project
+from labarm.vision.camera import Intrinsics, as_camera_matrix, back_project, project
 from labarm.vision.features import to_gray
 from labarm.vision.microplate import ransac_plane
 from labarm.vision.pose import check_frame, make_options
@@ -254,6 +254,15 @@ def _shading_basis(theta):
     return np.column_stack([np.ones_like(theta), np.cos(theta), np.sin(theta), np.cos(2 * theta), np.sin(2 * theta)])
 
 
+def _label_body_design(lab, foot, Fs):
+    """Columns of the photometric model "the label on its body" at n pixels: ``lab`` the label's
+    intensity there, ``foot`` its footprint (1 on the label, 0 on the bare body, between at a
+    blurred edge), ``Fs`` (n, k) the functions the gains vary by (:func:`_shading_basis`, or ones)
+    → (n, 2k + 1): lab · Fs (the label's gain), foot (a level on the label), (1 − foot) · Fs (the
+    body's level)."""
+    return np.column_stack([lab[:, None] * Fs, foot, (1.0 - foot)[:, None] * Fs])
+
+
 def _cyl_residual(P, a, c, r):
     q = P - c
     q = q - np.outer(q @ a, a)
@@ -460,23 +469,20 @@ def fit_cylinders(P, N, rng, radius_range_m, tol_m=0.0015, n_iter=400, axis_prio
         # tolerance; with its radius free, the patch shows its true size: that body is taken out
         # whole and is no model (with the declared radius, rhi is where a fit is rejected anyway)
         _, cb, rb, _ = _refit_fixed_axis(Pi[inl], a, c, r)
-        if rb > radius_range_m[1]:  # its surface (not what its radius encloses: a plane's is huge)
-            full = np.zeros(len(P), bool)
-            full[idx[inl]] = True
-            bigger.append((a, cb, rb, full, rms, 0))
-            q = Pi - cb
-            h = q @ a
-            rad = np.linalg.norm(q - np.outer(h, a), axis=1)
-            taken = (np.abs(rad - rb) < 2 * tol_m) | inl
+        big = rb > radius_range_m[1]
+        full = np.zeros(len(P), bool)
+        full[idx[inl]] = True
+        if big:
+            c, r = cb, rb
+            bigger.append((a, c, r, full, rms, 0))
         else:
-            full = np.zeros(len(P), bool)
-            full[idx[inl]] = True
             _, band = _model_masks(P, N, a, c, r, tol_m, shell)  # the shell among all points
             out.append((a, c, r, full, rms, int(band.sum())))
-            q = Pi - c
-            h = q @ a
-            rad = np.linalg.norm(q - np.outer(h, a), axis=1)
-            taken = rad < r + 2 * tol_m
+        q = Pi - c
+        h = q @ a
+        rad = np.linalg.norm(q - np.outer(h, a), axis=1)
+        # a bigger body: its surface (not what its radius encloses: a plane's is huge)
+        taken = ((np.abs(rad - r) < 2 * tol_m) | inl) if big else rad < r + 2 * tol_m
         taken &= (h > h[inl].min() - 0.01) & (h < h[inl].max() + 0.01)
         idx = idx[~taken]
     return out + bigger[:1]
@@ -633,7 +639,7 @@ class CylinderDetector:
             # whose surface and label pass the checks)
             for fit in fits:
                 cand = self._candidate(gray, Pk, up, fit, depth)
-                if not cand["ok"] and "larger than declared" in cand.get("reason", "") and too_big is None:
+                if cand.get("too_big") and too_big is None:
                     too_big = cand["reason"]
                 if best is None or (cand["ok"] and not best["ok"]) or (cand["ok"] == best["ok"] and cand["score"] > best["score"]):
                     best = cand
@@ -674,6 +680,7 @@ class CylinderDetector:
         if self.radius_m is not None and o.max_radius_excess is not None and r_fit > (1 + o.max_radius_excess) * self.radius_m:
             out["reason"] = (f"the fitted cylinder is larger than declared ({1000 * r_fit:.1f} mm for {1000 * self.radius_m:.1f} mm; "
                              f"max_radius_excess {o.max_radius_excess})")
+            out["too_big"] = True
             return out
         if n_shell > o.max_shell * n_inl:
             out["reason"] = (f"the fitted cylinder is not a solid body ({n_shell} depth points just outside its surface, "
@@ -787,8 +794,7 @@ class CylinderDetector:
         vv, uu = np.mgrid[v0:v1, u0:u1]
         lo, hi = o.depth_range_m
         ok = np.isfinite(d) & (d > lo) & (d < hi)
-        d, uu, vv = d[ok], uu[ok], vv[ok]
-        X = np.column_stack([(uu - self.K[0, 2]) / self.K[0, 0] * d, (vv - self.K[1, 2]) / self.K[1, 1] * d, d])
+        X = back_project(self.K, np.stack([uu[ok], vv[ok]], -1).astype(np.float64), d[ok])
         h = (X - c) @ a
         hq = (Q - c) @ a
         keep = (np.abs(_cyl_residual(X, a, c, r)) < o.fit_tol_m) & (h >= hq.min()) & (h <= hq.max())
@@ -817,13 +823,14 @@ class CylinderDetector:
         """Refine the label offset t (label px = view px + t) by Gauss-Newton on a model of the
         view across the label's edges, over the visible surface within the label's blurred
         footprint (:meth:`_edge_templates`): view ≈ g(θ) · A + level · B + b(θ) · (1 − B), the
-        label's gain g and the bare body's level b each ``c₀ + c₁ cos θ + c₂ sin θ`` of the
-        surface normal's angle θ about the axis (``theta`` per view column; exactly the diffuse
-        light of directional lights on an upright cylinder plus an ambient term;
-        ``edge_shading``), else constants. The photometric coefficients are solved linearly at
-        each step (variable projection); residuals beyond ``edge_robust`` robust σ are
-        down-weighted (Huber: a specular highlight). → t, or None when a step was not finite or
-        it walked more than 3 px from t."""
+        label's gain g and the bare body's level b each a combination of
+        :func:`_shading_basis` of the surface normal's angle θ about the axis (``theta`` per view
+        column; ``edge_shading``), else constants (:func:`_label_body_design`). The photometric
+        coefficients are solved linearly at each step (variable projection); residuals beyond
+        ``edge_robust`` robust σ are down-weighted (Huber: a specular highlight). Used on an even
+        subsample of at most ``max_points`` pixels. → (t, the model's weighted correlation with
+        the view on the label), or (None, nan) when a step was not finite, it walked more than
+        3 px from t, or too little was compared."""
         stack, pad = self._edge_templates(sig)
         ys, xs = np.nonzero(surf)
         u0, v0 = xs + t[0] + pad, ys + t[1] + pad
@@ -835,18 +842,15 @@ class CylinderDetector:
             keep = np.zeros_like(keep)
             keep[idx[np.linspace(0, len(idx) - 1, max_points).astype(np.intp)]] = True
         y = view_f[ys[keep], xs[keep]].astype(np.float64)
-        shading = bool(self.options.edge_shading) and theta is not None
-        if shading:  # the surface normal's angle about the axis from the camera's side, per view column
-            Fs = _shading_basis(theta[xs[keep]])
+        # gain and body level as functions of the surface normal's angle per view column (else constants)
+        Fs = _shading_basis(theta[xs[keep]]) if self.options.edge_shading and theta is not None else np.ones((len(y), 1))
+        nf = Fs.shape[1]
         xs, ys = xs[keep].astype(np.float64), ys[keep].astype(np.float64)
         tt = np.asarray(t, np.float64).copy()
         wq = np.ones(len(y))
         for _ in range(iters):
             a_, b_, ax_, ay_, bx_, by_ = _bilinear(stack, xs + (tt[0] + pad), ys + (tt[1] + pad)).T
-            if shading:
-                D = np.column_stack([a_[:, None] * Fs, b_, (1.0 - b_)[:, None] * Fs])
-            else:
-                D = np.column_stack([a_, b_, np.ones_like(a_)])
+            D = _label_body_design(a_, b_, Fs)
             coef = _wls(D, y, wq)
             res = y - D @ coef
             if self.options.edge_robust > 0:
@@ -854,13 +858,9 @@ class CylinderDetector:
                 wq = np.sqrt(np.minimum(1.0, self.options.edge_robust * sc / np.maximum(np.abs(res), 1e-12)))
                 coef = _wls(D, y, wq)
                 res = y - D @ coef
-            if shading:
-                nf = Fs.shape[1]
-                g = Fs @ coef[:nf]
-                gb = coef[nf] - Fs @ coef[nf + 1:]
-                J = np.column_stack([g * ax_ + gb * bx_, g * ay_ + gb * by_])
-            else:
-                J = np.column_stack([coef[0] * ax_ + coef[1] * bx_, coef[0] * ay_ + coef[1] * by_])
+            g = Fs @ coef[:nf]  # ∂model/∂A and ∂model/∂B at each pixel
+            gb = coef[nf] - Fs @ coef[nf + 1:]
+            J = np.column_stack([g * ax_ + gb * bx_, g * ay_ + gb * by_])
             Jp = J - D @ _wls(D, J, wq)  # J orthogonal to the photometric columns (weighted)
             dt = _wls(Jp, res, wq)
             if not np.all(np.isfinite(dt)):
@@ -904,7 +904,7 @@ class CylinderDetector:
         covers only the label's overlap with the visible surface (on the 25 mm vial a shift of a
         quarter of the label correlated better over its smaller overlap). With ``theta`` (the
         surface normal's angle per view column) and ``edge_shading``, gain and body level vary
-        as ``c₀ + c₁ cos θ + c₂ sin θ`` (as :meth:`_align_edges`): under a light from one side the
+        by :func:`_shading_basis` (the design of :meth:`_align_edges`): under a light from one side the
         shading alone held R² to 0.31 and a wrong offset ranked 0.0008 above the right one."""
         nh, nw = view_f.shape
         M = np.float32([[1, 0, -t[0]], [0, 1, -t[1]]])
@@ -916,9 +916,9 @@ class CylinderDetector:
             return -math.inf
         if theta is not None and self.options.edge_shading:  # the light's variation about the axis, as _align_edges
             Fs = _shading_basis(np.broadcast_to(theta[None, :], surf.shape)[surf])
-            X = np.column_stack([x[:, None] * Fs, f, (1.0 - f)[:, None] * Fs])
         else:
-            X = np.column_stack([x, f, 1.0 - f])
+            Fs = np.ones((len(y), 1))
+        X = _label_body_design(x, f, Fs)
         coef = _wls(X, y)
         ss = float(np.sum((y - y.mean()) ** 2))
         return 1.0 - float(np.sum((y - X @ coef) ** 2)) / ss if ss > 0 else -math.inf
