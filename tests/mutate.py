@@ -45,7 +45,8 @@ MODULES: dict[str, tuple[list[str], list[str], bool]] = {
     "collision": (["labarm/collision.py"], ["tests/test_collision.py"], True),
     "vision_homography": (["labarm/vision/homography.py"], ["tests/vision/test_homography.py"], False),
     # the coarse-to-fine path (KLT refinement, its fallback) is judged by test_speed_paths.py
-    "vision_pose": (["labarm/vision/pose.py"], ["tests/vision/test_pose.py", "tests/vision/test_speed_paths.py"], False),
+    "vision_pose": (["labarm/vision/pose.py"],
+                    ["tests/vision/test_pose.py", "tests/vision/test_speed_paths.py", "tests/vision/test_pose_parts.py"], False),
 }
 NJIT = re.compile(r"^\s*@njit(\(.*\))?\s*$")
 

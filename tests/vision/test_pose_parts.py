@@ -1,0 +1,409 @@
+"""The parts of labarm.vision.pose tested alone, each against values worked out by hand or by an
+independent solver: the depth sampling (patch median, nearest valid pixel), the robust plane on a
+designed residual set whose inlier mask follows from the docstring's rule, the depth-fused origin,
+the joint image + depth refinement against scipy's least_squares on the same cost, the paper's
+eq. v3–v5 on an analytic depth image, and detect_all's shared passes against one ``estimate`` per
+template. The whole-pipeline figures are in test_pose.py; these pin what the pipeline's accuracy
+tolerances cannot see."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from labarm.errors import InputError
+from labarm.lie import make_transform, matrix_from_rpy, rotation_distance
+from labarm.vision import Intrinsics, PlanarPoseEstimator, detect_all, fit_plane
+from labarm.vision import pose as P
+from labarm.vision.synthetic import (
+    SceneGenerator,
+    SceneOptions,
+    default_intrinsics,
+    look_at_pose,
+    object_homography,
+    photo,
+    procedural_texture,
+)
+
+SIZE = (0.18, 0.12)
+K = default_intrinsics()
+
+
+@pytest.fixture(scope="module")
+def template():
+    return cv2.resize(photo("chelsea"), (360, 240), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def paper_est(template):
+    return PlanarPoseEstimator(template, SIZE, K, name="cat", pose_method="paper", affine_tilts=(), coarse_scale=0.0)
+
+
+# -- depth sampling -------------------------------------------------------------------------
+def _rings(n: int, centre: tuple[int, int], values: dict[int, float], default: float) -> np.ndarray:
+    """An n×n depth image whose value depends on the Chebyshev distance to ``centre`` (u, v)."""
+    v, u = np.mgrid[0:n, 0:n]
+    ring = np.maximum(np.abs(u - centre[0]), np.abs(v - centre[1]))
+    out = np.full((n, n), default, np.float32)
+    for k, z in values.items():
+        out[ring == k] = z
+    return out
+
+
+def test_patch_depth_is_the_median_of_a_patch_of_side_patch():
+    """Patch 7 → the 7×7 window: the centre and ring 3 (25 px) at 3 m, rings 1–2 (24 px) at 1 m →
+    median 3 m; a 5×5 window would give 1 m (24 of 25 at 1 m), a 9×9 one 1 m (ring 4 at 1 m)."""
+    d = _rings(21, (10, 10), {0: 3.0, 1: 1.0, 2: 1.0, 3: 3.0, 4: 1.0}, 1.0)
+    assert P._patch_depth(d, (10, 10), 7, 0.1, 10.0) == 3.0
+    assert P._patch_depth(d, (10.4, 9.6), 7, 0.1, 10.0) == 3.0  # rounded to the pixel (10, 10)
+    assert P._patch_depth(d, (10, 10), 5, 0.1, 10.0) == 1.0
+    assert P._patch_depth(d, (10, 10), 9, 0.1, 10.0) == 1.0
+    # a skewed patch: the median, not the mean (24 px at 5 m, 25 at 1 m → 1 m; the mean is 2.96 m)
+    e = _rings(21, (10, 10), {0: 1.0, 1: 5.0, 2: 5.0, 3: 1.0}, 1.0)
+    assert P._patch_depth(e, (10, 10), 7, 0.1, 10.0) == 1.0
+    # patch 1 or 2 still means a 3×3 window (r = max(1, patch // 2)): 1 centre at 3 m, 8 at 1 m
+    assert P._patch_depth(d, (10, 10), 1, 0.1, 10.0) == 1.0
+    assert P._patch_depth(_rings(21, (10, 10), {1: 3.0}, 1.0), (10, 10), 2, 0.1, 10.0) == 3.0
+
+
+def test_patch_depth_takes_the_nearest_valid_pixel_when_fewer_than_half_are_valid():
+    d = np.full((21, 21), np.nan, np.float32)
+    d[10, 13] = 2.0  # 3 px right of the centre
+    d[12, 11] = 1.5  # √5 px away: the nearest
+    d[10, 7] = 4.0
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) == 1.5
+    d[10, 10] = 0.05  # below the valid range: not a candidate
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) == 1.5
+    d[10, 10] = 0.25  # the range's ends are excluded too (0.25 and 10 are exact in float32)
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) == 1.5
+    d[10, 10] = 10.0
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) == 1.5
+    d[10, 10] = 3.0
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) == 3.0
+    assert math.isnan(P._patch_depth(np.zeros((21, 21), np.float32), (10, 10), 7, 0.25, 10.0))
+
+
+def test_patch_depth_at_the_border_and_outside():
+    """At the corner the 7×7 window is clipped to 4×4 (16 px): exactly half valid (8) is a median;
+    7 valid is the nearest pixel. A centre beyond the image by more than the window is NaN."""
+    d = np.full((12, 12), np.nan, np.float32)
+    d[0:2, 0:4] = 2.0  # 8 valid, in rows 0–1
+    d[0, 0] = 1.0
+    assert P._patch_depth(d, (0, 0), 7, 0.1, 10.0) == 2.0  # median of seven 2's and a 1
+    d[1, 3] = np.nan  # 7 valid: the nearest, (0, 0) itself
+    assert P._patch_depth(d, (0, 0), 7, 0.1, 10.0) == 1.0
+    full = np.ones((12, 12), np.float32)
+    assert P._patch_depth(full, (-3, 5), 7, 0.1, 10.0) == 1.0  # the window's edge still overlaps
+    assert math.isnan(P._patch_depth(full, (-4, 5), 7, 0.1, 10.0))
+    assert math.isnan(P._patch_depth(full, (5, 15), 7, 0.1, 10.0))
+    assert math.isnan(P._patch_depth(full, (15, 5), 7, 0.1, 10.0))
+    assert math.isnan(P._patch_depth(full, (5, -4), 7, 0.1, 10.0))
+
+
+def test_sample_depth_nearest_pixel_inside_and_in_range():
+    d = np.arange(12, dtype=np.float32).reshape(3, 4) + 1.0  # depth[v, u] = 4 v + u + 1
+    uv = np.array([[0.4, 0.4], [2.6, 1.2], [3.4, 2.4], [3.6, 0.0], [-0.6, 1.0], [1.0, 2.6], [0.0, 0.0]])
+    z, valid, ij = P._sample_depth(d, uv, 1.0, 12.0)
+    np.testing.assert_array_equal(ij, [[0, 0], [3, 1], [3, 2], [4, 0], [-1, 1], [1, 3], [0, 0]])
+    np.testing.assert_array_equal(z[:3], [1.0, 8.0, 12.0])
+    assert np.isnan(z[3:6]).all() and z[6] == 1.0
+    # the range's ends are excluded: depth 1 (lo) and 12 (hi) are not valid
+    np.testing.assert_array_equal(valid, [False, True, False, False, False, False, False])
+    assert ij.dtype == np.float64
+
+
+# -- the robust plane -------------------------------------------------------------------------
+def _paired_plane_points(residuals_mm, rng):
+    """Points on z = 0.5 m (n = (0, 0, 1), d = 0.5) at ± each residual, the two of a pair at the
+    same (x, y): every symmetric subset has its least-squares plane exactly on z = 0.5."""
+    xy = rng.uniform(-0.1, 0.1, (len(residuals_mm), 2))
+    r = np.asarray(residuals_mm, float) * 1e-3
+    top = np.column_stack([xy, 0.5 + r])
+    bottom = np.column_stack([xy, 0.5 - r])
+    return np.vstack([top, bottom]), np.concatenate([r, -r])
+
+
+def test_fit_plane_inlier_rule_on_designed_residuals(rng):
+    """|r| < max(3.5 σ̂, min_tol) with σ̂ = 1.4826 MAD: 80 points at ±1 mm make σ̂ = 1.4826 mm,
+    so the bound is 5.189 mm — the pair at 5.0 mm is in, the pair at 5.4 mm and the outliers at
+    30 mm are out (a 2.4826 or 4.5 factor, or a mean for the median, would take 5.4 in)."""
+    P_, r = _paired_plane_points([1.0] * 40 + [5.0, 5.4, 30.0, 30.0], rng)
+    n, d, keep, rms = fit_plane(P_)
+    s = np.sign(n[2])
+    np.testing.assert_allclose(s * n, [0, 0, 1], atol=1e-12)
+    assert s * d == pytest.approx(0.5, abs=1e-12)
+    np.testing.assert_array_equal(keep, np.abs(r) < 5.189e-3)
+    assert keep.sum() == 82
+    assert rms == pytest.approx(math.sqrt((80 * 1.0 + 2 * 25.0) / 82) * 1e-3, rel=1e-9)
+    # the floor: min_tol 6 mm takes the 5.4 mm pair in, not the outliers
+    _, _, keep6, _ = fit_plane(P_, min_tol_m=0.006)
+    np.testing.assert_array_equal(keep6, np.abs(r) < 6e-3)
+    # a floor above everything keeps all
+    assert fit_plane(P_, min_tol_m=0.05)[2].all()
+
+
+def test_fit_plane_start_from_init_against_a_majority_occluder(rng):
+    """240 of 400 points on an occluder 5 cm in front: from all points the fit settles between
+    the two; from ``init`` (the face's plane, ``init_tol`` 1 cm) it keeps exactly the face."""
+    face, _ = _paired_plane_points([0.5] * 80, rng)
+    occ, _ = _paired_plane_points([0.5] * 120, rng)
+    occ[:, 2] -= 0.05
+    P_ = np.vstack([face, occ])
+    n, d, keep, _ = fit_plane(P_)
+    assert abs(abs(d) - 0.5) > 0.01 and keep[160:].any()
+    n, d, keep, _ = fit_plane(P_, init=(np.array([0.0, 0.0, 1.0]), 0.5))
+    assert np.sign(n[2]) * d == pytest.approx(0.5, abs=1e-12)
+    assert keep[:160].all() and not keep[160:].any()
+    # an init plane 2 cm off starts from no point within 1 cm → None; with init_tol 3 cm it does
+    assert fit_plane(P_, init=(np.array([0.0, 0.0, 1.0]), 0.52)) is None
+    got = fit_plane(P_, init=(np.array([0.0, 0.0, 1.0]), 0.52), init_tol_m=0.03)
+    assert got is not None and np.sign(got[0][2]) * got[1] == pytest.approx(0.5, abs=1e-12)
+
+
+def test_fit_plane_bad_and_degenerate_input():
+    assert fit_plane(np.zeros((2, 3))) is None
+    assert fit_plane(np.zeros((0, 3))) is None
+    with pytest.raises(InputError, match=r"P: expected points of shape \(N, 3\), got \(4, 2\)"):
+        fit_plane(np.zeros((4, 2)))
+    with pytest.raises(InputError, match="n_iter"):
+        fit_plane(np.eye(3), n_iter=0)
+    with pytest.raises(InputError, match="P"):
+        fit_plane(np.array([[0, 0, np.nan]] * 3))
+    # three points: exactly their plane, rms 0
+    n, d, keep, rms = fit_plane(np.array([[0.0, 0, 1], [1, 0, 1], [0, 1, 1]]), n_iter=1)
+    assert abs(n[2]) == pytest.approx(1.0) and abs(d) == pytest.approx(1.0) and keep.all() and rms < 1e-15
+
+
+# -- depth fusion -------------------------------------------------------------------------------
+def _truth():
+    return look_at_pose([0.04, -0.03, 0.6], math.radians(35), 0.8, 0.4)
+
+
+def test_fuse_takes_the_plane_for_z_and_the_ray_through_the_centre_for_the_origin():
+    """With the true plane and homography, the fused pose is the truth whatever the RGB pose's
+    tilt (only its x axis, projected onto the plane, is used) and whichever sign the plane has."""
+    T = _truth()
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    est_centre = np.array([(360 - 1) / 2, (240 - 1) / 2])  # the template pixel of the object origin
+    n, d = T[:3, 2], float(T[:3, 2] @ T[:3, 3])
+    rgb = T.copy()
+    rgb[:3, :3] = T[:3, :3] @ matrix_from_rpy([0.03, -0.02, 0.0])  # tilted RGB pose, same yaw to first order
+    for nn, dd in ((n, d), (-n, -d)):
+        out = P._fuse(rgb, nn, dd, H, est_centre, K.K, np.zeros(0))
+        np.testing.assert_allclose(out[:3, 3], T[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(out[:3, 2], T[:3, 2], atol=1e-12)
+        x = rgb[:3, 0] - (rgb[:3, 0] @ n) * n
+        np.testing.assert_allclose(out[:3, 0], x / np.linalg.norm(x), atol=1e-12)
+        np.testing.assert_allclose(out[:3, :3].T @ out[:3, :3], np.eye(3), atol=1e-12)
+        assert np.linalg.det(out[:3, :3]) == pytest.approx(1.0) and np.array_equal(out[3], [0, 0, 0, 1])
+    # the RGB x axis along the normal, a plane behind the camera, a plane along the ray: no pose
+    bad = T.copy()
+    bad[:3, 0] = n
+    assert P._fuse(bad, n, d, H, est_centre, K.K, np.zeros(0)) is None
+    ray = np.linalg.solve(K.K, np.r_[P.apply_homography(H, est_centre[None])[0], 1.0])
+    assert P._fuse(rgb, n, -d if n @ ray < 0 else d, H, est_centre, K.K, np.zeros(0)) is None
+    side = np.cross(ray, [1.0, 0, 0])
+    side /= np.linalg.norm(side)
+    assert P._fuse(rgb, side, 0.1, H, est_centre, K.K, np.zeros(0)) is None
+
+
+def _joint_problem(rng, n_img=30, n_dep=60, dist=None):
+    dist = np.zeros(0) if dist is None else dist
+    T = _truth()
+    obj = np.column_stack([rng.uniform(-0.09, 0.09, n_img), rng.uniform(-0.06, 0.06, n_img), np.zeros(n_img)])
+    rv = cv2.Rodrigues(T[:3, :3])[0]
+    img = cv2.projectPoints(obj, rv, T[:3, 3], K.K, dist if dist.size else None)[0].reshape(-1, 2)
+    img = img + rng.normal(0, 0.3, img.shape)
+    face = np.column_stack([rng.uniform(-0.08, 0.08, n_dep), rng.uniform(-0.05, 0.05, n_dep), np.zeros(n_dep)])
+    Pd = face @ T[:3, :3].T + T[:3, 3] + rng.normal(0, 0.001, (n_dep, 1)) * T[:3, 2]
+    return T, obj, img, Pd
+
+
+def _scipy_joint(T0, obj, img, Pd, dist, s_px, s_m):
+    """The same cost, minimised by scipy (finite-difference Jacobian, trust region)."""
+    def res(x):
+        R = cv2.Rodrigues(x[:3])[0]
+        pr = cv2.projectPoints(obj, x[:3], x[3:], K.K, dist if dist.size else None)[0].reshape(-1, 2)
+        return np.concatenate([((pr - img) / s_px).ravel(), ((Pd - x[3:]) @ R[:, 2]) / s_m])
+
+    x0 = np.r_[cv2.Rodrigues(T0[:3, :3])[0].ravel(), T0[:3, 3]]
+    x = least_squares(res, x0, method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    return make_transform(cv2.Rodrigues(x[:3])[0], x[3:])
+
+
+@pytest.mark.parametrize("sigmas, dist", [((0.3, 0.001), np.zeros(0)), ((0.3, 0.00005), np.zeros(0)),
+                                          ((5.0, 0.001), np.array([0.1, -0.05, 0.001, 0.002, 0.0]))])
+def test_refine_joint_reaches_the_least_squares_optimum(rng, sigmas, dist):
+    """From a start 2 mm / 0.6° off, ``_refine_joint`` lands on scipy's optimum of the same
+    weighted cost (image residuals / σ_px, point-to-plane / σ_m) to 2 µm / 0.001°; the weights
+    matter (the three σ pairs give optima mm apart), and distortion is honoured."""
+    s_px, s_m = sigmas
+    T, obj, img, Pd = _joint_problem(rng, dist=dist)
+    T0 = T.copy()
+    T0[:3, :3] = T[:3, :3] @ matrix_from_rpy([0.008, -0.006, 0.004])
+    T0[:3, 3] += [0.0015, -0.001, 0.001]
+    got = P._refine_joint(T0, obj, img, Pd, K.K, dist, s_px, s_m)
+    ref = _scipy_joint(T0, obj, img, Pd, dist, s_px, s_m)
+    assert np.linalg.norm(got[:3, 3] - ref[:3, 3]) < 2e-6
+    assert math.degrees(rotation_distance(got[:3, :3], ref[:3, :3])) < 1e-3
+    np.testing.assert_array_equal(got[3], [0, 0, 0, 1])
+    # and it moved: the start was 2 mm off, the optimum is within 1 mm of the truth
+    assert np.linalg.norm(got[:3, 3] - T[:3, 3]) < 1e-3 < np.linalg.norm(T0[:3, 3] - T[:3, 3])
+
+
+def test_refine_joint_weights_decide_between_image_and_depth(rng):
+    """A depth plane 5 mm behind the image's: a tight σ_m puts the pose on the depth plane, a
+    tight σ_px keeps the image's distance."""
+    T, obj, img, Pd = _joint_problem(rng)
+    img = cv2.projectPoints(obj, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K.K, None)[0].reshape(-1, 2)
+    Pd_far = Pd + 0.005 * T[:3, 2] * -1.0  # 5 mm farther from the camera (z points to it)
+    deep = P._refine_joint(T, obj, img, Pd_far, K.K, np.zeros(0), 10.0, 0.0001, n_iter=20)
+    plane_off = float(np.mean((Pd_far - deep[:3, 3]) @ deep[:3, 2]))
+    assert abs(plane_off) < 0.0007, plane_off
+    sharp = P._refine_joint(T, obj, img, Pd_far, K.K, np.zeros(0), 0.01, 0.05, n_iter=20)
+    assert np.linalg.norm(sharp[:3, 3] - T[:3, 3]) < 2e-4
+
+
+# -- the paper's eq. v3–v5 on an analytic depth image -------------------------------------------
+def _plane_depth(T, H, size_px, bg_m=1.5, holes=()):
+    """Depth (480, 640) of the face plane where the face is (through H⁻¹), ``bg_m`` elsewhere;
+    ``holes``: pixels (u, v) around which a 9×9 block is NaN."""
+    v, u = np.mgrid[0:480, 0:640].astype(np.float64)
+    rays = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1)
+    n, d = T[:3, 2], float(T[:3, 2] @ T[:3, 3])
+    z = d / (rays @ n)
+    t = P.apply_homography(np.linalg.inv(H), np.stack([u.ravel(), v.ravel()], -1)).reshape(480, 640, 2)
+    w, h = size_px
+    on = (t[..., 0] >= -0.5) & (t[..., 0] <= w - 0.5) & (t[..., 1] >= -0.5) & (t[..., 1] <= h - 0.5)
+    depth = np.where(on, z, bg_m).astype(np.float32)
+    for hu, hv in holes:
+        iu, iv = int(round(hu)), int(round(hv))
+        depth[iv - 4:iv + 5, iu - 4:iu + 5] = np.nan
+    return depth
+
+
+def _ref_px(est, H):
+    w, h = est.template_size_px
+    a = 1.0 - est.options.reference_inset
+    ref = np.array([[0.5, 0.5], [0.5 + 0.5 * a, 0.5], [0.5, 0.5 - 0.5 * a]]) * [w, h] - 0.5
+    return P.apply_homography(H, ref)
+
+
+def test_paper_pose_on_a_fronto_parallel_face_is_exact(paper_est):
+    """Constant depth (a face square to the optical axis, turned 0.7 rad in plane, background
+    1.5 m away): the reference points' patches read the face exactly, and eq. v3–v5 give the true
+    pose to 1e-9. A wrong reference point (outside the face at inset ½, or a swapped axis) reads
+    the background or turns the frame."""
+    T = make_transform(matrix_from_rpy([0.0, 0.0, 0.7]), [0.03, -0.02, 0.55])
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    depth = _plane_depth(T, H, (360, 240))
+    src = np.array([[40.0, 30.0], [300.0, 50.0], [180.0, 200.0], [90.0, 180.0], [320.0, 220.0]])
+    Tp, why = paper_est._paper_pose(H, src, P.apply_homography(H, src), depth)
+    assert why == ""
+    np.testing.assert_allclose(Tp, T, rtol=0, atol=5e-8)  # the float32 depth image: 0.55 m is stored 1.2e-8 m off
+
+
+def test_paper_pose_falls_back_to_the_inliers_plane_at_holes(paper_est):
+    """Holes at all three reference points: the plane through the inliers' depth, intersected with
+    the reference rays, gives the pose; exact on a fronto-parallel face, within the depth rounding
+    (0.5 px of slope) on a 30° tilt."""
+    # (exact up to the float32 depth image: 0.6 m is stored 2.4e-8 m off)
+    for T, tol_m, tol_deg in ((make_transform(matrix_from_rpy([0.0, 0.0, -0.4]), [0.0, 0.01, 0.6]), 1e-7, 1e-5),
+                              (look_at_pose([0.02, 0.0, 0.55], math.radians(30), 0.5, 0.2), 1e-3, 1.0)):
+        H = object_homography(K.K, T, (360, 240), SIZE)
+        depth = _plane_depth(T, H, (360, 240), holes=_ref_px(paper_est, H))
+        src = np.stack(np.meshgrid(np.linspace(20, 340, 6), np.linspace(15, 225, 5)), -1).reshape(-1, 2)
+        src = src[np.min(np.linalg.norm(P.apply_homography(H, src)[:, None] - _ref_px(paper_est, H)[None], axis=2), 1) > 8]
+        assert all(math.isnan(P._patch_depth(depth, p, 7, 0.1, 10.0)) for p in _ref_px(paper_est, H))
+        Tp, why = paper_est._paper_pose(H, src, P.apply_homography(H, src), depth)
+        assert why == "", why
+        assert np.linalg.norm(Tp[:3, 3] - T[:3, 3]) < tol_m
+        assert math.degrees(rotation_distance(Tp[:3, :3], T[:3, :3])) < tol_deg
+
+
+def test_paper_pose_reasons(paper_est):
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.55])
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    src = np.array([[40.0, 30.0], [300.0, 50.0], [180.0, 200.0], [90.0, 180.0]])
+    dst = P.apply_homography(H, src)
+    empty = np.full((480, 640), np.nan, np.float32)
+    assert paper_est._paper_pose(H, src, dst, empty) == (
+        None, "too few valid depth values (0) at the reference points and inliers")
+    # holes at the reference points and only two valid inliers
+    depth = _plane_depth(T, H, (360, 240), holes=_ref_px(paper_est, H))
+    depth2 = np.full_like(depth, np.nan)
+    for u, v in np.rint(dst[:2]).astype(int):
+        depth2[v, u] = depth[v, u]
+    assert paper_est._paper_pose(H, src, dst, depth2)[1] == (
+        "too few valid depth values (2) at the reference points and inliers")
+    # inliers only at the face's left edge, on a steep plane (0.5 m at template x 20, 0.15 m at x 60):
+    # extrapolated to the reference points it lies nearer than the valid range's 0.1 m
+    edge = np.array([[20.0, 30.0], [20.0, 200.0], [60.0, 30.0], [60.0, 200.0]])
+    edge_px = P.apply_homography(H, edge)
+    wall = np.full_like(depth, np.nan)
+    ij = np.rint(edge_px).astype(int)
+    wall[ij[:, 1], ij[:, 0]] = [0.5, 0.5, 0.15, 0.15]
+    assert paper_est._paper_pose(H, edge, edge_px, wall) == (None, "depth plane fallback failed at the reference points")
+    r = paper_est.estimate(np.zeros((480, 640, 3), np.uint8), None)
+    assert not r.found
+    # the estimator's own message when there is no depth image at all
+    res = paper_est._pose(src, dst, H, P.apply_homography(H, paper_est.corners_template_px), None, 4, "detect")
+    assert not res.found and res.reason == "pose_method='paper' needs a depth image"
+
+
+# -- detect_all: shared passes equal one estimate() per template ----------------------------------
+@pytest.fixture(scope="module")
+def three(template):
+    label = procedural_texture(np.random.default_rng(3), 300, 300)
+    cat = PlanarPoseEstimator(template, SIZE, K, name="cat")  # coarse-to-fine (default)
+    lab = PlanarPoseEstimator(label, (0.12, 0.12), K, name="label", coarse_scale=0.0)  # full path only
+    never = PlanarPoseEstimator(template, SIZE, K, name="never", coarse_min_inliers=100_000)  # coarse always fails
+    gen = SceneGenerator({"cat": (template, SIZE), "label": (label, (0.12, 0.12))}, np.random.default_rng(17),
+                         backgrounds=[photo("coffee")], options=SceneOptions(p_absent=0.0, p_occluder=0.0, n_distractors=(0, 0)))
+    T_cat = look_at_pose([-0.08, 0.0, 0.6], math.radians(20), 0.0, 0.2)
+    T_lab = look_at_pose([0.1, 0.02, 0.65], math.radians(25), 1.0, 2.0)
+    bg = gen._background()
+    f = gen.frame("cat", T_cam_obj=T_cat, present=True, static=(bg[0], bg[1], [(label, (0.12, 0.12), T_lab)]))
+    return cat, lab, never, f
+
+
+def test_detect_all_equals_one_estimate_per_template(three):
+    """One coarse pass and one full pass shared: every estimate equals that template's own
+    ``estimate`` (pose, homography, inliers, reason), the coarse one came from the coarse pass,
+    the others from the full pass with its feature time recorded."""
+    cat, lab, never, f = three
+    got = detect_all([cat, lab, never], f.rgb, f.depth_m)
+    assert [r.name for r in got] == ["cat", "label", "never"]
+    for est, r in zip((cat, lab, never), got):
+        own = est.estimate(f.rgb, f.depth_m)
+        assert r.found and own.found, (r.reason, own.reason)
+        assert np.array_equal(r.T_cam_obj, own.T_cam_obj) and np.array_equal(r.H, own.H)
+        assert np.array_equal(r.inlier_image_px, own.inlier_image_px) and r.n_matches == own.n_matches
+        assert r.timings_s["features"] > 0 and r.timings_s["total"] >= r.timings_s["features"]
+    c, lb, nv = (r.timings_s for r in got)
+    assert "refine" in c and "coarse" not in c  # found on the coarse pass
+    assert "refine" not in lb and "coarse" not in lb  # coarse_scale 0: the full pass only
+    assert "coarse" in nv and "refine" not in nv  # its coarse attempt failed, then the full pass
+    assert lb["features"] == nv["features"]  # the one full-resolution pass, timed once
+    assert c["features"] != lb["features"]
+
+
+def test_detect_all_bad_frames_and_unusable_estimators(three, template):
+    cat, lab, never, f = three
+    assert detect_all([], f.rgb, f.depth_m) == []
+    r = detect_all([cat, lab], "no image", None)
+    assert [x.found for x in r] == [False, False] and all(x.reason.startswith("rgb:") for x in r)
+    r = detect_all([cat, lab], f.rgb, f.depth_m[:100])
+    assert [x.found for x in r] == [False, False] and all("differs from the RGB image's" in x.reason for x in r)
+    # an estimator for another image size fails with its reason; the others are unaffected
+    small = PlanarPoseEstimator(template, SIZE, Intrinsics(300, 300, 159.5, 119.5, 320, 240), name="small")
+    r_small, r_cat = detect_all([small, cat], f.rgb, f.depth_m)
+    assert not r_small.found and r_small.reason == small.frame_reason((480, 640)) != ""
+    assert r_cat.found and np.array_equal(r_cat.T_cam_obj, cat.estimate(f.rgb, f.depth_m).T_cam_obj)
+    # none can use the frame: no SIFT pass at all, every reason given
+    only = detect_all([small], f.rgb, f.depth_m)
+    assert not only[0].found and only[0].reason == r_small.reason and set(only[0].timings_s) == {"total"}
