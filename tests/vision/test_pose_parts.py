@@ -19,6 +19,7 @@ from labarm.errors import InputError
 from labarm.lie import make_transform, matrix_from_rpy, rotation_distance
 from labarm.vision import Intrinsics, PlanarPoseEstimator, detect_all, fit_plane
 from labarm.vision import pose as P
+from labarm.vision.pose import EstimatorOptions, PoseEstimate, check_depth, check_frame, make_options, to_base
 from labarm.vision.synthetic import (
     SceneGenerator,
     SceneOptions,
@@ -407,3 +408,147 @@ def test_detect_all_bad_frames_and_unusable_estimators(three, template):
     # none can use the frame: no SIFT pass at all, every reason given
     only = detect_all([small], f.rgb, f.depth_m)
     assert not only[0].found and only[0].reason == r_small.reason and set(only[0].timings_s) == {"total"}
+
+
+# -- options, results, frame checks: every message in full, every limit at its boundary -----------
+@pytest.mark.parametrize("bad, message", [
+    (dict(homography_method="lmeds2"), "homography_method: unknown 'lmeds2'; expected one of "),
+    (dict(rectify="sometimes"), "rectify: expected 'auto', 'always' or 'never', got 'sometimes'"),
+    (dict(pose_method="magic"), "pose_method: expected 'fused', 'pnp' or 'paper', got 'magic'"),
+    (dict(reference_inset=1.0), "reference_inset: expected a value in [0, 1), got 1.0"),
+    (dict(reference_inset=-0.01), "reference_inset: expected a value in [0, 1), got -0.01"),
+    (dict(depth_range_m=(0.5, 0.5)), "depth_range_m: expected (min, max) with 0 ≤ min < max, got (0.5, 0.5)"),
+    (dict(depth_range_m=(-0.1, 2.0)), "depth_range_m: expected (min, max) with 0 ≤ min < max, got (-0.1, 2.0)"),
+    (dict(min_inliers=3), "min_inliers, min_matches: a homography needs at least 4 correspondences"),
+    (dict(min_matches=3), "min_inliers, min_matches: a homography needs at least 4 correspondences"),
+    (dict(template_scales=(0.5, 1.0)), "template_scales: expected scales in [0.05, 1), got (0.5, 1.0)"),
+    (dict(template_scales=(0.04,)), "template_scales: expected scales in [0.05, 1), got (0.04,)"),
+    (dict(coarse_scale=0.19), "coarse_scale: expected 0 (off) or a scale in [0.2, 1), got 0.19"),
+    (dict(coarse_scale=1.0), "coarse_scale: expected 0 (off) or a scale in [0.2, 1), got 1.0"),
+    (dict(affine_scale=0.09), "affine_scale: expected a scale in [0.1, 1], got 0.09"),
+    (dict(affine_scale=1.01), "affine_scale: expected a scale in [0.1, 1], got 1.01"),
+    (dict(coarse_min_inliers=3), "coarse_min_inliers ≥ 4, refine_points ≥ 8 and refine_iters ≥ 1 are needed"),
+    (dict(refine_points=7), "coarse_min_inliers ≥ 4, refine_points ≥ 8 and refine_iters ≥ 1 are needed"),
+    (dict(refine_iters=0), "coarse_min_inliers ≥ 4, refine_points ≥ 8 and refine_iters ≥ 1 are needed"),
+])
+def test_estimator_options_messages(bad, message):
+    with pytest.raises(InputError) as exc:
+        EstimatorOptions(**bad)
+    assert str(exc.value).startswith(message), str(exc.value)
+
+
+def test_estimator_options_limits_themselves_are_accepted():
+    o = EstimatorOptions(reference_inset=0.0, depth_range_m=(0.0, 0.01), min_inliers=4, min_matches=4,
+                         template_scales=[0.05, 0.99], coarse_scale=0.2, affine_scale=0.1, affine_tilts=[2, 3],
+                         coarse_min_inliers=4, refine_points=8, refine_iters=1, rectify="always", pose_method="paper",
+                         homography_method="ransac")
+    assert o.affine_tilts == (2.0, 3.0) and all(type(t) is float for t in o.affine_tilts + o.template_scales)
+    assert o.template_scales == (0.05, 0.99)
+    assert EstimatorOptions(coarse_scale=0.0, affine_scale=1.0, rectify="never", pose_method="pnp").coarse_scale == 0.0
+    assert EstimatorOptions(coarse_scale=0.999).coarse_scale == 0.999
+
+
+def test_make_options_names_unknown_and_wrongly_typed_values():
+    with pytest.raises(InputError) as exc:
+        make_options(EstimatorOptions, {"zeta": 1, "alpha": 2, "ratio": 0.7})
+    assert str(exc.value).startswith("options: unknown 'alpha', 'zeta'; known: ratio, homography_method, ransac_thresh_px,")
+    with pytest.raises(InputError) as exc:
+        make_options(EstimatorOptions, {"coarse_scale": "half"})
+    assert str(exc.value).startswith("options: a value of the wrong type (") and "given {'coarse_scale': 'half'}" in str(exc.value)
+    with pytest.raises(InputError, match=r"^coarse_scale: expected 0"):  # an InputError passes through unchanged
+        make_options(EstimatorOptions, {"coarse_scale": 5.0})
+    assert make_options(EstimatorOptions, {"ratio": 0.7}).ratio == 0.7
+
+
+def test_pose_estimate_as_dict_status_and_ok():
+    T = make_transform(np.eye(3), [0.1, 0.2, 0.3])
+    r = PoseEstimate(True, T, np.zeros((4, 2)), 12, 0.4, 0.9, "", {"total": 0.01}, "cat", np.eye(3), 20,
+                     float("nan"), True, 0.001, "track", 1.5, None, None, np.ones((12, 2)), np.ones((12, 2)))
+    d = r.as_dict()
+    assert d["status"] == "succeeded" and r.ok is True and r.status.value == "succeeded"
+    assert set(d) == {"status"} | {f for f in PoseEstimate.__dataclass_fields__} - {"inlier_template_px", "inlier_image_px"}
+    assert d["T_cam_obj"] == T.tolist() and d["H"] == np.eye(3).tolist() and d["corners_px"] == [[0.0, 0.0]] * 4
+    assert d["ambiguity"] is None and d["reprojection_error_px"] == 0.4 and d["t_s"] == 1.5 and d["depth_rms_m"] == 0.001
+    assert d["inliers"] == 12 and d["n_matches"] == 20 and d["mode"] == "track" and d["timings_s"] == {"total": 0.01}
+    assert d["T_base_obj"] is None and d["name"] == "cat" and d["found"] is True
+    f = PoseEstimate(0, reason="no")
+    assert f.ok is False and f.status.value == "failed" and f.as_dict()["status"] == "failed"
+    assert f.as_dict()["reprojection_error_px"] is None and f.as_dict()["T_cam_obj"] is None
+    assert f.as_dict()["confidence"] == 0.0
+
+
+def test_to_base_leaves_a_miss_alone_and_checks_the_extrinsic():
+    T_bc = make_transform(matrix_from_rpy([0.1, -0.2, 0.3]), [0.5, 0.0, 1.0])
+    miss = PoseEstimate(False, reason="not here")
+    with pytest.raises(InputError, match="^T_base_cam: not a rigid transform"):  # checked even for a miss
+        to_base(miss, np.ones((4, 4)))
+    assert to_base(miss, T_bc) is miss
+    odd = PoseEstimate(True, None)
+    assert to_base(odd, T_bc) is odd
+    hit = PoseEstimate(True, make_transform(np.eye(3), [0.0, 0.0, 0.5]))
+    np.testing.assert_allclose(to_base(hit, T_bc).T_base_obj, T_bc @ hit.T_cam_obj, atol=1e-15)
+
+
+def test_check_depth_messages_and_conversions():
+    shape = (4, 5)
+    assert check_depth(None, shape) == (None, "")
+    assert check_depth([[1.0]], shape) == (None, "depth_m: expected a numpy array, got list")
+    assert check_depth(np.zeros((4, 5, 2)), shape) == (None, "depth_m: expected shape (H, W), got (4, 5, 2)")
+    assert check_depth(np.zeros(20), shape) == (None, "depth_m: expected shape (H, W), got (20,)")
+    assert check_depth(np.zeros((5, 4)), shape) == (
+        None, "depth_m: shape (5, 4) differs from the RGB image's (4, 5); expected aligned frames")
+    assert check_depth(np.zeros((4, 5), np.uint16), shape) == (
+        None, "depth_m: expected float metres (float32), got dtype uint16 (convert with the depth scale)")
+    d, why = check_depth(np.full((4, 5, 1), 0.5), shape)  # (H, W, 1) float64 → (H, W) float32
+    assert why == "" and d.shape == shape and d.dtype == np.float32 and (d == 0.5).all()
+
+
+def test_check_frame_order_of_checks():
+    K640 = Intrinsics(600, 600, 319.5, 239.5, 640, 480)
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    assert check_frame("x", None, K640.frame_reason)[:2] == (None, None)
+    gray, depth, why = check_frame(rgb[:240, :320], np.zeros((240, 320), np.float32), K640.frame_reason)
+    assert gray.shape == (240, 320) and depth is None and why == K640.frame_reason((240, 320)) != ""
+    gray, depth, why = check_frame(rgb, np.zeros((480, 640), np.uint16), K640.frame_reason)
+    assert gray.shape == (480, 640) and depth is None and why.startswith("depth_m: expected float metres")
+    gray, depth, why = check_frame(rgb, np.zeros((480, 640), np.float32))  # no size check
+    assert why == "" and depth.shape == (480, 640)
+    assert check_frame(rgb[:240, :320], None)[2] == ""
+
+
+def test_frame_reason_of_a_bare_matrix_is_the_principal_point_margin(template):
+    """5 % of 640 is 32 px: cx ∈ [31.5, 607.5] on a 640-wide frame, cy ∈ [23.5, 455.5] on 480."""
+    for cx, cy, ok in ((31.5, 240.0, True), (31.4, 240.0, False), (607.5, 240.0, True), (607.6, 240.0, False),
+                       (320.0, 23.5, True), (320.0, 23.4, False), (320.0, 455.5, True), (320.0, 455.6, False)):
+        e = PlanarPoseEstimator(template, SIZE, np.array([[600.0, 0, cx], [0, 600.0, cy], [0, 0, 1]]), affine_tilts=())
+        why = e.frame_reason((480, 640))
+        assert (why == "") == ok, (cx, cy, why)
+        if not ok:
+            assert why == (f"rgb: frame is 640×480 px but the camera matrix's principal point ({cx:g}, {cy:g}) is not inside "
+                           "it (5 % margin); the matrix is for another image size (pass Intrinsics with width and height)")
+
+
+def test_estimator_construction_checks_and_derived_state(template):
+    big = cv2.resize(template, (800, 533), interpolation=cv2.INTER_AREA)
+    e = PlanarPoseEstimator(big, SIZE, K, affine_tilts=(), name=7)
+    assert e.template_size_px == (640, 426) and e.name == "7" and e.matcher.k == 2 and e._base_matcher is None
+    assert e.intrinsics is K and e.size_m == (0.18, 0.12) and all(type(s) is float for s in e.size_m)
+    np.testing.assert_allclose(e.corners_obj, [[-0.09, 0.06, 0], [0.09, 0.06, 0], [0.09, -0.06, 0], [-0.09, -0.06, 0]], atol=1e-15)
+    a = PlanarPoseEstimator(template, SIZE, K, affine_tilts=(2.0,), knn_k=5)
+    assert a.matcher.k == 5 and a._base_matcher is not None and a._base_matcher.k == 2
+    s = PlanarPoseEstimator(template, SIZE, K, affine_tilts=(), template_scales=(0.5,), knn_k=6)
+    assert s.matcher.k == 6 and len(s.features) > len(s.base_features)
+    with pytest.raises(InputError, match=r"^size_m: expected \(width_m, height_m\), got 0.1$"):
+        PlanarPoseEstimator(template, 0.1, K)
+    with pytest.raises(InputError, match=r"^size_m: expected positive finite \(width_m, height_m\), got \(0.1, inf\)$"):
+        PlanarPoseEstimator(template, (0.1, float("inf")), K)
+    with pytest.raises(InputError, match=r"^size_m: expected positive finite"):
+        PlanarPoseEstimator(template, (0.0, 0.1), K)
+    with pytest.raises(InputError, match="T_base_cam"):
+        PlanarPoseEstimator(template, SIZE, K, T_base_cam=np.ones((4, 4)))
+    with pytest.raises(InputError, match=r"^template_rgb: the template is \(nearly\) uniform; a textured template is needed$"):
+        PlanarPoseEstimator(np.full((100, 100), 50, np.uint8) + (np.arange(100) % 2).astype(np.uint8)[None], SIZE, K)
+    with pytest.raises(InputError, match=r"^template_rgb: only \d+ SIFT features on the template \(need ≥ 100000\); "):
+        PlanarPoseEstimator(template, SIZE, K, min_template_features=100_000, affine_tilts=())
+    T_bc = make_transform(np.eye(3), [0.0, 0.0, 1.0])
+    assert np.array_equal(PlanarPoseEstimator(template, SIZE, K, T_base_cam=T_bc, affine_tilts=()).T_base_cam, T_bc)
