@@ -42,7 +42,7 @@ MODULES: dict[str, tuple[list[str], list[str], bool]] = {
     # dozen iterations against a numpy/pinocchio reference), not by the slow tests/ik/test_solve*.py
     "ik_kernels": (["labarm/ik/_kernels.py"],
                    ["tests/ik/test_kernels.py", "tests/ik/test_differential.py", "tests/ik/test_solve_loop.py"], True),
-    "collision": (["labarm/collision.py"], ["tests/test_collision.py"], True),
+    "collision": (["labarm/collision.py"], ["tests/test_collision.py", "tests/test_collision_parts.py"], True),
     "vision_homography": (["labarm/vision/homography.py"], ["tests/vision/test_homography.py"], False),
     # the coarse-to-fine path (KLT refinement, its fallback) is judged by test_speed_paths.py
     "vision_pose": (["labarm/vision/pose.py"],
