@@ -51,8 +51,9 @@ MODULES: dict[str, tuple[list[str], list[str], bool]] = {
 NJIT = re.compile(r"^\s*@njit(\(.*\))?\s*$")
 
 
-def prepare(name: str) -> Path:
+def prepare(name: str, tests_override: list[str] | None = None) -> Path:
     files, tests, strip = MODULES[name]
+    tests = tests_override or tests
     d = WORK / name
     d.mkdir(parents=True, exist_ok=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc", ".hypothesis")
@@ -75,7 +76,8 @@ def prepare(name: str) -> Path:
     return d
 
 
-def run(name: str, max_children: int, survivors: bool = False, only: list[str] | None = None) -> int:
+def run(name: str, max_children: int, survivors: bool = False, only: list[str] | None = None,
+        tests: list[str] | None = None) -> int:
     # no template-feature cache: mutmut forks its test runs from one process, which would share
     # one cache folder (tests/conftest.py makes it per process), and a template built once by the
     # unmutated code is then loaded by every mutant: the mutants of the extraction never ran
@@ -89,8 +91,8 @@ def run(name: str, max_children: int, survivors: bool = False, only: list[str] |
         old = subprocess.run([mutmut, "results"], cwd=WORK / name, env=env, capture_output=True, text=True).stdout
         names = [line.split(":")[0].strip() for line in old.splitlines() if line.strip().endswith(": survived")]
     names += only or []
-    d = prepare(name)
-    print(f"[mutate] {name}: {', '.join(MODULES[name][0])} judged by {', '.join(MODULES[name][1])} (in {d})"
+    d = prepare(name, tests)
+    print(f"[mutate] {name}: {', '.join(MODULES[name][0])} judged by {', '.join(tests or MODULES[name][1])} (in {d})"
           + (f"; re-testing the {len(names)} survivors of the last run" if survivors else "")
           + (f"; only the mutants matching {only}" if only else ""), flush=True)
     if (survivors or only) and not names:
@@ -122,6 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--survivors", action="store_true", help="re-test only the survivors of the last run (after adding tests)")
     p.add_argument("--only", action="append", metavar="PATTERN",
                    help="run only the mutants whose names match (fnmatch, e.g. 'labarm.vision.pose.x_fit_plane*'); repeatable")
+    p.add_argument("--tests", nargs="+", metavar="FILE",
+                   help="judge by these test files instead of the module's list (with --survivors: the new tests alone, "
+                        "which is sound: a mutant failing any file of the suite is killed by the suite); "
+                        "mutmut then shows the mutants not re-run as 'not checked'")
     args = p.parse_args(argv)
     if args.list:
         for k, (files, tests, strip) in MODULES.items():
@@ -130,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = [m for m in args.modules if m not in MODULES]
     if bad:
         p.error(f"unknown module(s) {bad}; known: {', '.join(MODULES)}")
-    return max(run(m, args.max_children, args.survivors, args.only) for m in args.modules)
+    return max(run(m, args.max_children, args.survivors, args.only, args.tests) for m in args.modules)
 
 
 if __name__ == "__main__":
