@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 
 from labarm.errors import InputError
 from labarm.lie import make_transform, matrix_from_rpy, rotation_distance
-from labarm.vision import Intrinsics, PlanarPoseEstimator, detect_all, fit_plane
+from labarm.vision import Intrinsics, PlanarPoseEstimator, corner_error_px, detect_all, fit_plane
 from labarm.vision import pose as P
 from labarm.vision.pose import EstimatorOptions, PoseEstimate, check_depth, check_frame, make_options, to_base
 from labarm.vision.synthetic import (
@@ -552,3 +552,96 @@ def test_estimator_construction_checks_and_derived_state(template):
         PlanarPoseEstimator(template, SIZE, K, min_template_features=100_000, affine_tilts=())
     T_bc = make_transform(np.eye(3), [0.0, 0.0, 1.0])
     assert np.array_equal(PlanarPoseEstimator(template, SIZE, K, T_base_cam=T_bc, affine_tilts=()).T_base_cam, T_bc)
+
+
+# -- the coarse-to-fine refinement alone (KLT of the template's corners at full resolution) ----------
+@pytest.fixture(scope="module")
+def klt_est(template):
+    return PlanarPoseEstimator(template, SIZE, K, name="cat")
+
+
+def _warped(template, T, bg=None):
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    bg = cv2.resize(photo("hubble_deep_field"), (640, 480)) if bg is None else bg
+    img = cv2.warpPerspective(template, H, (640, 480))
+    mask = cv2.warpPerspective(np.ones(template.shape[:2], np.uint8), H, (640, 480)) > 0
+    img = np.where(mask[..., None], img, bg).astype(np.uint8)
+    return H, cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+
+
+def _rough(H, rng, sigma_px=1.0):
+    """H with its four corners moved by N(0, sigma_px) px: a coarse pass's homography."""
+    c = np.array([[-0.5, -0.5], [359.5, -0.5], [359.5, 239.5], [-0.5, 239.5]])
+    cc = P.apply_homography(H, c) + rng.normal(0, sigma_px, (4, 2))
+    return cv2.getPerspectiveTransform(c.astype(np.float32), cc.astype(np.float32)).astype(np.float64)
+
+
+@pytest.mark.parametrize("z, tilt_deg, level, rectified", [
+    (0.3, 0, 0, False), (0.45, 30, 0, False), (0.55, 45, 1, False), (0.8, 20, 1, False),
+    (0.2, 55, 0, True), (0.35, 65, 0, True), (0.55, 62, 1, True), (0.9, 60, 2, True)])
+def test_klt_once_refines_a_rough_homography(klt_est, template, z, tilt_deg, level, rectified):
+    """Noise-free views at pyramid levels 0–2, plain and (foreshortening > 1.6) rectified: from a
+    homography ~1 px off at the corners, one KLT round lands within 0.3 px (measured 0.03–0.21 px)
+    with ≥ 280 of the 300 template corners tracked and kept (measured ≥ 289)."""
+    from labarm.vision.pose import _foreshortening
+
+    rng = np.random.default_rng(int(z * 100) + tilt_deg)
+    T = look_at_pose([0.0, 0.0, z], math.radians(tilt_deg), math.radians(20), math.radians(10))
+    H, gray = _warped(template, T)
+    scale = math.sqrt(P._quad_area(P.apply_homography(H, klt_est.corners_template_px)) / (360 * 240))
+    assert int(max(0, math.floor(math.log2(1 / scale)))) == level
+    assert (_foreshortening(H, (360, 240)) > klt_est.options.rectify_min_tilt) == rectified
+    H0 = _rough(H, rng)
+    assert corner_error_px(H0, H, 360, 240) > 0.5
+    got = klt_est._klt_once(H0, gray)
+    assert got is not None
+    H2, src, dst, n = got
+    assert corner_error_px(H2, H, 360, 240) < 0.3
+    assert n >= 280 and len(src) == len(dst) >= 280 and len(src) <= n
+    # the correspondences are template corners and their true images: each within the refit's
+    # 1 px, RMS below 0.25 px (measured 0.06–0.16)
+    e = np.linalg.norm(dst - P.apply_homography(H, src), axis=1)
+    assert e.max() < 1.0 and math.sqrt(np.mean(e ** 2)) < 0.25, (e.max(), math.sqrt(np.mean(e ** 2)))
+    _, corners = klt_est._refine_points()
+    assert all(any(np.array_equal(s, c) for c in corners[:400]) for s in src[:20])
+
+
+def test_refine_points_are_good_corners_inside_a_margin(klt_est):
+    """The template pyramid halves down to ≥ 64 px (at most 6 levels) and the KLT points are
+    Shi–Tomasi corners ≥ 3 % of the shorter side from the border, ≥ max(4, side/40) px apart."""
+    pyr, pts = klt_est._refine_points()
+    assert [p.shape for p in pyr] == [(240, 360), (120, 180), (60, 90)]
+    assert pts.dtype == np.float64 and pts.shape == (300, 2)  # refine_points
+    m = round(0.03 * 240)
+    assert pts[:, 0].min() >= m and pts[:, 1].min() >= m and pts[:, 0].max() < 360 - m and pts[:, 1].max() < 240 - m
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(len(pts)) * 1e9
+    assert d.min() >= 6.0 - 1e-9  # 240 / 40
+    assert klt_est._refine_points() is klt_est._refine_points()  # built once
+    few = PlanarPoseEstimator(klt_est.template_gray, SIZE, K, refine_points=8, affine_tilts=())
+    assert few._refine_points()[1].shape == (8, 2)
+    # a level of exactly 64 px is halved once more (the six-level cap needs a template over 640 px: template_max_side_px)
+    wide = PlanarPoseEstimator(cv2.resize(photo("chelsea"), (256, 128), interpolation=cv2.INTER_AREA), SIZE, K, affine_tilts=())
+    assert [p.shape for p in wide._refine_points()[0]] == [(128, 256), (64, 128), (32, 64)]
+    big = PlanarPoseEstimator(cv2.resize(photo("chelsea"), (640, 640), interpolation=cv2.INTER_AREA), SIZE, K, affine_tilts=())
+    assert [p.shape[0] for p in big._refine_points()[0]] == [640, 320, 160, 80, 40]
+
+
+def test_klt_gates_return_none(klt_est, template):
+    rng = np.random.default_rng(5)
+    T = look_at_pose([0.0, 0.0, 0.5], math.radians(30), 0.3, 0.2)
+    H, gray = _warped(template, T)
+    # a homography that puts the template off the frame, or collapses it to a few pixels
+    off = np.array([[1.0, 0, 5000.0], [0, 1.0, 0], [0, 0, 1.0]]) @ H
+    assert klt_est._klt_once(off, gray) is None
+    assert klt_est._klt_once(np.diag([0.01, 0.01, 1.0]), gray) is None
+    assert klt_est._klt_once(np.full((3, 3), np.nan), gray) is None
+    # a frame without the object: the corners do not track consistently
+    blank = cv2.cvtColor(cv2.resize(photo("coffee"), (640, 480)), cv2.COLOR_RGB2GRAY)
+    assert klt_est._klt_once(_rough(H, rng), blank) is None
+    # refine_iters rounds: the second starts from the first's H and is at least as good
+    two = PlanarPoseEstimator(template, SIZE, K, refine_iters=2)
+    H0 = _rough(H, rng, 1.5)
+    one_round = klt_est._klt_refine(H0, gray)
+    two_rounds = two._klt_refine(H0, gray)
+    assert corner_error_px(two_rounds[0], H, 360, 240) < 0.2 and corner_error_px(one_round[0], H, 360, 240) < 0.2
+    assert klt_est._klt_refine(off, gray) is None
