@@ -258,3 +258,62 @@ def test_primitives_store_normalised_read_only_values():
 def test_primitive_and_scene_messages(make, message):
     with pytest.raises(InputError, match=message):
         make()
+
+
+# -- the pruning bounds on constructed cases: a wrong bound hides the nearest pair -----------------
+def _kernel_min(caps, obstacles, pairs=(), early=False, margin=0.0):
+    """Run the checker's kernel on capsules (A, B, r) given in frame 1 (= the base frame) against
+    ``obstacles``; → its minimum for one configuration."""
+    from labarm.collision import _kernel
+
+    F = np.tile(np.eye(4), (1, 2, 1, 1))
+    cf = np.ones(len(caps), np.int64)
+    ca = np.array([c[0] for c in caps], float)
+    cb = np.array([c[1] for c in caps], float)
+    cr = np.array([c[2] for c in caps], float)
+    kind, T_inv, par, bc, br = _pack_scene(list(obstacles)) if obstacles else (
+        np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(0))
+    out = np.empty(1)
+    _kernel(F, cf, ca, cb, cr, cf != 0, kind, T_inv, par, bc, br, np.array(pairs, np.int64).reshape(-1, 2), margin, early, out)
+    return float(out[0])
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_bounding_sphere_of_a_long_capsule_does_not_hide_an_obstacle_at_its_end(axis):
+    """A 2 m capsule centred on the origin along each base axis, a sphere 18 cm from its middle
+    (scanned first, so it sets the running minimum) and one 3 cm from its end: the end's sphere is
+    the minimum. Its bounding-sphere bound is |mid − c| − (L/2 + r) − r_o = −0.0175 m; a half
+    length computed wrongly (from A + B, from mixed coordinates, or as 0.5 / L) makes the bound
+    ~0.5 m and prunes it."""
+    e = np.eye(3)[axis]
+    side = np.eye(3)[(axis + 1) % 3]
+    cap = (-1.0 * e, 1.0 * e, 0.01)
+    mid_sphere = Sphere(0.2 * side, 0.01, "mid")
+    end_sphere = Sphere(1.0 * e + 0.05 * side, 0.01, "end")
+    want = min(capsule_primitive_distance(cap[0], cap[1], cap[2], o) for o in (mid_sphere, end_sphere))
+    assert want == pytest.approx(0.03, abs=1e-12)
+    assert _kernel_min([cap], [mid_sphere, end_sphere]) == pytest.approx(want, abs=1e-12)
+    # the same for a self pair: capsule 1 near the long capsule's middle, capsule 2 near its end
+    caps = [cap, (0.2 * side - 0.01 * e, 0.2 * side + 0.01 * e, 0.01), (1.0 * e + 0.05 * side, 1.0 * e + 0.06 * side, 0.01)]
+    want = min(segment_segment_distance(*caps[0][:2], *c[:2]) - 0.02 for c in caps[1:])
+    assert want == pytest.approx(0.03, abs=1e-12)
+    assert _kernel_min(caps, [], pairs=[(0, 1), (0, 2)]) == pytest.approx(want, abs=1e-12)
+    # the early scan stops at the first distance ≤ margin: the end's 3 cm with a 5 cm margin
+    assert _kernel_min([cap], [mid_sphere, end_sphere], early=True, margin=0.05) <= 0.05
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_seg_prim_lipschitz_bound_on_a_v_shaped_sdf(reverse):
+    """A segment along x through a 0.2 m cube's centre, from x = −0.05 to 0.15: the SDF along it
+    is |x| − 0.1, so the samples give f(a) = f(m) = −0.05, f(b) = +0.05 and the minimum −0.1 lies
+    between a and m. The bound min(f_a + f_m, f_m + f_b)/2 − L/4 = −0.1 m is exact; with any
+    threshold in [−0.1, −0.05) the search must run and return −0.1 (a bound made of f_a − f_m or
+    f_m − f_b is −0.05 and would return the sampled −0.05)."""
+    cube = Box(np.eye(4), (0.1, 0.1, 0.1))
+    a, b = np.array([-0.05, 0.0, 0.0]), np.array([0.15, 0.0, 0.0])
+    if reverse:
+        a, b = b, a
+    kind, T_inv, par, _, _ = _pack_scene([cube])
+    for thr in (-0.1, -0.08, -0.0501):
+        assert _seg_prim(kind[0], T_inv[0], par[0], *a, *b, thr) == pytest.approx(-0.1, abs=1e-8)  # 34 golden-section steps: 1.5e-9
+    assert _seg_prim(kind[0], T_inv[0], par[0], *a, *b, -0.2) > -0.2  # provably above: any value above thr
