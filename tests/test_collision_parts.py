@@ -244,6 +244,8 @@ def test_primitives_store_normalised_read_only_values():
     (lambda: Cylinder(np.ones((4, 4)), 0.1, 0.1), r"^Cylinder 'cylinder': T_base_cyl: not a rigid transform"),
     (lambda: Cylinder(np.eye(4), 0.1, 0.1, name=None), r"^Cylinder: name: expected a string, got NoneType None$"),
     (lambda: Sphere((0, 0), 0.1), r"^Sphere 'sphere': center: expected shape \(3,\), got \(2,\)$"),
+    (lambda: Sphere(("a", "b", "c"), 0.1), r"^Sphere 'sphere': center: expected a numeric array, got tuple \("),
+    (lambda: Sphere((0, np.inf, 0), 0.1), r"^Sphere 'sphere': center"),
     (lambda: Sphere((0, 0, 0), 0.0), r"^Sphere 'sphere': radius: expected a positive finite number \(m\), got 0.0$"),
     (lambda: HalfSpace((0, 0), 0.0), r"^HalfSpace 'halfspace': normal: expected shape \(3,\), got \(2,\)$"),
     (lambda: HalfSpace((0, 0, 0), 0.0), r"^HalfSpace 'halfspace': normal must be non-zero, got \[0. 0. 0.\]$"),
@@ -303,17 +305,21 @@ def test_bounding_sphere_of_a_long_capsule_does_not_hide_an_obstacle_at_its_end(
 
 
 @pytest.mark.parametrize("reverse", [False, True])
-def test_seg_prim_lipschitz_bound_on_a_v_shaped_sdf(reverse):
+@pytest.mark.parametrize("scale", [1.0, 20.0])
+def test_seg_prim_lipschitz_bound_on_a_v_shaped_sdf(reverse, scale):
     """A segment along x through a 0.2 m cube's centre, from x = −0.05 to 0.15: the SDF along it
     is |x| − 0.1, so the samples give f(a) = f(m) = −0.05, f(b) = +0.05 and the minimum −0.1 lies
     between a and m. The bound min(f_a + f_m, f_m + f_b)/2 − L/4 = −0.1 m is exact; with any
     threshold in [−0.1, −0.05) the search must run and return −0.1 (a bound made of f_a − f_m or
-    f_m − f_b is −0.05 and would return the sampled −0.05)."""
-    cube = Box(np.eye(4), (0.1, 0.1, 0.1))
-    a, b = np.array([-0.05, 0.0, 0.0]), np.array([0.15, 0.0, 0.0])
+    f_m − f_b is −0.05 and would return the sampled −0.05). ``scale`` 20: all of it 20 times larger
+    (a 4 m segment: the segment length L enters the bound, and |u_x| > 1 tells ux² from ux/ux)."""
+    s = scale
+    cube = Box(np.eye(4), (0.1 * s, 0.1 * s, 0.1 * s))
+    a, b = np.array([-0.05 * s, 0.0, 0.0]), np.array([0.15 * s, 0.0, 0.0])
     if reverse:
         a, b = b, a
     kind, T_inv, par, _, _ = _pack_scene([cube])
     for thr in (-0.1, -0.08, -0.0501):
-        assert _seg_prim(kind[0], T_inv[0], par[0], *a, *b, thr) == pytest.approx(-0.1, abs=1e-8)  # 34 golden-section steps: 1.5e-9
-    assert _seg_prim(kind[0], T_inv[0], par[0], *a, *b, -0.2) > -0.2  # provably above: any value above thr
+        # 34 golden-section steps: 1.5e-9 of the scale
+        assert _seg_prim(kind[0], T_inv[0], par[0], *a, *b, thr * s) == pytest.approx(-0.1 * s, abs=1e-8 * s)
+    assert _seg_prim(kind[0], T_inv[0], par[0], *a, *b, -0.2 * s) > -0.2 * s  # provably above: any value above thr
