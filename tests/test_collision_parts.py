@@ -305,17 +305,17 @@ def test_bounding_sphere_of_a_long_capsule_does_not_hide_an_obstacle_at_its_end(
 
 
 @pytest.mark.parametrize("reverse", [False, True])
-@pytest.mark.parametrize("scale", [1.0, 20.0])
-def test_seg_prim_lipschitz_bound_on_a_v_shaped_sdf(reverse, scale):
+@pytest.mark.parametrize("scale, axis", [(1.0, 0), (20.0, 0), (20.0, 1), (20.0, 2)])
+def test_seg_prim_lipschitz_bound_on_a_v_shaped_sdf(reverse, scale, axis):
     """A segment along x through a 0.2 m cube's centre, from x = −0.05 to 0.15: the SDF along it
     is |x| − 0.1, so the samples give f(a) = f(m) = −0.05, f(b) = +0.05 and the minimum −0.1 lies
     between a and m. The bound min(f_a + f_m, f_m + f_b)/2 − L/4 = −0.1 m is exact; with any
     threshold in [−0.1, −0.05) the search must run and return −0.1 (a bound made of f_a − f_m or
     f_m − f_b is −0.05 and would return the sampled −0.05). ``scale`` 20: all of it 20 times larger
-    (a 4 m segment: the segment length L enters the bound, and |u_x| > 1 tells ux² from ux/ux)."""
+    (a 4 m segment along x, y or z: the segment length L enters the bound, and |u| > 1 along an axis tells u² from u/u)."""
     s = scale
     cube = Box(np.eye(4), (0.1 * s, 0.1 * s, 0.1 * s))
-    a, b = np.array([-0.05 * s, 0.0, 0.0]), np.array([0.15 * s, 0.0, 0.0])
+    a, b = -0.05 * s * np.eye(3)[axis], 0.15 * s * np.eye(3)[axis]  # along x, y or z
     if reverse:
         a, b = b, a
     kind, T_inv, par, _, _ = _pack_scene([cube])
