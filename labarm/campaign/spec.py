@@ -61,8 +61,8 @@ class ObjectVariation:
 @dataclass(frozen=True)
 class FixtureVariation:
     """Offsets of one rack or nest from its scenario pose: ``dx_m`` / ``dy_m`` (world axes [m]),
-    ``dyaw_deg`` (about the world z axis through its origin); its slots move with it, the
-    objects standing in it do not."""
+    ``dyaw_deg`` (about the world z axis through its origin); its slots and the objects standing
+    in its pockets (:func:`objects_held_by`) move with it."""
 
     name: str
     dx_m: Range | None = None
@@ -331,7 +331,12 @@ def apply(scenario, params: Mapping[str, Any], seed: int = 0):
         scn = scn.with_object(name, **changes)
     for name, d in params.get("fixtures", {}).items():
         f = scn.fixture(name)  # moved in the simulator; the world model still believes the layout
-        scn = scn.with_fixture(name, pose=Pose.from_matrix(_moved(f.pose.matrix, d)), layout_pose=f.layout_pose or f.pose)
+        T_new = _moved(f.pose.matrix, d)
+        D = T_new @ np.linalg.inv(f.pose.matrix)
+        held = objects_held_by(scn, f)  # a vial in its pocket moves with its rack
+        scn = scn.with_fixture(name, pose=Pose.from_matrix(T_new), layout_pose=f.layout_pose or f.pose)
+        for o in held:
+            scn = scn.with_object(o.name, pose=Pose.from_matrix(D @ o.pose.matrix))
     if "light_intensity" in params or "light_tilt_deg" in params:
         f = params.get("light_intensity", 1.0)
         tilt = math.radians(params.get("light_tilt_deg", 0.0))
@@ -352,6 +357,25 @@ def apply(scenario, params: Mapping[str, Any], seed: int = 0):
     if "occlusions" in params:
         kw["occlusions"] = {c: [tuple(s) for s in spans] for c, spans in params["occlusions"].items()}
     return scn, kw
+
+
+def objects_held_by(scenario, fixture) -> list:
+    """The scenario's objects standing in ``fixture`` (a rack or a nest): those whose geometric
+    centre lies over one of its pockets (a rack's slot or the nest's seat, within the pocket's
+    inner size) and no more than 5 mm below the pocket's floor or 0.3 m above it."""
+    if hasattr(fixture, "slots"):
+        seats = [(T, fixture.pocket_m) for _, T in fixture.slots()]
+    else:
+        seats = [(fixture.T_world_seat, fixture.pocket_m)]
+    out = []
+    for o in scenario.objects:
+        c = (o.pose.matrix @ o.T_obj_center)[:3, 3]
+        for T, (px, py) in seats:
+            p = np.linalg.solve(T[:3, :3], c - T[:3, 3])
+            if abs(p[0]) <= px / 2 and abs(p[1]) <= py / 2 and -0.005 <= p[2] <= 0.3:
+                out.append(o)
+                break
+    return out
 
 
 def _moved(T, d: Mapping[str, float]) -> np.ndarray:

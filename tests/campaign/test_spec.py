@@ -106,3 +106,42 @@ def test_shipped_place_book_spec():
     assert spec.light_intensity is not None and spec.depth_noise_k is not None
     with pytest.raises(CampaignError, match="shipped: place_book"):
         find_spec("nope")
+
+
+def test_a_moved_rack_carries_the_objects_in_its_pockets():
+    """The labware cell's vial stands in vial_rack_a's pocket A1: moving that rack moves the vial
+    by the same world transform (it stays on the pocket's floor, at the same place in the slot);
+    moving vial_rack_b (empty) or the nest leaves every object where it was."""
+    from labarm.campaign.spec import objects_held_by
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, load_scenario
+
+    scn = load_scenario(DEFAULT_SCENARIO_PATH.parent / "labware.toml")
+    assert [o.name for o in objects_held_by(scn, scn.fixture("vial_rack_a"))] == ["vial"]
+    assert objects_held_by(scn, scn.fixture("vial_rack_b")) == []
+    out, _ = apply(scn, {"fixtures": {"vial_rack_a": {"dx_m": 0.02, "dy_m": -0.01, "dyaw_deg": 10.0}}})
+    slot0 = dict(scn.fixture("vial_rack_a").slots())["vial_rack_a_A1"]
+    slot1 = dict(out.fixture("vial_rack_a").slots())["vial_rack_a_A1"]
+    v0, v1 = scn.object("vial").pose.matrix, out.object("vial").pose.matrix
+    np.testing.assert_allclose(np.linalg.inv(slot1) @ v1, np.linalg.inv(slot0) @ v0, atol=1e-12)
+    assert not np.allclose(v0, v1)
+    for o in scn.objects:
+        if o.name != "vial":
+            np.testing.assert_array_equal(out.object(o.name).pose.matrix, o.pose.matrix)
+    fixtures = {"vial_rack_b": {"dx_m": 0.03, "dyaw_deg": -10.0}}
+    fixtures.update({n.name: {"dy_m": 0.02} for n in scn.nests})
+    out, _ = apply(scn, {"fixtures": fixtures})
+    for o in scn.objects:
+        np.testing.assert_array_equal(out.object(o.name).pose.matrix, o.pose.matrix)
+    # a plate seated in the nest moves with it; one beside the nest does not
+    from labarm.lie import make_transform
+    from labarm.scenario import Pose
+
+    nest = scn.fixture("reader_nest")
+    plate = scn.object("microplate")
+    seated = scn.with_object("microplate", pose=Pose.from_matrix(nest.T_world_seat @ make_transform(None, [0, 0, plate.size[2]])))
+    assert [o.name for o in objects_held_by(seated, nest)] == ["microplate"]
+    beside = scn.with_object("microplate", pose=Pose.from_matrix(nest.T_world_seat @ make_transform(None, [0.08, 0, plate.size[2]])))
+    assert objects_held_by(beside, nest) == []
+    out, _ = apply(seated, {"fixtures": {"reader_nest": {"dx_m": 0.01, "dyaw_deg": 5.0}}})
+    np.testing.assert_allclose(np.linalg.inv(out.fixture("reader_nest").T_world_seat) @ out.object("microplate").pose.matrix,
+                               make_transform(None, [0, 0, plate.size[2]]), atol=1e-12)
