@@ -145,3 +145,216 @@ def test_a_moved_rack_carries_the_objects_in_its_pockets():
     out, _ = apply(seated, {"fixtures": {"reader_nest": {"dx_m": 0.01, "dyaw_deg": 5.0}}})
     np.testing.assert_allclose(np.linalg.inv(out.fixture("reader_nest").T_world_seat) @ out.object("microplate").pose.matrix,
                                make_transform(None, [0, 0, plate.size[2]]), atol=1e-12)
+
+
+# -- every message in full, every limit at its boundary (the mutation run of campaign_spec) -------
+def _err(data) -> str:
+    with pytest.raises(CampaignError) as e:
+        spec_from_dict(data)
+    return str(e.value)
+
+
+@pytest.mark.parametrize("data, message", [
+    ("not a table", "spec: expected a table/mapping, got str"),
+    ({"name": ""}, "name: expected a non-empty string, got ''"),
+    ({"name": 3}, "name: expected a non-empty string, got 3"),
+    ({"objects": []}, "objects: expected a table/mapping, got list"),
+    ({"objects": {"book": 1}}, "objects.book: expected a table/mapping, got int"),
+    ({"objects": {"book": {"textures": "builtin:x"}}},
+     "objects.book.textures: expected a non-empty list of texture names (\"builtin:…\" or paths), got 'builtin:x'"),
+    ({"objects": {"book": {"textures": ["a", ""]}}},
+     "objects.book.textures: expected a non-empty list of texture names (\"builtin:…\" or paths), got ['a', '']"),
+    ({"objects": {"book": {"textures": ["a", 3]}}},
+     "objects.book.textures: expected a non-empty list of texture names (\"builtin:…\" or paths), got ['a', 3]"),
+    ({"objects": {"book": {"dx_m": True}}}, "objects.book.dx_m: expected [low, high] (two finite numbers) or one number, got True"),
+    ({"objects": {"book": {"dx_m": [0, 0.1, 0.2]}}}, "objects.book.dx_m: expected [low, high] (two finite numbers) or one number, got [0, 0.1, 0.2]"),
+    ({"objects": {"book": {"dx_m": [0, float("nan")]}}}, "objects.book.dx_m: expected [low, high] (two finite numbers) or one number, got [0, nan]"),
+    ({"objects": {"book": {"dx_m": float("inf")}}}, "objects.book.dx_m: expected [low, high] (two finite numbers) or one number, got inf"),
+    ({"objects": {"book": {"dx_m": [0.5, 0.25]}}}, "objects.book.dx_m: low 0.5 exceeds high 0.25; write [low, high]"),
+    ({"objects": {"book": {"dx_m": [-1.5, 0]}}}, "objects.book.dx_m: [-1.5, 0] m is out of range; allowed: -1 … 1 m"),
+    ({"objects": {"book": {"dz_m": 1.01}}}, "objects.book.dz_m: [1.01, 1.01] m is out of range; allowed: -1 … 1 m"),
+    ({"objects": {"book": {"dyaw_deg": [0, 180.5]}}}, "objects.book.dyaw_deg: [0, 180.5] deg is out of range; allowed: -180 … 180 deg"),
+    ({"objects": {"book": {"speed_mps": [-0.1, 0.1]}}}, "objects.book.speed_mps: [-0.1, 0.1] m/s is out of range; allowed: 0 … 10 m/s"),
+    ({"objects": {"book": {"speed_mps": 10.5}}}, "objects.book.speed_mps: [10.5, 10.5] m/s is out of range; allowed: 0 … 10 m/s"),
+    ({"fixtures": []}, "fixtures: expected a table/mapping, got list"),
+    ({"fixtures": {"rack": {"dz_m": 0.1}}}, "fixtures.rack.dz_m: unknown key; allowed here: dx_m, dy_m, dyaw_deg"),
+    ({"fixtures": {"rack": {"dx_m": [-1.1, 0]}}}, "fixtures.rack.dx_m: [-1.1, 0] m is out of range; allowed: -1 … 1 m"),
+    ({"fixtures": {"rack": {"dyaw_deg": -181}}}, "fixtures.rack.dyaw_deg: [-181, -181] deg is out of range; allowed: -180 … 180 deg"),
+    ({"lights": {"intensity": [0, 5.5]}}, "lights.intensity: [0, 5.5] is out of range; allowed: 0 … 5"),
+    ({"lights": {"intensity": -0.1}}, "lights.intensity: [-0.1, -0.1] is out of range; allowed: 0 … 5"),
+    ({"lights": {"tilt_deg": [0, 91]}}, "lights.tilt_deg: [0, 91] deg is out of range; allowed: 0 … 90 deg"),
+    ({"lights": 2}, "lights: expected a table/mapping, got int"),
+    ({"cameras": {"depth_noise_k": 0.2}}, "cameras.depth_noise_k: [0.2, 0.2] 1/m is out of range; allowed: 0 … 0.1 1/m"),
+    ({"cameras": {"fov": 1}}, "cameras.fov: unknown key; allowed here: depth_noise_k"),
+    ({"cell": {"vision_latency_s": [0, 2.5]}}, "cell.vision_latency_s: [0, 2.5] s is out of range; allowed: 0 … 2 s"),
+    ({"cell": {"drop_rate": [0, 0.96]}}, "cell.drop_rate: [0, 0.96] is out of range; allowed: 0 … 0.95"),
+    ({"cell": {"speed": 1}}, "cell.speed: unknown key; allowed here: vision_latency_s, drop_rate"),
+    ({"occlusions": {"camera": "wrist"}}, "occlusions: expected a list of tables ([[occlusions]]), got dict"),
+    ({"occlusions": [3]}, "occlusions[0]: expected a table/mapping, got int"),
+    ({"occlusions": [{"start_s": 1, "duration_s": 1}]}, "occlusions[0].camera: required"),
+    ({"occlusions": [{"camera": "w", "duration_s": 1}]}, "occlusions[0].start_s: required"),
+    ({"occlusions": [{"camera": 5, "start_s": 1, "duration_s": 1}]}, "occlusions[0].camera: expected a camera name, got 5"),
+    ({"occlusions": [{"camera": "w", "start_s": 1, "duration_s": 1, "probability": -0.1}]},
+     "occlusions[0].probability: expected a number in [0, 1], got -0.1"),
+    ({"occlusions": [{"camera": "w", "start_s": 1, "duration_s": 1, "probability": True}]},
+     "occlusions[0].probability: expected a number in [0, 1], got True"),
+    ({"occlusions": [{"camera": "w", "start_s": 1, "duration_s": 1, "probability": float("nan")}]},
+     "occlusions[0].probability: expected a number in [0, 1], got nan"),
+    ({"occlusions": [{"camera": "w", "start_s": [0, 1e4 + 1], "duration_s": 1}]},
+     "occlusions[0].start_s: [0, 10001] s is out of range; allowed: 0 … 10000 s"),
+    ({"occlusions": [{"camera": "w", "start_s": 0, "duration_s": -1}]},
+     "occlusions[0].duration_s: [-1, -1] s is out of range; allowed: 0 … 10000 s"),
+    ({"occlusions": [{"camera": "w", "start_s": 0, "duration_s": 1, "p": 1}]},
+     "occlusions[0].p: unknown key; allowed here: camera, probability, start_s, duration_s"),
+])
+def test_every_message_in_full(data, message):
+    assert _err(data) == message
+
+
+def test_every_limit_itself_is_allowed():
+    spec = spec_from_dict({
+        "name": "edges",
+        "objects": {"book": {"dx_m": [-1, 1], "dy_m": 1, "dz_m": -1, "dyaw_deg": [-180, 180], "speed_mps": [0, 10], "textures": ["a"]}},
+        "fixtures": {"rack": {"dx_m": -1, "dy_m": [0, 1], "dyaw_deg": 180}},
+        "lights": {"intensity": [0, 5], "tilt_deg": [0, 90]},
+        "cameras": {"depth_noise_k": [0, 0.1]},
+        "cell": {"vision_latency_s": [0, 2], "drop_rate": [0, 0.95]},
+        "occlusions": [{"camera": "w", "start_s": [0, 1e4], "duration_s": 1e4, "probability": 0},
+                       {"camera": "w", "start_s": 0, "duration_s": [0, 0], "probability": 1}],
+    })
+    (book,) = spec.objects
+    assert (book.dx_m, book.dy_m, book.dz_m) == (sample_range(-1, 1), sample_range(1, 1), sample_range(-1, -1))
+    assert (book.dyaw_deg, book.speed_mps, book.textures) == (sample_range(-180, 180), sample_range(0, 10), ("a",))
+    (rack,) = spec.fixtures
+    assert (rack.name, rack.dx_m, rack.dy_m, rack.dyaw_deg) == ("rack", sample_range(-1, -1), sample_range(0, 1), sample_range(180, 180))
+    assert spec.light_intensity == sample_range(0, 5) and spec.light_tilt_deg == sample_range(0, 90)
+    assert spec.depth_noise_k == sample_range(0, 0.1) and spec.vision_latency_s == sample_range(0, 2) and spec.drop_rate == sample_range(0, 0.95)
+    assert [(o.camera, o.probability, o.start_s, o.duration_s) for o in spec.occlusions] == [
+        ("w", 0.0, sample_range(0, 1e4), sample_range(1e4, 1e4)), ("w", 1.0, sample_range(0, 0), sample_range(0, 0))]
+    assert all(type(x) is float for x in (book.dx_m.low, book.dy_m.high, spec.occlusions[0].probability))
+    assert spec.name == "edges" and spec.source is None
+    # probability 0: never occluded; 1: always, for the given span
+    for s in range(20):
+        p = sample(spec, s)
+        assert p["occlusions"] == {"w": [[0.0, 0.0]]}
+    empty = spec_from_dict({})
+    assert empty == spec_from_dict({}) and empty.name == "spec" and empty.objects == () and empty.light_intensity is None
+    assert sample(empty, 3) == {}
+
+
+def sample_range(lo, hi):
+    from labarm.campaign.spec import Range
+
+    return Range(float(lo), float(hi))
+
+
+def test_range_draws():
+    from labarm.campaign.spec import Range
+
+    rng = np.random.default_rng(0)
+    assert Range(0.25, 0.25).draw(rng) == 0.25 and type(Range(1, 1).draw(rng)) is float
+    xs = [Range(-1.0, 2.0).draw(np.random.default_rng(s)) for s in range(200)]
+    assert min(xs) >= -1.0 and max(xs) <= 2.0 and max(xs) - min(xs) > 2.5 and all(type(x) is float for x in xs)
+    assert Range(-1.0, 2.0).draw(np.random.default_rng(7)) == float(np.random.default_rng(7).uniform(-1.0, 2.0))
+
+
+def test_sample_checks_the_seed_and_keeps_only_what_varies():
+    spec = spec_from_dict(FULL)
+    for bad in (-1, True, 1.5, "3"):
+        with pytest.raises(CampaignError, match=rf"^seed: expected an integer ≥ 0, got {bad!r}$".replace("(", r"\(").replace(")", r"\)")):
+            sample(spec, bad)
+    assert sample(spec, np.int64(4)) == sample(spec, 4)
+    p = sample(spec, 0)
+    assert set(p) == {"objects", "light_intensity", "light_tilt_deg", "light_azimuth_deg", "depth_noise_k", "vision_latency_s", "drop_rate"} | (
+        {"occlusions"} if "occlusions" in p else set())
+    assert set(p["objects"]["book"]) == {"dx_m", "dy_m", "dyaw_deg", "texture"}
+    assert -180.0 <= p["light_azimuth_deg"] <= 180.0
+    only = spec_from_dict({"fixtures": {"rack": {"dyaw_deg": [-5, 5]}}, "objects": {"book": {"speed_mps": 0.03}}})
+    q = sample(only, 2)
+    assert set(q) == {"fixtures", "objects"} and set(q["fixtures"]["rack"]) == {"dyaw_deg"} and q["objects"]["book"] == {"speed_mps": 0.03}
+    assert -5 <= q["fixtures"]["rack"]["dyaw_deg"] <= 5
+    # every quantity has its own stream: two fixtures, two objects drawn independently
+    two = spec_from_dict({"fixtures": {"a": {"dx_m": [-1, 1]}, "b": {"dx_m": [-1, 1]}}})
+    draws = [sample(two, s)["fixtures"] for s in range(10)]
+    assert all(d["a"]["dx_m"] != d["b"]["dx_m"] for d in draws)
+    assert len({d["a"]["dx_m"] for d in draws}) == 10
+
+
+def test_apply_speed_texture_and_tilt(tmp_path):
+    """A Linear motion keeps its direction at the drawn speed; a texture path is resolved; a
+    light tilt turns every light's direction by exactly the angle; no tilt keeps the directions."""
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, Linear, load_scenario
+
+    base = load_scenario(DEFAULT_SCENARIO_PATH.parent / "tracking.yaml")
+    scn = base.with_object(base.objects[0].name, motion=Linear(velocity_mps=(0.03, -0.04, 0.0), duration_s=5.0), dynamic=True)
+    mover = scn.objects[0]
+    v0 = np.asarray(mover.motion.velocity_mps, float)
+    (tmp_path / "cover.png").write_bytes(b"")
+    out, kw = apply(scn, {"objects": {mover.name: {"speed_mps": 0.05, "texture": str(tmp_path / "cover.png")}}}, seed=3)
+    v1 = np.asarray(out.object(mover.name).motion.velocity_mps, float)
+    assert np.linalg.norm(v1) == pytest.approx(0.05, rel=1e-12)
+    np.testing.assert_allclose(v1 / np.linalg.norm(v1), v0 / np.linalg.norm(v0), atol=1e-12)
+    tex = out.object(mover.name).texture
+    assert tex.path == (tmp_path / "cover.png").resolve()
+    out, _ = apply(scn, {"objects": {mover.name: {"texture": "builtin:reagent_label"}}})
+    assert out.object(mover.name).texture.source == "builtin:reagent_label" and out.object(mover.name).texture.path is None
+    out, _ = apply(scn, {"light_intensity": 0.5})
+    assert [lt.dir for lt in out.lights] == [lt.dir for lt in scn.lights]
+    out, _ = apply(scn, {"light_tilt_deg": 20.0, "light_azimuth_deg": 90.0})
+    for a, b in zip(scn.lights, out.lights):
+        cos = np.dot(a.dir, b.dir) / np.linalg.norm(a.dir) / np.linalg.norm(b.dir)
+        assert math.degrees(math.acos(min(1.0, cos))) == pytest.approx(20.0, abs=1e-9)
+        assert b.diffuse == a.diffuse
+    other, _ = apply(scn, {"light_tilt_deg": 20.0, "light_azimuth_deg": -90.0})
+    assert all(not np.allclose(b.dir, c.dir) for b, c in zip(out.lights, other.lights))  # the azimuth matters
+    assert kw["rng"].random() == np.random.default_rng([3, 0xCE11]).random()
+    _, kw = apply(scn, {"occlusions": {"wrist": [[1.0, 1.5]]}})
+    assert kw["occlusions"] == {"wrist": [(1.0, 1.5)]} and "vision_latency_s" not in kw and "drop_rate" not in kw
+
+
+def test_load_and_find_spec_messages(tmp_path):
+    from labarm.campaign.spec import load_spec, shipped_specs
+
+    assert "place_book" in shipped_specs() and shipped_specs() == sorted(shipped_specs())
+    with pytest.raises(CampaignError, match=r"^randomisation spec '.*nope\.toml': no such file; shipped: "):
+        load_spec(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [")
+    with pytest.raises(CampaignError, match=r"^randomisation spec bad\.toml: TOML syntax error: "):
+        load_spec(bad)
+    y = tmp_path / "v.yaml"
+    y.write_text("objects:\n  book:\n    dy_m: [-0.01, 0.01]\n")
+    s = load_spec(y)
+    assert s.name == "v" and s.source == y.resolve() and s.objects[0].dy_m == sample_range(-0.01, 0.01)
+    (tmp_path / "empty.yml").write_text("")
+    assert load_spec(tmp_path / "empty.yml").name == "empty"
+    (tmp_path / "broken.yml").write_text("a: [1,\n")
+    with pytest.raises(CampaignError, match=r"^randomisation spec broken\.yml: YAML syntax error: "):
+        load_spec(tmp_path / "broken.yml")
+    (tmp_path / "spec.json").write_text("{}")
+    with pytest.raises(CampaignError, match=r"^randomisation spec: 'spec\.json' has suffix '\.json'; expected \.toml, \.yaml or \.yml$"):
+        load_spec(tmp_path / "spec.json")
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text("weather = 1\n")
+    with pytest.raises(CampaignError, match=r"^randomisation spec wrong\.toml: weather: unknown key"):
+        load_spec(wrong)
+    assert find_spec(str(y)).name == "v" and find_spec(y).name == "v"
+    assert find_spec("place_book").source.name == "place_book.toml"
+    with pytest.raises(CampaignError, match=r"^randomisation spec 'nothing': neither a file nor a shipped spec; shipped: place_book"):
+        find_spec("nothing")
+
+
+def test_check_spec_fixture_and_camera_messages():
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, load_scenario
+
+    scn = load_scenario(DEFAULT_SCENARIO_PATH.parent / "labware.toml")
+    check_spec(spec_from_dict({"fixtures": {"vial_rack_b": {"dx_m": 0.01}}, "objects": {"vial": {"dyaw_deg": 1}}}), scn)
+    with pytest.raises(CampaignError) as e:
+        check_spec(spec_from_dict({"fixtures": {"shelf": {"dx_m": 0.01}}}), scn)
+    assert str(e.value) == "fixtures.shelf: unknown rack or nest in scenario 'labware'; known: bottle_rack, vial_rack_a, vial_rack_b, reader_nest"
+    with pytest.raises(CampaignError) as e:
+        check_spec(spec_from_dict({"fixtures": {"rack": {"dx_m": 0.01}}}), default_scenario())
+    assert str(e.value).endswith("known: none")
+    with pytest.raises(CampaignError) as e:
+        check_spec(spec_from_dict({"objects": {"vial": {"speed_mps": 0.01}}}), scn)
+    assert str(e.value) == "objects.vial.speed_mps: the object has no Linear motion in scenario 'labware' (it has none)"
