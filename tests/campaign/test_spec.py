@@ -358,3 +358,156 @@ def test_check_spec_fixture_and_camera_messages():
     with pytest.raises(CampaignError) as e:
         check_spec(spec_from_dict({"objects": {"vial": {"speed_mps": 0.01}}}), scn)
     assert str(e.value) == "objects.vial.speed_mps: the object has no Linear motion in scenario 'labware' (it has none)"
+
+
+# -- reproducibility: the recorded draws of a seed ---------------------------------------------------
+RECORDED = {
+    "objects": {"book": {"dx_m": [-0.01, 0.01], "dy_m": [-0.02, 0.02], "dyaw_deg": [-5, 5], "textures": ["builtin:book_cover", "builtin:reagent_label"]}},
+    "fixtures": {"rack": {"dx_m": [-0.01, 0.01], "dyaw_deg": [-3, 3]}},
+    "lights": {"intensity": [0.7, 1.3], "tilt_deg": [0, 15]},
+    "cameras": {"depth_noise_k": [0.0, 0.002]},
+    "cell": {"vision_latency_s": [0.05, 0.1], "drop_rate": [0.0, 0.05]},
+    "occlusions": [{"camera": "wrist", "probability": 0.5, "start_s": [1.0, 2.0], "duration_s": [0.1, 0.3]}],
+}
+
+
+def test_a_seed_gives_the_recorded_draws():
+    """A campaign's result rows store the seed, and a seed must give the same trial on any
+    executor and after an upgrade: one PCG64 stream per quantity keyed by (seed, 0x1ABA, the
+    quantity's name). These values were recorded on 22 Dec 2026 (numpy of requirements.lock); a
+    change to the keys or the draws changes every recorded campaign's trials."""
+    want = {"objects": {"book": {"dx_m": 0.0017627373979800295, "dy_m": -0.013729410980692691, "dyaw_deg": -1.244568508151259,
+                                 "texture": "builtin:book_cover"}},
+            "fixtures": {"rack": {"dx_m": 0.006152101355211164, "dyaw_deg": 1.454439092853531}},
+            "light_intensity": 1.1673244149255786, "light_tilt_deg": 10.798405908316687, "light_azimuth_deg": 162.10928988922615,
+            "depth_noise_k": 0.0010094356421922741, "vision_latency_s": 0.07992120456780742, "drop_rate": 0.013996951952951054,
+            "occlusions": {"wrist": [[1.4421224501715035, 1.7005980046249705]]}}
+    assert sample(spec_from_dict(RECORDED), 7) == want
+    assert sample(spec_from_dict(RECORDED), 8)["light_azimuth_deg"] == -94.90620917424972
+    two = spec_from_dict({"objects": {"book": {"textures": ["builtin:book_cover", "builtin:reagent_label"]}},
+                          "occlusions": [{"camera": "wrist", "probability": 0.5, "start_s": [1.0, 2.0], "duration_s": [0.1, 0.3]},
+                                         {"camera": "scene", "probability": 0.5, "start_s": 1, "duration_s": 1}]})
+    picks = "".join("b" if sample(two, s)["objects"]["book"]["texture"].endswith("cover") else "r" for s in range(16))
+    assert picks == "rbbrrrrbbrrbrrrb"
+    assert [sorted(sample(two, s).get("occlusions", {})) for s in range(8)] == [
+        [], ["scene", "wrist"], [], ["scene"], ["wrist"], [], ["wrist"], ["wrist"]]
+    az = [sample(spec_from_dict({"lights": {"tilt_deg": 5}}), s)["light_azimuth_deg"] for s in range(300)]
+    assert -180.0 <= min(az) < -170.0 and 170.0 < max(az) <= 180.0
+
+
+def test_apply_moves_by_each_offset_alone():
+    """Each of dx, dy, dz, dyaw alone moves the object by exactly that (the others 0: no turn
+    from a default, no shift); a rack moved keeps its layout pose for the world model, and a
+    second move keeps the first layout pose."""
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, load_scenario
+
+    scn = default_scenario()
+    T0 = scn.object("book").pose.matrix
+    for key, value in (("dx_m", 0.01), ("dy_m", -0.02), ("dz_m", 0.005), ("dyaw_deg", 4.0)):
+        T1 = apply(scn, {"objects": {"book": {key: value}}})[0].object("book").pose.matrix
+        shift = T1[:3, 3] - T0[:3, 3]
+        want = np.zeros(3)
+        if key != "dyaw_deg":
+            want["xyz".index(key[1])] = value
+        np.testing.assert_allclose(shift, want, atol=1e-15)
+        yaw = math.degrees(math.atan2(*(T1[:3, :3] @ T0[:3, :3].T)[[1, 0], 0]))
+        assert yaw == pytest.approx(value if key == "dyaw_deg" else 0.0, abs=1e-12)
+    assert apply(scn, {"objects": {"book": {"texture": "builtin:reagent_label"}}})[0].object("book").pose.matrix.tolist() == T0.tolist()
+    lab = load_scenario(DEFAULT_SCENARIO_PATH.parent / "labware.toml")
+    f0 = lab.fixture("vial_rack_b")
+    once = apply(lab, {"fixtures": {"vial_rack_b": {"dx_m": 0.01}}})[0]
+    assert once.fixture("vial_rack_b").layout_pose == f0.pose
+    np.testing.assert_allclose(once.fixture("vial_rack_b").pose.matrix[:3, 3] - f0.pose.matrix[:3, 3], [0.01, 0, 0], atol=1e-15)
+    np.testing.assert_array_equal(once.fixture("vial_rack_b").pose.matrix[:3, :3], f0.pose.matrix[:3, :3])
+    twice = apply(once, {"fixtures": {"vial_rack_b": {"dy_m": 0.01}}})[0]
+    assert twice.fixture("vial_rack_b").layout_pose == f0.pose
+
+
+def test_apply_speed_of_a_still_or_other_motion_and_light_clipping():
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, Linear, load_scenario
+
+    base = load_scenario(DEFAULT_SCENARIO_PATH.parent / "tracking.yaml")
+    name = base.objects[0].name
+    circ = base.object(name).motion
+    out, _ = apply(base, {"objects": {name: {"speed_mps": 0.08}}})
+    assert out.object(name).motion == circ  # only a Linear motion has a speed to set
+    still = base.with_object(name, motion=Linear(velocity_mps=(0.0, 0.0, 0.0), duration_s=5.0))
+    out, _ = apply(still, {"objects": {name: {"speed_mps": 0.08}}})
+    assert out.object(name).motion.velocity_mps == (0.0, 0.0, 0.0)  # no direction to keep: unchanged
+    moving = base.with_object(name, motion=Linear(velocity_mps=(0.3, -0.4, 0.0), duration_s=5.0))  # 0.5 m/s
+    out, _ = apply(moving, {"objects": {name: {"speed_mps": 0.08}}})
+    np.testing.assert_allclose(out.object(name).motion.velocity_mps, (0.048, -0.064, 0.0), atol=1e-15)
+    bright, _ = apply(base, {"light_intensity": 5.0})
+    assert all(c == min(1.0, 5.0 * a) for lt0, lt in zip(base.lights, bright.lights) for a, c in zip(lt0.diffuse, lt.diffuse))
+    dim, _ = apply(base, {"light_intensity": 0.5})
+    assert [lt.diffuse for lt in dim.lights] == [tuple(0.5 * c for c in lt.diffuse) for lt in base.lights]
+    # a tilt without an azimuth is the tilt at azimuth 0
+    a, _ = apply(base, {"light_tilt_deg": 10.0})
+    b, _ = apply(base, {"light_tilt_deg": 10.0, "light_azimuth_deg": 0.0})
+    assert [lt.dir for lt in a.lights] == [lt.dir for lt in b.lights]
+    tex, _ = apply(base, {"objects": {name: {"texture": "covers/other.png"}}})
+    assert tex.object(name).texture.source == "covers/other.png"
+
+
+def test_tilt_azimuth_zero_is_toward_the_vertical():
+    """At azimuth 0 a light's direction d tilts in the plane of d and the world z (for d within
+    ~64° of horizontal: |d_z| < 0.9), else in the plane of d and x; at azimuth 90° across it."""
+    from labarm.campaign.spec import _tilt_dir
+
+    # (0.3, 0.2, −1) is 70° below the horizontal (|d_z| = 0.94): the x reference, like the vertical
+    for d, ref in (((0.3, 0.2, -1.0), (1.0, 0.0, 0.0)), ((0.0, 0.0, -1.0), (1.0, 0.0, 0.0)), ((1.0, 0.0, -0.3), (0.0, 0.0, 1.0)),
+                   ((0.6, 0.2, -1.0), (0.0, 0.0, 1.0))):
+        n = np.cross(d, ref)
+        n /= np.linalg.norm(n)
+        t0 = np.array(_tilt_dir(d, math.radians(12), 0.0))
+        t90 = np.array(_tilt_dir(d, math.radians(12), math.radians(90)))
+        u = np.asarray(d) / np.linalg.norm(d)
+        assert abs(t0 @ n) < 1e-12  # in span(d, ref)
+        assert math.degrees(math.acos(min(1.0, t0 @ u))) == pytest.approx(12.0, abs=1e-9)
+        assert abs(abs(t90 @ n) - math.sin(math.radians(12))) < 1e-12  # across it
+        assert np.linalg.norm(t0) == pytest.approx(1.0, abs=1e-15)
+
+
+def test_objects_held_by_pocket_edges():
+    """Inside means the centre within the pocket's inner size and between 5 mm below the pocket
+    floor and 0.3 m above it; checked just inside and just outside each limit."""
+    from labarm.campaign.spec import objects_held_by
+    from labarm.lie import make_transform
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, Pose, load_scenario
+
+    scn = load_scenario(DEFAULT_SCENARIO_PATH.parent / "labware.toml")
+    rack = scn.fixture("vial_rack_a")
+    vial = scn.object("vial")
+    slot = dict(rack.slots())["vial_rack_a_A1"]
+    px, py = rack.pocket_m
+
+    def at(x, y, z):  # the vial (turned as it is) with its centre at (x, y, z) in the slot frame
+        T_center = vial.pose.matrix @ vial.T_obj_center
+        T_center = make_transform(T_center[:3, :3], (slot @ np.array([x, y, z, 1.0]))[:3])
+        return scn.with_object("vial", pose=Pose.from_matrix(T_center @ np.linalg.inv(vial.T_obj_center)))
+
+    for (x, y, z), inside in (((0.49 * px, 0, 0.04), True), ((0.51 * px, 0, 0.04), False), ((0, 0.49 * py, 0.04), True),
+                              ((0, 0.51 * py, 0.04), False), ((0, -0.49 * py, 0.04), True), ((-0.51 * px, 0, 0.04), False),
+                              ((0.4 * px, 0, 0.04), True), ((0, 0.4 * py, 0.04), True), ((0, 0, -0.0049), True), ((0, 0, -0.0051), False),
+                              ((0, 0, 0.2999), True), ((0, 0, 0.3001), False), ((0, 1.9 * py, 0.04), False)):
+        got = [o.name for o in objects_held_by(at(x, y, z), rack)]
+        assert got == (["vial"] if inside else []), (x / px, y / py, z)
+
+
+def test_find_spec_and_check_spec_messages_with_several_names(tmp_path):
+    from labarm.scenario import DEFAULT_SCENARIO_PATH, Linear, load_scenario
+
+    for missing in ("missing.toml", "missing.yaml", "missing.yml"):
+        with pytest.raises(CampaignError, match=rf"^randomisation spec '{missing}': no such file; shipped: "):
+            find_spec(missing)
+    lab = load_scenario(DEFAULT_SCENARIO_PATH.parent / "labware.toml")
+    with pytest.raises(CampaignError) as e:
+        check_spec(spec_from_dict({"objects": {"cup": {"dx_m": 0.01}}}), lab)
+    assert str(e.value) == "objects.cup: unknown object in scenario 'labware'; known: reagent_bottle, vial, microplate"
+    track = load_scenario(DEFAULT_SCENARIO_PATH.parent / "tracking.yaml")
+    name = track.objects[0].name
+    with pytest.raises(CampaignError) as e:
+        check_spec(spec_from_dict({"objects": {name: {"speed_mps": 0.01}}}), track)
+    assert str(e.value).endswith(f"(it has {type(track.object(name).motion).__name__})")
+    lin = track.with_object(name, motion=Linear(velocity_mps=(0.01, 0.0, 0.0), duration_s=2.0))
+    check_spec(spec_from_dict({"objects": {name: {"speed_mps": 0.01}}}), lin)  # a Linear motion: accepted
