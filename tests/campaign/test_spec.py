@@ -96,6 +96,9 @@ def test_apply_moves_the_object_and_sets_the_cell_options():
     assert kw["vision_latency_s"] == p["vision_latency_s"] and kw["drop_rate"] == p["drop_rate"]
     assert isinstance(kw["rng"], np.random.Generator)
     assert apply(scn, {}, seed=0)[0] is scn  # nothing varied: the scenario itself
+    # the cell's generator: seeded by the trial's seed, 0 when none is given
+    assert apply(scn, {})[1]["rng"].random() == np.random.default_rng([0, 0xCE11]).random()
+    assert apply(scn, {}, seed=9)[1]["rng"].random() == np.random.default_rng([9, 0xCE11]).random()
 
 
 def test_shipped_place_book_spec():
