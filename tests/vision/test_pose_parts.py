@@ -645,3 +645,115 @@ def test_klt_gates_return_none(klt_est, template):
     two_rounds = two._klt_refine(H0, gray)
     assert corner_error_px(two_rounds[0], H, 360, 240) < 0.2 and corner_error_px(one_round[0], H, 360, 240) < 0.2
     assert klt_est._klt_refine(off, gray) is None
+
+
+# -- second pass, after the mutation run's first 1000 (22 Dec) ----------------------------------------
+def test_paper_pose_undistorts_the_reference_rays(template):
+    """With lens distortion (k1 = −0.25) and a face square to the optical axis at 0.55 m (the
+    depth is 0.55 everywhere whatever the distortion), the origin is the undistorted ray of the
+    centre pixel at that depth, both from the patches and from the inliers' plane at holes; a
+    distortion-free ray lies millimetres away."""
+    from labarm.vision.camera import back_project
+
+    Kd = Intrinsics(615.0, 615.0, 319.5, 239.5, 640, 480, (-0.25, 0.08, 0.0, 0.0, 0.0))
+    est = PlanarPoseEstimator(template, SIZE, Kd, pose_method="paper", affine_tilts=(), coarse_scale=0.0)
+    T = make_transform(matrix_from_rpy([0.0, 0.0, 0.3]), [0.12, -0.08, 0.55])
+    H = object_homography(Kd.K, T, (360, 240), SIZE)  # template → undistorted pixels, used as the image's
+    depth = np.full((480, 640), 0.55, np.float32)
+    src = np.array([[40.0, 30.0], [300.0, 50.0], [180.0, 200.0], [90.0, 180.0], [320.0, 220.0]])
+    dst = P.apply_homography(H, src)
+    uv = _ref_px(est, H)
+    for d in (depth, _plane_depth(T, H, (360, 240), bg_m=0.55, holes=uv)):
+        Tp, why = est._paper_pose(H, src, dst, d)
+        assert why == "", why
+        want = 0.55 * back_project(Kd.K, uv[0], 1.0, Kd.dist)
+        np.testing.assert_allclose(Tp[:3, 3], want, atol=1e-6)
+        assert np.linalg.norm(Tp[:3, 3] - 0.55 * back_project(Kd.K, uv[0], 1.0)) > 2e-3
+        # the whole frame: eq. v4–v5 on the three undistorted reference points (x, y not orthogonal
+        # under the distortion, so the projection onto SO(3) turns both)
+        from labarm.vision import pose_from_reference_points
+
+        refs = [0.55 * back_project(Kd.K, p, 1.0, Kd.dist) for p in uv]
+        np.testing.assert_allclose(Tp, pose_from_reference_points(*refs), atol=1e-6)
+
+
+def test_paper_pose_three_valid_inlier_depths_are_enough(paper_est):
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.55])
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    src = np.array([[40.0, 30.0], [300.0, 50.0], [180.0, 200.0], [90.0, 180.0]])
+    dst = P.apply_homography(H, src)
+    d = np.full((480, 640), np.nan, np.float32)
+    for u, v in np.rint(dst[:3]).astype(int):
+        d[v, u] = 0.55
+    Tp, why = paper_est._paper_pose(H, src, dst, d)
+    assert why == "" and np.linalg.norm(Tp[:3, 3] - T[:3, 3]) < 1e-6
+
+
+def test_patch_depth_nearest_is_by_euclidean_distance():
+    """The nearest valid pixel by (du² + dv²): (1, 2) at √5 beats (0, −3) at 3 and (±3, 0)."""
+    d = np.full((21, 21), np.nan, np.float32)
+    d[12, 11] = 1.5
+    d[7, 10] = 6.0
+    d[10, 13] = 2.0
+    d[10, 7] = 4.0
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) == 1.5
+    d[12, 11] = np.nan
+    assert P._patch_depth(d, (10, 10), 7, 0.25, 10.0) in (6.0, 2.0, 4.0)  # three at distance 3
+
+
+def test_to_base_rigidity_tolerance():
+    """T_base_cam is accepted with a rotation off SO(3) by 5e-6 (a calibration's rounding) and
+    refused at 1e-3."""
+    hit = PoseEstimate(True, make_transform(np.eye(3), [0.0, 0.0, 0.5]))
+    T = make_transform(matrix_from_rpy([0.1, -0.2, 0.3]), [0.5, 0.0, 1.0])
+    for eps, ok in ((5e-6, True), (1e-3, False)):
+        Tb = T.copy()
+        Tb[0, 0] += eps
+        if ok:
+            np.testing.assert_allclose(to_base(hit, Tb).T_base_obj[:3, 3], (Tb @ hit.T_cam_obj)[:3, 3], atol=1e-5)
+        else:
+            with pytest.raises(InputError, match="^T_base_cam: not a rigid transform"):
+                to_base(hit, Tb)
+
+
+def test_klt_refine_second_round_starts_from_the_first(template):
+    """refine_iters = 2: the second round re-warps the template with the first round's H, so its
+    result differs from one round's (a second round from the coarse H would repeat the first)."""
+    rng = np.random.default_rng(5)
+    T = look_at_pose([0.0, 0.0, 0.5], math.radians(30), 0.3, 0.2)
+    H, gray = _warped(template, T)
+    H0 = _rough(H, rng, 1.5)
+    one = PlanarPoseEstimator(template, SIZE, K, refine_iters=1)._klt_refine(H0, gray)
+    two = PlanarPoseEstimator(template, SIZE, K, refine_iters=2)._klt_refine(H0, gray)
+    assert not np.array_equal(one[0], two[0])
+    assert corner_error_px(two[0], H, 360, 240) < 0.3
+
+
+def test_paper_pose_fallback_plane_with_distortion_on_a_tilted_face(template):
+    """The fallback (holes at the reference points) on a face tilted 35° seen through k1 = −0.25:
+    the inliers' depth pixels are back-projected through the distortion into an exact plane, and
+    the reference rays are undistorted before meeting it; the pose is eq. v4–v5 on those points."""
+    from labarm.vision import pose_from_reference_points
+    from labarm.vision.camera import back_project
+
+    Kd = Intrinsics(615.0, 615.0, 319.5, 239.5, 640, 480, (-0.25, 0.08, 0.0, 0.0, 0.0))
+    est = PlanarPoseEstimator(template, SIZE, Kd, pose_method="paper", affine_tilts=(), coarse_scale=0.0)
+    T = look_at_pose([0.05, -0.03, 0.55], math.radians(35), 0.7, 0.2)
+    H = object_homography(Kd.K, T, (360, 240), SIZE)
+    n, d = T[:3, 2], float(T[:3, 2] @ T[:3, 3])
+    v, u = np.mgrid[0:480, 0:640].astype(np.float64)
+    rays = back_project(Kd.K, np.stack([u.ravel(), v.ravel()], -1), 1.0, Kd.dist)  # z = 1
+    depth = (d / (rays @ n)).reshape(480, 640).astype(np.float32)
+    uv = _ref_px(est, H)
+    for hu, hv in uv:
+        iu, iv = int(round(hu)), int(round(hv))
+        depth[iv - 4:iv + 5, iu - 4:iu + 5] = np.nan
+    dst = np.array([[200.0, 150.0], [420.0, 170.0], [300.0, 330.0], [250.0, 260.0], [380.0, 290.0], [330.0, 200.0]])
+    src = P.apply_homography(np.linalg.inv(H), dst)
+    Tp, why = est._paper_pose(H, src, dst, depth)
+    assert why == "", why
+    refs = []
+    for p in uv:
+        r = back_project(Kd.K, p, 1.0, Kd.dist)
+        refs.append(r * (d / (r @ n)))
+    np.testing.assert_allclose(Tp, pose_from_reference_points(*refs), atol=2e-6)
