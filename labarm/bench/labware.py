@@ -221,12 +221,13 @@ def cylinder_module_at(rev: str):
         why = getattr(exc, "stderr", "") or str(exc)
         raise InputError(f"--against {rev!r}: no labarm/vision/cylinder.py at that revision of {root} ({why.strip()})") from None
     name = f"_labarm_cylinder_at_{''.join(c if c.isalnum() else '_' for c in rev)}"
-    path = Path(tempfile.mkdtemp(prefix="labarm-against-")) / f"{name}.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
+    with tempfile.TemporaryDirectory(prefix="labarm-against-") as tmp:  # removed once imported
+        path = Path(tmp) / f"{name}.py"
+        path.write_text(src)
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod  # dataclasses look their module up
+        spec.loader.exec_module(mod)
     return mod
 
 

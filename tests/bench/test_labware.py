@@ -95,6 +95,7 @@ def test_against_loads_the_detector_of_a_revision():
         pytest.skip("not a git checkout")
     mod = cylinder_module_at("HEAD")
     assert mod.__name__ == "_labarm_cylinder_at_HEAD" and hasattr(mod, "CylinderDetector")
+    assert not Path(mod.__file__).exists()  # the temporary copy is gone once imported
     import labarm.vision.cylinder as now
 
     assert mod.CylinderDetector is not now.CylinderDetector
