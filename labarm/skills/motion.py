@@ -12,7 +12,7 @@ from labarm._validate import check_int
 from labarm.control import follow_trajectory
 from labarm.errors import InputError
 from labarm.outcome import Status
-from labarm.planning import plan_rrt_star, resolve_goals, shortcut
+from labarm.planning import PlanStatus, plan_rrt_star, resolve_goals, shortcut
 from labarm.skills._common import check_pose, positive, run_skill
 from labarm.skills.results import MoveResult
 from labarm.trajectory import rest_to_rest, time_parameterize
@@ -160,7 +160,8 @@ def _move(cell, goal, T_goal, budget, speed_scale, exclude, rng, settle_s, n_ik,
     w0 = time.perf_counter()
     goals = resolve_goals(model, checker, goal, rng, n_ik=n_ik, q_seed=q0, local_seeds=local_seeds)
     if len(goals.q) == 0:
-        return MoveResult(Status.FAILED, f"no goal configuration: {goals.reason}", T_base_tcp_goal=T_goal)
+        return MoveResult(Status.FAILED, f"no goal configuration: {goals.reason}", T_base_tcp_goal=T_goal,
+                          plan_status=PlanStatus.INVALID_GOAL.value)
     q_goal = best_goal(cell.model, goals.q, q0)
     iters, guard_s = budget
     plan = _plan(model, checker, q_plan, q_goal, rng, iterations=iters, guard_s=guard_s)

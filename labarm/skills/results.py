@@ -62,7 +62,8 @@ class FixtureResult(Outcome):
 @dataclass(frozen=True, eq=False)
 class MoveResult(Outcome):
     """A planned, timed and executed joint move: goal ``q_goal`` (n,), the tool goal when one
-    was asked (``T_base_tcp_goal``), ``plan_status`` (a PlanStatus value), ``waypoints``,
+    was asked (``T_base_tcp_goal``), ``plan_status`` (a PlanStatus value; "invalid_goal" when no
+    goal configuration exists, "" when the move failed before planning), ``waypoints``,
     ``path_length_rad``, ``plan_wall_s``, ``duration_s`` of the motion, and the largest joint
     error ``final_error_rad`` of the measured configuration at the end."""
 

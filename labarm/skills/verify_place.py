@@ -15,6 +15,7 @@ from labarm import lie
 from labarm.cell.cell import make_estimator
 from labarm.errors import InputError
 from labarm.outcome import Status
+from labarm.planning import PlanStatus
 from labarm.skills._common import positive, run_skill
 from labarm.skills.locate import confirm_pose
 from labarm.skills.motion import PLAN_GUARD_S, move_to
@@ -130,7 +131,7 @@ def _verify(cell, spec, st, cam_name, cam, est, view, standoff_m, tol_m, tol_rad
         for turn_deg in (0.0, *VIEW_TURNS_DEG) if spec.shape == "cylinder" else (0.0,):
             T_turn = C @ lie.make_transform(lie.rot_z(math.radians(turn_deg)), np.zeros(3)) @ lie.inverse(C)
             mv = move_to(cell, T_goal @ T_turn @ T_view, plan_budget_s=budget_s, rng=rng)
-            if mv.ok or not mv.reason.startswith("no goal configuration"):
+            if mv.ok or mv.plan_status != PlanStatus.INVALID_GOAL.value:  # only "no IK goal" tries the next view
                 break
             cell.say(f"no configuration views {obj!r} at {st.name!r} {'face to face' if not turn_deg else f'turned {turn_deg:+g}° about its axis'}: the next view")
         if not mv.ok:

@@ -204,6 +204,7 @@ def test_expected_failures_are_results(cell2):
     far = lie.make_transform(None, np.array([2.0, 0.0, 0.5]))
     m = skills.move_to(cell, far)
     assert m.status is Status.FAILED and "no goal configuration" in m.reason
+    assert m.plan_status == "invalid_goal"  # the cause as data (verify_place turns its view on it)
 
 
 def _place_trial(seed: int) -> dict:
