@@ -757,3 +757,31 @@ def test_paper_pose_fallback_plane_with_distortion_on_a_tilted_face(template):
         r = back_project(Kd.K, p, 1.0, Kd.dist)
         refs.append(r * (d / (r @ n)))
     np.testing.assert_allclose(Tp, pose_from_reference_points(*refs), atol=2e-6)
+
+
+@pytest.mark.parametrize("scale", [0.5, 0.7])
+def test_coarse_features_land_on_the_full_resolution_features(template, scale):
+    """``coarse_features``: SIFT on the frame downscaled by ``coarse_scale``, its keypoints in the
+    full frame's pixels where full-resolution SIFT reports the same structure: over the pairs that
+    match by descriptor (ratio 0.7, within 3 px), the median offset ≤ 0.06 px (measured 0.00–0.02;
+    mapped by pixel centres alone, as before 22 Dec, 0.25 px at 0.5× and 0.1 px at 0.7×), the
+    size ratio within 5 %."""
+    est = PlanarPoseEstimator(template, SIZE, K, affine_tilts=(), template_cache=False, coarse_scale=scale)
+    frame = cv2.cvtColor(cv2.resize(photo("coffee"), (640, 480), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY)
+    full = est.detector.detect(frame)
+    c = est.coarse_features(frame)
+    assert c.xy.dtype == np.float32 and c.xy.shape == (len(c), 2)
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(c.desc.astype(np.float32), full.desc.astype(np.float32), k=2)
+    d, ratio = [], []
+    for p in pairs:
+        if len(p) < 2 or p[0].distance > 0.7 * p[1].distance:
+            continue
+        i, j = p[0].queryIdx, p[0].trainIdx
+        off = c.xy[i] - full.xy[j]
+        if np.linalg.norm(off) < 3.0 and 0.7 < c.size[i] / full.size[j] < 1.4:
+            d.append(off)
+            ratio.append(c.size[i] / full.size[j])
+    assert len(d) >= 100, len(d)
+    med = np.median(np.array(d), 0)
+    assert np.all(np.abs(med) <= 0.06), med
+    assert abs(float(np.median(ratio)) - 1.0) < 0.05
