@@ -785,3 +785,105 @@ def test_coarse_features_land_on_the_full_resolution_features(template, scale):
     med = np.median(np.array(d), 0)
     assert np.all(np.abs(med) <= 0.06), med
     assert abs(float(np.median(ratio)) - 1.0) < 0.05
+
+
+# -- the small numerical helpers -------------------------------------------------------------------
+def test_quad_area_and_foreshortening_written_out():
+    sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 3.0], [0.0, 3.0]])
+    assert P._quad_area(sq) == 6.0 and P._quad_area(sq[::-1]) == 6.0  # either orientation
+    kite = np.array([[0.0, 0.0], [4.0, 1.0], [5.0, 5.0], [1.0, 4.0]])
+    assert P._quad_area(kite) == pytest.approx(0.5 * abs((0 * 1 - 4 * 0) + (4 * 5 - 5 * 1) + (5 * 4 - 1 * 5) + (1 * 0 - 0 * 4)), abs=1e-12)
+    assert P._foreshortening(np.diag([3.0, 1.5, 1.0]), (360, 240)) == pytest.approx(2.0, abs=1e-12)
+    assert P._foreshortening(np.diag([0.5, 2.0, 1.0]), (360, 240)) == pytest.approx(4.0, abs=1e-12)
+    c, s = math.cos(0.7), math.sin(0.7)
+    assert P._foreshortening(np.array([[c, -s, 10.0], [s, c, -5.0], [0, 0, 1.0]]), (360, 240)) == pytest.approx(1.0, abs=1e-12)
+    # a plane tilted θ about an axis through its centre, seen from 0.6 m: ≈ 1/cos θ at the centre
+    for tilt in (30, 50, 65):
+        T = look_at_pose([0.0, 0.0, 0.6], math.radians(tilt), 0.0, 0.0)
+        H = object_homography(K.K, T, (360, 240), SIZE)
+        assert P._foreshortening(H, (360, 240)) == pytest.approx(1 / math.cos(math.radians(tilt)), rel=0.03)
+    # the local affine at the template's centre pixel ((w − 1)/2, (h − 1)/2), not at its origin
+    Hp = np.array([[1.0, 0, 0], [0, 1.0, 0], [0.004, 0, 1.0]])
+    J = np.array([[1 / (1 + 0.004 * 179.5) ** 2, 0], [-0.004 * 119.5 / (1 + 0.004 * 179.5) ** 2, 1 / (1 + 0.004 * 179.5)]])
+    sv = np.linalg.svd(J, compute_uv=False)
+    assert P._foreshortening(Hp, (360, 240)) == pytest.approx(sv[0] / sv[1], rel=2e-3)  # a 1 px finite difference
+
+
+def test_reproj_rms_against_the_pinhole_projection(rng):
+    from labarm.vision import project
+
+    T = _truth()
+    obj = np.column_stack([rng.uniform(-0.09, 0.09, 40), rng.uniform(-0.06, 0.06, 40), np.zeros(40)])
+    img = project(K.K, obj @ T[:3, :3].T + T[:3, 3])
+    assert P._reproj_rms(T, obj, img, K.K, np.zeros(0)) < 1e-9
+    noisy = img + np.tile([[0.3, -0.4]], (40, 1))  # every point 0.5 px off
+    assert P._reproj_rms(T, obj, noisy, K.K, np.zeros(0)) == pytest.approx(0.5, abs=1e-9)
+    e = rng.normal(0, 1.0, img.shape)
+    assert P._reproj_rms(T, obj, img + e, K.K, np.zeros(0)) == pytest.approx(math.sqrt(np.mean(np.sum(e * e, 1))), abs=1e-9)
+    dist = np.array([-0.2, 0.05, 0.0, 0.0, 0.0])
+    imgd = project(K.K, obj @ T[:3, :3].T + T[:3, 3], dist)
+    assert P._reproj_rms(T, obj, imgd, K.K, dist) < 1e-9 and P._reproj_rms(T, obj, imgd, K.K, np.zeros(0)) > 0.3  # measured 0.54
+
+
+def test_refit_returns_the_true_homography_and_the_outliers(rng):
+    H = object_homography(K.K, _truth(), (360, 240), SIZE)
+    src = rng.uniform([0, 0], [360, 240], (60, 2))
+    dst = P.apply_homography(H, src)
+    bad = np.zeros(60, bool)
+    bad[::7] = True
+    dst[bad] += rng.uniform(5, 20, (bad.sum(), 2))
+    H0 = _rough(H, rng, 0.3)
+    H2, inl = P._refit(src, dst, H0, 2.0)
+    np.testing.assert_array_equal(inl, ~bad)
+    assert corner_error_px(H2, H, 360, 240) < 1e-4 and H2[2, 2] == pytest.approx(1.0)  # OpenCV's DLT: measured 7e-6 px
+    # fewer than 8 within the threshold: the start model is kept; fewer than 4: every point
+    few_src, few_dst = src[:6], dst[:6].copy()
+    H3, inl3 = P._refit(few_src, few_dst, H0, 2.0)
+    np.testing.assert_array_equal(H3, H0)
+    far = dst[:10] + 50.0
+    H4, inl4 = P._refit(src[:10], far, H0, 2.0)
+    assert inl4.all() and np.array_equal(H4, H0)
+
+
+def test_ippe_gives_both_planar_candidates(rng):
+    """IPPE's two poses of a plane, each LM-refined: the true one within 1e-6 m on exact
+    projections, the other the plane's mirror tilt; both in front of the camera with their own
+    reprojection errors."""
+    from labarm.vision import project
+
+    T = look_at_pose([0.02, 0.01, 0.6], math.radians(25), 0.4, 0.3)
+    obj = np.column_stack([rng.uniform(-0.09, 0.09, 30), rng.uniform(-0.06, 0.06, 30), np.zeros(30)])
+    img = project(K.K, obj @ T[:3, :3].T + T[:3, 3])
+    cands = P._ippe(obj, img, K.K, np.zeros(0))
+    assert len(cands) == 2
+    best = min(cands, key=lambda c: c[1])
+    assert np.linalg.norm(best[0][:3, 3] - T[:3, 3]) < 1e-6 and best[1] < 1e-6
+    other = max(cands, key=lambda c: c[1])
+    assert other[1] > best[1] and other[0][2, 3] > 0
+    assert math.degrees(rotation_distance(other[0][:3, :3], T[:3, :3])) > 5.0
+    assert P._ippe(obj[:2], img[:2], K.K, np.zeros(0)) == []  # IPPE needs ≥ 4 points: OpenCV's error is caught
+
+
+def test_estimate_from_matches_reasons_and_gate(klt_est, template):
+    """The homography stage's outcomes on correspondences written out: too few inliers (after
+    plain RANSAC was tried too), a degenerate quad named, the gate's refusal, and a pose found
+    with its timings."""
+    T = look_at_pose([0.0, 0.0, 0.5], math.radians(20), 0.3, 0.2)
+    H, gray = _warped(template, T)
+    rng = np.random.default_rng(2)
+    src = rng.uniform([10, 10], [350, 230], (80, 2))
+    dst = P.apply_homography(H, src)
+    r = klt_est.estimate_from_matches(src, dst, gray, None)
+    assert r.found and {"homography", "pose", "total"} <= set(r.timings_s) and r.n_matches == 80
+    assert corner_error_px(r.H, H, 360, 240) < 0.05
+    g = klt_est.estimate_from_matches(src, dst, gray, None, gate=lambda H_, n: False)
+    assert not g.found and g.reason == "homography gate" and g.inliers >= 70 and g.H is not None
+    junk = rng.uniform([0, 0], [640, 480], (80, 2))
+    j = klt_est.estimate_from_matches(src, junk, gray, None)
+    assert not j.found and (j.reason.startswith("too few homography inliers") or "quad" in j.reason or "area" in j.reason), j.reason
+    # all matches onto 5 frame points: a collapsed quad
+    pts = rng.uniform([300, 200], [310, 210], (5, 2))
+    col = klt_est.estimate_from_matches(src[:50], pts[np.arange(50) % 5] + rng.normal(0, 0.01, (50, 2)), gray, None)
+    assert not col.found and col.reason
+    w = klt_est.estimate_from_matches(src, dst, gray[:100], None)
+    assert not w.found and w.reason == klt_est.frame_reason((100, 640))
