@@ -887,3 +887,71 @@ def test_estimate_from_matches_reasons_and_gate(klt_est, template):
     assert not col.found and col.reason
     w = klt_est.estimate_from_matches(src, dst, gray[:100], None)
     assert not w.found and w.reason == klt_est.frame_reason((100, 640))
+
+
+def _fusion_case(rng, est):
+    """A view, its exact correspondences and depth samples of the face (N(0, 0.5 mm) along the normal)."""
+    T = look_at_pose([0.02, -0.01, 0.6], math.radians(30), 0.5, 0.3)
+    H = object_homography(K.K, T, (360, 240), SIZE)
+    src = rng.uniform([10, 10], [350, 230], (120, 2))
+    dst = P.apply_homography(H, src)
+    obj = est.template_to_object(src)
+    face = np.column_stack([rng.uniform(-0.08, 0.08, 200), rng.uniform(-0.05, 0.05, 200), np.zeros(200)])
+    samples = face @ T[:3, :3].T + T[:3, 3] + rng.normal(0, 0.0005, (200, 1)) * T[:3, 2]
+    return T, H, src, dst, obj, samples
+
+
+def test_fuse_depth_outcomes(klt_est, rng):
+    """The true face's depth: the fused pose within 0.3 mm / 0.3° of the truth from an RGB pose 3 mm
+    / 1° off, the plane's RMS ≈ the noise; depth 5 cm behind the RGB pose's plane: no samples near
+    it (the occluder's reason); a depth plane tilted 25° the image cannot follow: the disagreement
+    reason with both reprojection errors."""
+    T, H, src, dst, obj, samples = _fusion_case(rng, klt_est)
+    T_rgb = T.copy()
+    T_rgb[:3, :3] = T[:3, :3] @ matrix_from_rpy([0.012, -0.01, 0.005])
+    T_rgb[:3, 3] += [0.002, -0.001, 0.002]
+    err = P._reproj_rms(T_rgb, obj, dst, K.K, np.zeros(0))
+    Tf, err_f, rms, why = klt_est._fuse_depth(T_rgb, err, samples, H, obj, dst)
+    assert why == "" and np.linalg.norm(Tf[:3, 3] - T[:3, 3]) < 3e-4
+    assert math.degrees(rotation_distance(Tf[:3, :3], T[:3, :3])) < 0.3 and err_f < 0.2
+    assert rms == pytest.approx(0.0005, rel=0.3)
+    behind = samples + 0.05 * -T[:3, 2]
+    out = klt_est._fuse_depth(T_rgb, err, behind, H, obj, dst)
+    assert out[0] is None and math.isnan(out[1]) and math.isnan(out[2])
+    assert out[3] == "depth on the object does not fit the image's plane (occluded, wrong size_m or a false match)"
+    R = lie_rot(T[:3, 0], math.radians(25))
+    tilted = (samples - T[:3, 3]) @ R.T + T[:3, 3]
+    out = klt_est._fuse_depth(T, 0.0, tilted, H, obj, dst)
+    assert out[0] is None and out[3].startswith("image and depth disagree (reprojection ") and out[3].endswith(" px without)"), out[3]
+
+
+def lie_rot(axis, angle):
+    from labarm.lie import so3_exp
+
+    a = np.asarray(axis, float)
+    return so3_exp(a / np.linalg.norm(a) * angle)
+
+
+def test_pose_stage_depth_sample_count_and_fallback(klt_est, template):
+    """The depth grid (16 × 16 inside the quad, 10 % from its border): with depth valid only around
+    the face's centre, the count is named against ``min_depth_points``; with the RGB-only fallback
+    the pose is the image's."""
+    T = look_at_pose([0.0, 0.0, 0.5], math.radians(20), 0.3, 0.2)
+    H, gray = _warped(template, T)
+    src = np.random.default_rng(3).uniform([10, 10], [350, 230], (80, 2))
+    dst = P.apply_homography(H, src)
+    full = _plane_depth(T, H, (360, 240))
+    c = np.rint(P.apply_homography(H, np.array([[179.5, 119.5]]))[0]).astype(int)
+    patch = np.full_like(full, np.nan)
+    patch[c[1] - 12:c[1] + 13, c[0] - 12:c[0] + 13] = full[c[1] - 12:c[1] + 13, c[0] - 12:c[0] + 13]
+    r = klt_est.estimate_from_matches(src, dst, gray, patch)
+    assert not r.found
+    import re
+
+    m = re.fullmatch(r"too few valid depth samples on the object \((\d+) < 20\): depth missing, NaN, zero or out of 0\.1–10\.0 m", r.reason)
+    assert m and 0 < int(m.group(1)) < 20, r.reason
+    ok = klt_est.estimate_from_matches(src, dst, gray, full)
+    assert ok.found and ok.depth_used and np.linalg.norm(ok.T_cam_obj[:3, 3] - T[:3, 3]) < 1e-3
+    fb = PlanarPoseEstimator(template, SIZE, K, rgb_only_fallback=True, affine_tilts=())
+    r2 = fb.estimate_from_matches(src, dst, gray, patch)
+    assert r2.found and not r2.depth_used and math.isnan(r2.depth_rms_m)
