@@ -46,6 +46,8 @@ MODULES: dict[str, tuple[list[str], list[str], bool]] = {
     "vision_homography": (["labarm/vision/homography.py"], ["tests/vision/test_homography.py"], False),
     # new code of the later issues (issue 18: the same bar)
     "campaign_spec": (["labarm/campaign/spec.py"], ["tests/campaign/test_spec.py"], False),
+    "outcome": (["labarm/outcome.py"], ["tests/test_outcome.py"], False),
+    "events": (["labarm/events.py"], ["tests/test_events.py"], False),
     # the coarse-to-fine path (KLT refinement, its fallback) is judged by test_speed_paths.py
     "vision_pose": (["labarm/vision/pose.py"],
                     ["tests/vision/test_pose.py", "tests/vision/test_speed_paths.py", "tests/vision/test_pose_parts.py"], False),
