@@ -36,8 +36,34 @@ def test_to_record_is_json_with_arrays_as_lists_enums_as_values_nan_as_none():
 
 
 def test_to_record_refuses_a_dict():
-    with pytest.raises(InputError, match="expected a labarm.events.Event"):
+    with pytest.raises(InputError) as e:
         ev.to_record({"kind": "x"})
+    assert str(e.value) == "event: expected a labarm.events.Event, got dict"
+
+
+def test_to_jsonable_booleans_dataclasses_and_the_rest():
+    assert ev.to_jsonable(True) is True and ev.to_jsonable(np.bool_(True)) is True and ev.to_jsonable(np.bool_(False)) is False
+
+    @dataclasses.dataclass(frozen=True)
+    class Inner:
+        x: float
+        tags: tuple
+
+    @dataclasses.dataclass(frozen=True)
+    class Outer:
+        name: str
+        inner: Inner
+        arr: np.ndarray
+
+    got = ev.to_jsonable(Outer("a", Inner(float("nan"), (1, np.int64(2))), np.array([1.5, 2.5])))
+    assert got == {"name": "a", "inner": {"x": None, "tags": [1, 2]}, "arr": [1.5, 2.5]}
+    assert ev.to_jsonable(Outer) == repr(Outer)  # a dataclass type is not an instance: its repr
+
+    class Thing:
+        def __repr__(self):
+            return "<thing>"
+
+    assert ev.to_jsonable(Thing()) == "<thing>" and ev.to_jsonable({1: Thing()}) == {"1": "<thing>"}
 
 
 def test_events_pass_through_the_run_log(tmp_path):

@@ -30,6 +30,13 @@ def test_outcome_is_frozen_and_checked():
         Outcome("succeeded")
     with pytest.raises(InputError, match="reason: expected a str"):
         Outcome(Status.FAILED, 3)
+    # the messages name the result's own class and what was given
+    with pytest.raises(InputError) as e:
+        MoveResult("succeeded")
+    assert str(e.value) == "MoveResult.status: expected a labarm.outcome.Status, got 'succeeded'"
+    with pytest.raises(InputError) as e:
+        LocateResult(Status.FAILED, 3)
+    assert str(e.value) == "LocateResult.reason: expected a str, got int"
 
 
 @pytest.mark.parametrize("cls", [LocateResult, MoveResult, TrackResult, GraspResult, LiftResult, PlaceResult])
