@@ -53,6 +53,9 @@ def test_a_torn_last_line_is_skipped_then_cut(tmp_path):
     q.write_bytes(b'{"seed": 7')
     ResultsFile(q).close()
     assert q.read_bytes() == b""
+    q.write_bytes(b"{")  # one byte of a row
+    ResultsFile(q).close()
+    assert q.read_bytes() == b""
     # an intact file is left alone; an empty one too
     r = tmp_path / "ok.jsonl"
     r.write_bytes(b'{"seed": 3}\n')
