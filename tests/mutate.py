@@ -47,6 +47,7 @@ MODULES: dict[str, tuple[list[str], list[str], bool]] = {
     # new code of the later issues (issue 18: the same bar)
     "campaign_spec": (["labarm/campaign/spec.py"], ["tests/campaign/test_spec.py"], False),
     "campaign_results": (["labarm/campaign/results.py"], ["tests/campaign/test_results.py"], False),
+    "vision_filters": (["labarm/vision/filters.py"], ["tests/vision/test_filters.py"], False),
     "outcome": (["labarm/outcome.py"], ["tests/test_outcome.py"], False),
     "events": (["labarm/events.py"], ["tests/test_events.py"], False),
     # the coarse-to-fine path (KLT refinement, its fallback) is judged by test_speed_paths.py
