@@ -58,3 +58,95 @@ def test_filter_gates_outliers_and_resets():
         f.update(np.eye(3), 6.0)
     with pytest.raises(InputError):
         SE3Filter(0.0)
+
+
+# -- every limit, message and default (the vision_filters mutation run) ------------------------------
+@pytest.mark.parametrize("kw, message", [
+    (dict(alpha=0.0), "alpha: expected a gain in (0, 1], got 0.0"),
+    (dict(alpha=1.01), "alpha: expected a gain in (0, 1], got 1.01"),
+    (dict(beta=2.0), "beta: expected a gain in [0, 2), got 2.0"),
+    (dict(beta=-0.1), "beta: expected a gain in [0, 2), got -0.1"),
+    (dict(max_jump_m=0.0), "max_jump_m, max_jump_rad: expected positive gates"),
+    (dict(max_jump_rad=0.0), "max_jump_m, max_jump_rad: expected positive gates"),
+])
+def test_filter_arguments_in_full(kw, message):
+    with pytest.raises(InputError) as e:
+        SE3Filter(**kw)
+    assert str(e.value) == message
+
+
+def test_filter_limits_themselves_are_accepted():
+    assert SE3Filter(alpha=1.0, beta=1.99).alpha == 1.0
+    assert SE3Filter(beta=0.0).beta == 0.0
+
+
+def _pose(x=0.0, rx=0.0):
+    return make_transform(None, [0.1 + x, 0.2, 0.7]) @ se3_exp([0, 0, 0, rx, 0, 0])
+
+
+def test_filter_defaults_gate_and_reset():
+    """Defaults: gates 5 cm / 20°, a jump that persists for 3 measurements is taken, a pause over
+    1 s starts afresh; a rotation about the object's x alone is gated too."""
+    f = SE3Filter()
+    assert (f.alpha, f.beta, f.max_jump_m, f.reset_after, f.max_gap_s) == (0.5, 0.1, 0.05, 3, 1.0)
+    assert f.max_jump_rad == pytest.approx(math.radians(20.0))
+    f.update(_pose(), 0.0)
+    f.update(_pose(), 0.1)
+    jumped = _pose(x=0.06)
+    for k, t in enumerate((0.2, 0.3)):
+        out = f.update(jumped, t)  # gated: the prediction (the old pose)
+        assert np.linalg.norm(out[:3, 3] - _pose()[:3, 3]) < 1e-9, k
+    np.testing.assert_array_equal(f.update(jumped, 0.4), jumped)  # the third: taken as it is
+    np.testing.assert_allclose(f.xi, np.zeros(6))
+    # after that reset the count starts at 0 again: two more outliers are gated
+    back = _pose()
+    for t in (0.5, 0.6):
+        assert np.linalg.norm(f.update(back, t)[:3, 3] - jumped[:3, 3]) < 1e-9
+    np.testing.assert_array_equal(f.update(back, 0.7), back)
+    # a rotation of 25° about the object's x: gated
+    g = SE3Filter()
+    g.update(_pose(), 0.0)
+    assert np.allclose(g.update(_pose(rx=math.radians(25)), 0.1), _pose(), atol=1e-9)
+    assert not np.allclose(SE3Filter().update(_pose(rx=math.radians(15)), 0.0), _pose())
+    h = SE3Filter()
+    h.update(_pose(), 0.0)
+    assert not np.allclose(h.update(_pose(rx=math.radians(15)), 0.1), _pose(), atol=1e-3)  # 15°: within the gate
+
+
+def test_filter_gap_and_time_order():
+    """A pause of exactly max_gap_s is filtered; longer, or a measurement from the past, starts
+    afresh; one at the same time is filtered without touching the velocity."""
+    f = SE3Filter(0.5, 0.5, max_jump_m=1.0, max_jump_rad=1.0)
+    f.update(_pose(), 0.0)
+    out = f.update(_pose(x=0.01), 1.0)  # exactly 1 s later: filtered (half-way)
+    assert out[0, 3] == pytest.approx(0.105, abs=1e-9)
+    xi = f.xi.copy()
+    same = f.update(_pose(x=0.01), 1.0)  # the same time: filtered again, no velocity update (dt = 0)
+    assert same[0, 3] > out[0, 3] and np.array_equal(f.xi, xi)
+    np.testing.assert_array_equal(f.update(_pose(x=0.02), 0.5), _pose(x=0.02))  # from the past: afresh
+    f.update(_pose(x=0.02), 0.6)
+    np.testing.assert_array_equal(f.update(_pose(x=0.03), 1.61), _pose(x=0.03))  # 1.01 s later: afresh
+    assert f.t_s == 1.61
+
+
+def test_filter_reset_and_input_checks():
+    f = SE3Filter(0.5, 0.2)
+    f.update(_pose(), 0.0)
+    f.update(_pose(x=0.01), 0.1)
+    assert f.initialized and np.any(f.xi != 0)
+    f.reset()
+    assert not f.initialized and f.T is None and f.t_s is None and f.xi.shape == (6,) and not f.xi.any() and f._outliers == 0
+    assert f.predict(1.0) is None
+    np.testing.assert_array_equal(f.update(_pose(x=0.3), 5.0), _pose(x=0.3))
+    with pytest.raises(InputError, match=r"^T_meas: not a rigid transform"):
+        f.update(np.ones((4, 4)), 5.1)
+    T_off = _pose()
+    T_off[0, 0] += 1e-3
+    with pytest.raises(InputError, match=r"^T_meas: not a rigid transform"):
+        f.update(T_off, 5.1)
+    T_ok = _pose()
+    T_ok[0, 0] += 2e-6  # a measurement's rounding (|RᵀR − I| 4e-6 < 1e-5): accepted
+    f.update(T_ok, 5.1)
+    with pytest.raises(InputError) as e:
+        f.update(_pose(), float("nan"))
+    assert str(e.value) == "t_s: expected a finite time in seconds, got nan"
