@@ -150,3 +150,29 @@ def test_filter_reset_and_input_checks():
     with pytest.raises(InputError) as e:
         f.update(_pose(), float("nan"))
     assert str(e.value) == "t_s: expected a finite time in seconds, got nan"
+
+
+def test_rigidify_projects_onto_so3_and_leaves_its_input_alone():
+    """The nearest rotation (SVD), also for a reflection (a proper rotation comes back, det +1),
+    the last row restored, the input not written."""
+    from labarm.vision.filters import _rigidify
+
+    T = make_transform(rot_z(0.4), [0.1, 0.2, 0.3])
+    noisy = T.copy()
+    noisy[:3, :3] += 1e-4 * np.arange(9).reshape(3, 3)
+    noisy[3] = [1e-3, 0, 0, 1.1]
+    before = noisy.copy()
+    out = _rigidify(noisy)
+    np.testing.assert_array_equal(noisy, before)
+    np.testing.assert_allclose(out[:3, :3].T @ out[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_array_equal(out[3], [0, 0, 0, 1]) and np.testing.assert_array_equal(out[:3, 3], T[:3, 3])
+    assert np.linalg.norm(out[:3, :3] - T[:3, :3]) < 2e-3
+    M = np.diag([1.0, 1.0, -1.0, 1.0])
+    M[:3, :3] = rot_z(0.3) @ M[:3, :3]  # a reflection
+    R = _rigidify(M)[:3, :3]
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    # a reflection's singular values are all 1, so the proper rotation is one flip away from it:
+    # it agrees with M on two of its three singular directions (M − R has rank 1, norm 2)
+    sv = np.linalg.svd(M[:3, :3] - R, compute_uv=False)
+    np.testing.assert_allclose(sv, [2.0, 0.0, 0.0], atol=1e-12)
