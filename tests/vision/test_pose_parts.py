@@ -326,11 +326,16 @@ def test_paper_pose_falls_back_to_the_inliers_plane_at_holes(paper_est):
         assert math.degrees(rotation_distance(Tp[:3, :3], T[:3, :3])) < tol_deg
 
 
-def test_paper_pose_reasons(paper_est):
+def _square_on_face():
+    """A face square to the optical axis at 0.55 m, its homography and four correspondences."""
     T = make_transform(np.eye(3), [0.0, 0.0, 0.55])
     H = object_homography(K.K, T, (360, 240), SIZE)
     src = np.array([[40.0, 30.0], [300.0, 50.0], [180.0, 200.0], [90.0, 180.0]])
-    dst = P.apply_homography(H, src)
+    return T, H, src, P.apply_homography(H, src)
+
+
+def test_paper_pose_reasons(paper_est):
+    T, H, src, dst = _square_on_face()
     empty = np.full((480, 640), np.nan, np.float32)
     assert paper_est._paper_pose(H, src, dst, empty) == (
         None, "too few valid depth values (0) at the reference points and inliers")
@@ -678,10 +683,7 @@ def test_paper_pose_undistorts_the_reference_rays(template):
 
 
 def test_paper_pose_three_valid_inlier_depths_are_enough(paper_est):
-    T = make_transform(np.eye(3), [0.0, 0.0, 0.55])
-    H = object_homography(K.K, T, (360, 240), SIZE)
-    src = np.array([[40.0, 30.0], [300.0, 50.0], [180.0, 200.0], [90.0, 180.0]])
-    dst = P.apply_homography(H, src)
+    T, H, src, dst = _square_on_face()
     d = np.full((480, 640), np.nan, np.float32)
     for u, v in np.rint(dst[:3]).astype(int):
         d[v, u] = 0.55
