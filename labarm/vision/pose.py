@@ -474,7 +474,12 @@ class PlanarPoseEstimator:
             for f in ([self.detector.detect(small)] +
                       ([detect_affine(self.detector, small, o.affine_tilts, o.affine_phi_step_deg)] if o.affine_tilts else [])):
                 if len(f):
-                    parts.append(Features(_sift_xy_upscaled(f.xy, sx, sy), f.desc, (f.size / sx).astype(np.float32), f.response))
+                    # pixel centres map as (q + ½)/s − ½, but OpenCV's SIFT reports keypoints
+                    # SIFT_OFFSET_PX off that convention (in every image alike), so the copy's
+                    # keypoints land where the full-size template's own would be reported
+                    o_ = SIFT_OFFSET_PX
+                    xy = np.stack([(f.xy[:, 0] + 0.5 - o_) / sx - 0.5 + o_, (f.xy[:, 1] + 0.5 - o_) / sy - 0.5 + o_], -1).astype(np.float32)
+                    parts.append(Features(xy, f.desc, (f.size / sx).astype(np.float32), f.response))
         return base, Features.concat(parts)
 
     # -- geometry helpers -----------------------------------------------------------------
@@ -543,7 +548,8 @@ class PlanarPoseEstimator:
         small = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         f = self.detector.detect(small)
         sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
-        return Features(_sift_xy_upscaled(f.xy, sx, sy).reshape(-1, 2), f.desc, (f.size / sx).astype(np.float32), f.response)
+        xy = np.stack([(f.xy[:, 0] + 0.5) / sx - 0.5, (f.xy[:, 1] + 0.5) / sy - 0.5], -1).astype(np.float32)
+        return Features(xy.reshape(-1, 2), f.desc, (f.size / sx).astype(np.float32), f.response)
 
     def _coarse_attempt(self, gray, depth, timings, t0, frame: Features | None = None, t_features: float = 0.0):
         """Coarse-to-fine: SIFT on the downscaled frame (or the given coarse ``frame`` features,
@@ -1043,16 +1049,6 @@ def _detect_shared(ests, gray, depth, t0) -> list[PoseEstimate]:
 
 
 # -- small numerical helpers ------------------------------------------------------------------
-def _sift_xy_upscaled(xy, sx: float, sy: float) -> np.ndarray:
-    """SIFT keypoints (N, 2) of an image downscaled by (sx, sy) in the full-size image's pixels,
-    where SIFT on the full-size image would report them: pixel centres map as (q + ½)/s − ½, and
-    OpenCV's SIFT reports keypoints ``SIFT_OFFSET_PX`` off that convention in every image alike
-    (mapped by pixel centres alone, a 0.5× copy's keypoints lay 0.25 px off)."""
-    o = SIFT_OFFSET_PX
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    return np.stack([(xy[:, 0] + 0.5 - o) / sx - 0.5 + o, (xy[:, 1] + 0.5 - o) / sy - 0.5 + o], -1).astype(np.float32)
-
-
 def _refit(src, dst, H, thresh_px: float, n_iter: int = 2):
     """Least-squares (LM) homography on the points within ``thresh_px``; → (H, inlier mask)."""
     inl = np.ones(len(src), bool)

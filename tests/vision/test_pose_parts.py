@@ -761,13 +761,16 @@ def test_paper_pose_fallback_plane_with_distortion_on_a_tilted_face(template):
     np.testing.assert_allclose(Tp, pose_from_reference_points(*refs), atol=2e-6)
 
 
-@pytest.mark.parametrize("scale", [0.5, 0.7])
-def test_coarse_features_land_on_the_full_resolution_features(template, scale):
-    """``coarse_features``: SIFT on the frame downscaled by ``coarse_scale``, its keypoints in the
-    full frame's pixels where full-resolution SIFT reports the same structure: over the pairs that
-    match by descriptor (ratio 0.7, within 3 px), the median offset ≤ 0.06 px (measured 0.00–0.02;
-    mapped by pixel centres alone, as before 22 Dec, 0.25 px at 0.5× and 0.1 px at 0.7×), the
-    size ratio within 5 %."""
+@pytest.mark.parametrize("scale, offset", [(0.5, 0.25), (0.7, 0.107)])
+def test_coarse_features_map_by_pixel_centres(template, scale, offset):
+    """``coarse_features``: SIFT on the frame downscaled by ``coarse_scale``, its keypoints mapped
+    to the full frame by pixel centres, (q + ½)/s − ½. OpenCV's SIFT reports keypoints 0.25 px
+    off that convention in every image, so the mapped ones lie 0.25·(1/s − 1) px from where
+    full-resolution SIFT reports the same structure (over the pairs that match by descriptor,
+    ratio 0.7, within 3 px; measured 0.25 / 0.25 px at 0.5×, 0.12 / 0.09 at 0.7×). The KLT
+    refinement absorbs it. Mapped with the offset (as ``template_scales`` is) the median is
+    0.00–0.02 px, but the demo's grasp then missed (the gripper closed to 0 mm, 22 Dec): kept as
+    it is until the demo's sensitivity to it is understood (docs/testing.md)."""
     est = PlanarPoseEstimator(template, SIZE, K, affine_tilts=(), template_cache=False, coarse_scale=scale)
     frame = cv2.cvtColor(cv2.resize(photo("coffee"), (640, 480), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY)
     full = est.detector.detect(frame)
@@ -785,7 +788,7 @@ def test_coarse_features_land_on_the_full_resolution_features(template, scale):
             ratio.append(c.size[i] / full.size[j])
     assert len(d) >= 100, len(d)
     med = np.median(np.array(d), 0)
-    assert np.all(np.abs(med) <= 0.06), med
+    assert np.all(np.abs(med - offset) <= 0.04), med
     assert abs(float(np.median(ratio)) - 1.0) < 0.05
 
 
