@@ -361,12 +361,9 @@ def apply(scenario, params: Mapping[str, Any], seed: int = 0):
 
 def objects_held_by(scenario, fixture) -> list:
     """The scenario's objects standing in ``fixture`` (a rack or a nest): those whose geometric
-    centre lies over one of its pockets (a rack's slot or the nest's seat, within the pocket's
-    inner size) and no more than 5 mm below the pocket's floor or 0.3 m above it."""
-    if hasattr(fixture, "slots"):
-        seats = [(T, fixture.pocket_m) for _, T in fixture.slots()]
-    else:
-        seats = [(fixture.T_world_seat, fixture.pocket_m)]
+    centre lies over one of its stations (a rack's slots, the nest's seat: the loader gives each
+    the pocket's inner size) and no more than 5 mm below the pocket's floor or 0.3 m above it."""
+    seats = [(st.pose.matrix, st.size) for st in scenario.stations if st.parent == fixture.name]
     out = []
     for o in scenario.objects:
         c = (o.pose.matrix @ o.T_obj_center)[:3, 3]
