@@ -273,8 +273,7 @@ def _kernel_min(caps, obstacles, pairs=(), early=False, margin=0.0):
     ca = np.array([c[0] for c in caps], float)
     cb = np.array([c[1] for c in caps], float)
     cr = np.array([c[2] for c in caps], float)
-    kind, T_inv, par, bc, br = _pack_scene(list(obstacles)) if obstacles else (
-        np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(0))
+    kind, T_inv, par, bc, br = _pack_scene(list(obstacles))
     out = np.empty(1)
     _kernel(F, cf, ca, cb, cr, cf != 0, kind, T_inv, par, bc, br, np.array(pairs, np.int64).reshape(-1, 2), margin, early, out)
     return float(out[0])

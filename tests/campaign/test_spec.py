@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from labarm.campaign import apply, check_spec, find_spec, sample, spec_from_dict
+from labarm.campaign.spec import Range
 from labarm.errors import CampaignError
 from labarm.scenario import default_scenario
 
@@ -226,14 +227,14 @@ def test_every_limit_itself_is_allowed():
                        {"camera": "w", "start_s": 0, "duration_s": [0, 0], "probability": 1}],
     })
     (book,) = spec.objects
-    assert (book.dx_m, book.dy_m, book.dz_m) == (sample_range(-1, 1), sample_range(1, 1), sample_range(-1, -1))
-    assert (book.dyaw_deg, book.speed_mps, book.textures) == (sample_range(-180, 180), sample_range(0, 10), ("a",))
+    assert (book.dx_m, book.dy_m, book.dz_m) == (Range(-1, 1), Range(1, 1), Range(-1, -1))
+    assert (book.dyaw_deg, book.speed_mps, book.textures) == (Range(-180, 180), Range(0, 10), ("a",))
     (rack,) = spec.fixtures
-    assert (rack.name, rack.dx_m, rack.dy_m, rack.dyaw_deg) == ("rack", sample_range(-1, -1), sample_range(0, 1), sample_range(180, 180))
-    assert spec.light_intensity == sample_range(0, 5) and spec.light_tilt_deg == sample_range(0, 90)
-    assert spec.depth_noise_k == sample_range(0, 0.1) and spec.vision_latency_s == sample_range(0, 2) and spec.drop_rate == sample_range(0, 0.95)
+    assert (rack.name, rack.dx_m, rack.dy_m, rack.dyaw_deg) == ("rack", Range(-1, -1), Range(0, 1), Range(180, 180))
+    assert spec.light_intensity == Range(0, 5) and spec.light_tilt_deg == Range(0, 90)
+    assert spec.depth_noise_k == Range(0, 0.1) and spec.vision_latency_s == Range(0, 2) and spec.drop_rate == Range(0, 0.95)
     assert [(o.camera, o.probability, o.start_s, o.duration_s) for o in spec.occlusions] == [
-        ("w", 0.0, sample_range(0, 1e4), sample_range(1e4, 1e4)), ("w", 1.0, sample_range(0, 0), sample_range(0, 0))]
+        ("w", 0.0, Range(0, 1e4), Range(1e4, 1e4)), ("w", 1.0, Range(0, 0), Range(0, 0))]
     assert all(type(x) is float for x in (book.dx_m.low, book.dy_m.high, spec.occlusions[0].probability))
     assert spec.name == "edges" and spec.source is None
     # probability 0: never occluded; 1: always, for the given span
@@ -245,15 +246,7 @@ def test_every_limit_itself_is_allowed():
     assert sample(empty, 3) == {}
 
 
-def sample_range(lo, hi):
-    from labarm.campaign.spec import Range
-
-    return Range(float(lo), float(hi))
-
-
 def test_range_draws():
-    from labarm.campaign.spec import Range
-
     rng = np.random.default_rng(0)
     assert Range(0.25, 0.25).draw(rng) == 0.25 and type(Range(1, 1).draw(rng)) is float
     xs = [Range(-1.0, 2.0).draw(np.random.default_rng(s)) for s in range(200)]
@@ -328,7 +321,7 @@ def test_load_and_find_spec_messages(tmp_path):
     y = tmp_path / "v.yaml"
     y.write_text("objects:\n  book:\n    dy_m: [-0.01, 0.01]\n")
     s = load_spec(y)
-    assert s.name == "v" and s.source == y.resolve() and s.objects[0].dy_m == sample_range(-0.01, 0.01)
+    assert s.name == "v" and s.source == y.resolve() and s.objects[0].dy_m == Range(-0.01, 0.01)
     (tmp_path / "empty.yml").write_text("")
     assert load_spec(tmp_path / "empty.yml").name == "empty"
     (tmp_path / "broken.yml").write_text("a: [1,\n")

@@ -6,6 +6,16 @@ import numpy as np
 import pytest
 
 
+@pytest.fixture(scope="module")
+def template():
+    """The pose tests' planar template: the "chelsea" photo at 360 × 240 px (INTER_AREA)."""
+    import cv2
+
+    from labarm.vision.synthetic import photo
+
+    return cv2.resize(photo("chelsea"), (360, 240), interpolation=cv2.INTER_AREA)
+
+
 def labware_views(kind: str, distances_m: tuple[float, float], seed: int) -> list:
     """Twelve LabSim renders of ``kind`` (labarm.bench.labware.render_views: 3 × 4 views,
     a third of the resolution) with ground truth; skips without MuJoCo or a GL context."""

@@ -38,11 +38,6 @@ SIZE = (0.18, 0.12)
 
 
 @pytest.fixture(scope="module")
-def template():
-    return cv2.resize(photo("chelsea"), (360, 240), interpolation=cv2.INTER_AREA)
-
-
-@pytest.fixture(scope="module")
 def label():
     return procedural_texture(np.random.default_rng(3), 300, 300)
 

@@ -16,7 +16,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from labarm.errors import InputError
-from labarm.lie import make_transform, matrix_from_rpy, rotation_distance
+from labarm.lie import make_transform, matrix_from_rpy, rotation_distance, so3_exp
 from labarm.vision import Intrinsics, PlanarPoseEstimator, corner_error_px, detect_all, fit_plane
 from labarm.vision import pose as P
 from labarm.vision.pose import EstimatorOptions, PoseEstimate, check_depth, check_frame, make_options, to_base
@@ -32,11 +32,6 @@ from labarm.vision.synthetic import (
 
 SIZE = (0.18, 0.12)
 K = default_intrinsics()
-
-
-@pytest.fixture(scope="module")
-def template():
-    return cv2.resize(photo("chelsea"), (360, 240), interpolation=cv2.INTER_AREA)
 
 
 @pytest.fixture(scope="module")
@@ -924,17 +919,10 @@ def test_fuse_depth_outcomes(klt_est, rng):
     out = klt_est._fuse_depth(T_rgb, err, behind, H, obj, dst)
     assert out[0] is None and math.isnan(out[1]) and math.isnan(out[2])
     assert out[3] == "depth on the object does not fit the image's plane (occluded, wrong size_m or a false match)"
-    R = lie_rot(T[:3, 0], math.radians(25))
+    R = so3_exp(T[:3, 0] / np.linalg.norm(T[:3, 0]) * math.radians(25))
     tilted = (samples - T[:3, 3]) @ R.T + T[:3, 3]
     out = klt_est._fuse_depth(T, 0.0, tilted, H, obj, dst)
     assert out[0] is None and out[3].startswith("image and depth disagree (reprojection ") and out[3].endswith(" px without)"), out[3]
-
-
-def lie_rot(axis, angle):
-    from labarm.lie import so3_exp
-
-    a = np.asarray(axis, float)
-    return so3_exp(a / np.linalg.norm(a) * angle)
 
 
 def test_pose_stage_depth_sample_count_and_fallback(klt_est, template):
