@@ -221,7 +221,8 @@ def test_primitives_store_normalised_read_only_values():
     s = Sphere([1, 2, 3], 1)
     assert type(s.radius) is float and not s.center.flags.writeable
     h = HalfSpace([0, 0, 2.0], 1.0)
-    np.testing.assert_array_equal(h.normal, [0, 0, 1]) and not h.normal.flags.writeable
+    np.testing.assert_array_equal(h.normal, [0, 0, 1])
+    assert not h.normal.flags.writeable
     assert h.offset == 0.5 and type(h.offset) is float  # n·x ≤ offset scaled with the normal
     tiny = HalfSpace((1e-9, 0, 0), 3e-9)  # |n| = 1e-9 exactly: still a direction
     np.testing.assert_array_equal(tiny.normal, [1, 0, 0])

@@ -165,7 +165,8 @@ def test_rigidify_projects_onto_so3_and_leaves_its_input_alone():
     out = _rigidify(noisy)
     np.testing.assert_array_equal(noisy, before)
     np.testing.assert_allclose(out[:3, :3].T @ out[:3, :3], np.eye(3), atol=1e-12)
-    np.testing.assert_array_equal(out[3], [0, 0, 0, 1]) and np.testing.assert_array_equal(out[:3, 3], T[:3, 3])
+    np.testing.assert_array_equal(out[3], [0, 0, 0, 1])
+    np.testing.assert_array_equal(out[:3, 3], T[:3, 3])
     assert np.linalg.norm(out[:3, :3] - T[:3, :3]) < 2e-3
     M = np.diag([1.0, 1.0, -1.0, 1.0])
     M[:3, :3] = rot_z(0.3) @ M[:3, :3]  # a reflection
